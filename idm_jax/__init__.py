@@ -1,0 +1,47 @@
+"""idm_jax: a differentiable JAX model of the piezoelectric impact drive mechanism.
+
+``import idm_jax`` turns on JAX's float64 (``jax_enable_x64``), which the model needs;
+set ``IDM_JAX_NO_X64=1`` before importing to keep your session's setting (idm_jax then
+raises a clear error instead of computing in float32).
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from . import _config
+from . import waveforms as waveforms
+from ._config import X64Error as X64Error, enable_x64 as enable_x64
+from ._friction import (
+    leuven_bristle_rate as leuven_bristle_rate,
+    leuven_force as leuven_force,
+    stribeck as stribeck,
+)
+from ._hysteresis import bouc_wen_rate as bouc_wen_rate
+from ._model import AbstractEffect as AbstractEffect, FixedBody as FixedBody, IDM as IDM
+from ._params import (
+    PARAMETER_TABLE as PARAMETER_TABLE,
+    IDMParams as IDMParams,
+    ParameterError as ParameterError,
+)
+from ._simulate import (
+    DEFAULT_SOLVER as DEFAULT_SOLVER,
+    FixedBodyTrajectory as FixedBodyTrajectory,
+    SimulationError as SimulationError,
+    SolverConfig as SolverConfig,
+    Trajectory as Trajectory,
+    simulate as simulate,
+    simulate_fixed_body as simulate_fixed_body,
+)
+from ._vector_field import (
+    STATE_NAMES as STATE_NAMES,
+    fixed_body_vector_field as fixed_body_vector_field,
+    idm_rates as idm_rates,
+    idm_vector_field as idm_vector_field,
+)
+from .waveforms import WaveformError as WaveformError
+
+try:
+    __version__ = version("idm_jax")
+except PackageNotFoundError:  # running from a source tree
+    __version__ = "0.0.0"
+
+del _config, PackageNotFoundError, version

@@ -1,0 +1,149 @@
+r"""The stepping model: the paper's IDM plus any composed effects.
+
+:class:`IDM` holds the parameters and a tuple of effects (each an
+:class:`AbstractEffect`: extra states, extra forces, a transformation of the voltage
+the PE sees, of the friction parameters, or of the measurement). With no effects it
+is exactly the model of MODEL.md. Effects reduce to the paper's model at their null
+parameters, which makes the extended models nested.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._params import IDMParams
+from ._vector_field import STATE_SCALE, fixed_body_rates, idm_rates
+from .waveforms import Drive
+
+
+class AbstractEffect(eqx.Module):
+    """One physical effect left out of the paper's model (DATA.md's vocabulary).
+
+    Override only the hooks the effect needs; every default is the identity. `y` is
+    the core state $(x_1, v_1, x_2, v_2, h, z)$, `ye` this effect's own states.
+    """
+
+    name: ClassVar[str] = "effect"
+    n_states: ClassVar[int] = 0
+    state_scale: ClassVar[tuple[float, ...]] = ()
+
+    def initial_state(self, params: IDMParams) -> Float[Array, " n"]:
+        return jnp.zeros(self.n_states)
+
+    def pe_voltage(self, t, V, dt, dV, ye, params):
+        """(V, dV) that the PE sees, given the commanded (V, dV)."""
+        return V, dV
+
+    def modify_params(self, t, y, ye, V, params: IDMParams) -> IDMParams:
+        """Parameters in force at this instant (friction modulation, ...)."""
+        return params
+
+    def forces(self, t, y, ye, V, params):
+        """Extra forces [N] on the main body and on the weight."""
+        return 0.0, 0.0
+
+    def state_rates(self, t, y, ye, V, dt, dV, params) -> Float[Array, " n"]:
+        """Increment of the effect's own states for the step (dt, dV)."""
+        return jnp.zeros(self.n_states)
+
+    def core_rates(self, t, y, ye, V, dt, dV, params, dy) -> Float[Array, " 6"]:
+        """A last say on the core state's increment `dy` (default: unchanged)."""
+        return dy
+
+    def measure(self, t, x, y, ye, params):
+        """The sensor's reading of the main body position x [m]."""
+        return x
+
+
+class IDM(eqx.Module):
+    """The stepping IDM: parameters plus composed effects (none = the paper's model)."""
+
+    params: IDMParams
+    effects: tuple[AbstractEffect, ...] = ()
+
+    def __init__(self, params: IDMParams | None = None, effects=()):
+        self.params = IDMParams() if params is None else params
+        self.effects = tuple(effects)
+
+    @property
+    def n_states(self) -> int:
+        return 6 + sum(e.n_states for e in self.effects)
+
+    @property
+    def state_scale(self) -> Float[Array, " n"]:
+        scales = list(STATE_SCALE)
+        for e in self.effects:
+            scales.extend(e.state_scale)
+        return jnp.asarray(scales, dtype=float)
+
+    def initial_state(self) -> Float[Array, " n"]:
+        parts = [jnp.zeros(6)] + [e.initial_state(self.params) for e in self.effects]
+        return jnp.concatenate(parts)
+
+    def split(self, y):
+        core, out, i = y[:6], [], 6
+        for e in self.effects:
+            out.append(y[i : i + e.n_states])
+            i += e.n_states
+        return core, out
+
+    def rates(self, tau, y, d: Drive) -> Float[Array, " n"]:
+        """Increment of the full state for the drive step ``d`` (phase time)."""
+        core, ext = self.split(y)
+        t, V, dV = d.t, d.V, d.dV
+        for e, ye in zip(self.effects, ext):
+            V, dV = e.pe_voltage(t, V, d.dt, dV, ye, self.params)
+        p = self.params
+        for e, ye in zip(self.effects, ext):
+            p = e.modify_params(t, core, ye, V, p)
+        F1 = F2 = 0.0
+        for e, ye in zip(self.effects, ext):
+            f1, f2 = e.forces(t, core, ye, V, p)
+            F1, F2 = F1 + f1, F2 + f2
+        dy = idm_rates(core, V, d.dt, dV, p, F1, F2)
+        for e, ye in zip(self.effects, ext):
+            dy = e.core_rates(t, core, ye, V, d.dt, dV, p, dy)
+        parts = [dy] + [
+            e.state_rates(t, core, ye, V, d.dt, dV, p) for e, ye in zip(self.effects, ext)
+        ]
+        return jnp.concatenate(parts)
+
+    def pe_voltage(self, t, y, V):
+        """The voltage the PE sees (after the effects' transformations)."""
+        _, ext = self.split(y)
+        for e, ye in zip(self.effects, ext):
+            V, _ = e.pe_voltage(t, V, 1.0, 0.0, ye, self.params)
+        return V
+
+    def measure(self, t, y):
+        """What the displacement sensor reads [m]."""
+        core, ext = self.split(y)
+        x = core[0]
+        for e, ye in zip(self.effects, ext):
+            x = e.measure(t, x, core, ye, self.params)
+        return x
+
+
+class FixedBody(eqx.Module):
+    """The identification rig of eq. (6): main body screwed down, state (x_p, v_p, h)."""
+
+    params: IDMParams
+
+    n_states: ClassVar[int] = 3
+
+    def __init__(self, params: IDMParams | None = None):
+        self.params = IDMParams() if params is None else params
+
+    @property
+    def state_scale(self):
+        return jnp.asarray((1e-6, 1e-3, 1e-6))
+
+    def initial_state(self):
+        return jnp.zeros(3)
+
+    def rates(self, tau, y, d: Drive):
+        return fixed_body_rates(y, d.V, d.dt, d.dV, self.params)

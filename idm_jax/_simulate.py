@@ -1,0 +1,272 @@
+"""Integrate the IDM with diffrax: :func:`simulate` and :func:`simulate_fixed_body`.
+
+The solver works in phase time (see :mod:`idm_jax.waveforms`) on the state divided by
+its typical magnitude (``state_scale``), so one relative/absolute tolerance pair means
+the same thing for nanometre positions and mm/s velocities. It steps onto every corner
+of the waveform (``ClipStepSizeController(jump_ts=...)``). The defaults were chosen by
+measurement against an independent Radau integration (see ``benchmarks/`` and the
+README): Tsit5 with rtol = atol = 1e-8 on the scaled state keeps x1 within 1 nm of the
+reference after 10 cycles.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from ._config import require_x64
+from ._friction import leuven_bristle_rate
+from ._model import IDM, FixedBody
+from ._params import IDMParams
+from .waveforms import AbstractWaveform
+
+
+class SimulationError(RuntimeError):
+    """The ODE solver failed (step limit, step size collapse, non-finite state)."""
+
+
+class Trajectory(eqx.Module):
+    """A stepping-IDM solution sampled at times `t` [s] (fields are arrays, SI units)."""
+
+    t: Float[Array, " k"]
+    V: Float[Array, " k"]
+    x1: Float[Array, " k"]
+    v1: Float[Array, " k"]
+    x2: Float[Array, " k"]
+    v2: Float[Array, " k"]
+    h: Float[Array, " k"]
+    z: Float[Array, " k"]
+    F_f: Float[Array, " k"]
+    F_p: Float[Array, " k"]
+    x: Float[Array, " k"]  # what the sensor reads (x1 unless an effect changes it)
+    extra: Float[Array, "k m"]  # states of the composed effects
+    num_steps: Int[Array, ""]
+    result: diffrax.RESULTS
+
+    @property
+    def net_displacement(self):
+        """x1 at the last sample minus x1 at the first [m]."""
+        return self.x1[..., -1] - self.x1[..., 0]
+
+    def columns(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(getattr(self, k)) for k in ("t", "V", "x1", "v1", "x2", "v2", "h", "z")}
+
+
+class FixedBodyTrajectory(eqx.Module):
+    """A fixed-body rig solution (eq. 6) sampled at times `t` [s]."""
+
+    t: Float[Array, " k"]
+    V: Float[Array, " k"]
+    xp: Float[Array, " k"]
+    vp: Float[Array, " k"]
+    h: Float[Array, " k"]
+    F_p: Float[Array, " k"]
+    num_steps: Int[Array, ""]
+    result: diffrax.RESULTS
+
+    def columns(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(getattr(self, k)) for k in ("t", "V", "xp", "vp", "h")}
+
+
+class SolverConfig(eqx.Module):
+    """Solver, tolerances (on the scaled state) and step budget for a simulation."""
+
+    solver: diffrax.AbstractSolver = diffrax.Tsit5()
+    rtol: float = 1e-8
+    atol: float = 1e-8
+    max_steps_per_ms: int = eqx.field(static=True, default=2000)
+    max_steps: int | None = eqx.field(static=True, default=None)
+    adjoint: diffrax.AbstractAdjoint = diffrax.RecursiveCheckpointAdjoint()
+
+
+DEFAULT_SOLVER = SolverConfig()
+
+
+def _save_times(waveform, cycles, ts, dt_save, n_per_cycle):
+    t1 = waveform.duration(cycles)
+    if ts is not None:
+        return jnp.asarray(ts, dtype=float)
+    if dt_save is not None:
+        try:
+            dur = float(t1)
+            n = int(np.floor(dur / float(dt_save) + 1e-9)) + 1
+        except (TypeError, jax.errors.ConcretizationTypeError) as exc:
+            raise ValueError("dt_save needs a concrete waveform duration; pass ts=") from exc
+        return jnp.arange(n, dtype=float) * dt_save
+    return jnp.linspace(0.0, 1.0, int(cycles) * int(n_per_cycle) + 1) * t1
+
+
+def step_budget(waveform, cycles: int, config: SolverConfig) -> int:
+    """A static step limit: `max_steps_per_ms` per millisecond plus one per corner."""
+    if config.max_steps is not None:
+        return int(config.max_steps)
+    try:
+        ms = float(waveform.duration(cycles)) * 1e3
+        n_corners = int(np.size(waveform.corners(cycles)))
+    except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        ms, n_corners = 3.0 * cycles, 2 * cycles + 1  # traced period: assume ~3 ms
+    return int(config.max_steps_per_ms * ms) + n_corners + 1000
+
+
+def _solve(model, waveform: AbstractWaveform, cycles: int, ts, config: SolverConfig,
+           max_steps: int):
+    scale = model.state_scale
+
+    def field(tau, u, args):
+        m, w = args
+        return m.rates(tau, u * scale, w.drive(tau)) / scale
+
+    t1 = waveform.duration(cycles)
+    taus = waveform.tau_of_t(ts)
+    taus = jnp.clip(taus, 0.0, t1)
+    controller = diffrax.ClipStepSizeController(
+        diffrax.PIDController(rtol=config.rtol, atol=config.atol),
+        jump_ts=waveform.corners(cycles),
+    )
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(field),
+        config.solver,
+        t0=0.0,
+        t1=t1,
+        dt0=None,
+        y0=model.initial_state() / scale,
+        args=(model, waveform),
+        saveat=diffrax.SaveAt(ts=taus),
+        stepsize_controller=controller,
+        max_steps=max_steps,
+        adjoint=config.adjoint,
+        throw=False,
+    )
+    ys = sol.ys * scale
+    ys = jnp.where(jnp.isfinite(ys), ys, jnp.nan)
+    return ys, taus, sol.stats["num_steps"], sol.result
+
+
+def _check(result, num_steps, cycles, ys):
+    """Raise a clear error at the boundary (or inside jit via eqx.error_if)."""
+    msg = (
+        "the IDM solve failed ({what}) over {cycles} cycle(s): raise max_steps_per_ms "
+        "(or max_steps) in SolverConfig, or loosen rtol/atol; check the parameters for non-physical "
+        "values (a negative stiffness, a zero mass)"
+    )
+    try:
+        res = np.asarray(result._value)  # concrete: raise a Python error
+    except Exception:
+        bad = (result != diffrax.RESULTS.successful) | jnp.any(~jnp.isfinite(ys))
+        return eqx.error_if(ys, bad, msg.format(what="see diffrax's RESULTS", cycles=cycles))
+    if int(res) != 0:
+        what = diffrax.RESULTS[result] if hasattr(diffrax.RESULTS, "__getitem__") else str(res)
+        if result == diffrax.RESULTS.max_steps_reached:
+            what = f"it hit its step limit after {int(num_steps)} steps"
+        raise SimulationError(msg.format(what=what, cycles=cycles))
+    if not np.all(np.isfinite(np.asarray(ys))):
+        raise SimulationError(msg.format(what="the state became NaN or inf", cycles=cycles))
+    return ys
+
+
+@functools.partial(jax.jit, static_argnames=("cycles", "config", "max_steps"))
+def _simulate_jit(model: IDM, waveform, cycles: int, ts, config: SolverConfig, max_steps: int):
+    ys, taus, num_steps, result = _solve(model, waveform, cycles, ts, config, max_steps)
+    drives = jax.vmap(waveform.drive)(taus)
+    p = model.params
+    V_pe = jax.vmap(model.pe_voltage)(drives.t, ys, drives.V)
+    x1, v1, x2, v2, h, z = (ys[:, i] for i in range(6))
+    zdot = leuven_bristle_rate(z, v1, p.sigma0, p.F_s, p.F_c, p.v_s, p.n)
+    F_f = p.sigma0 * z + p.sigma1 * zdot + p.sigma2 * v1
+    x = jax.vmap(model.measure)(drives.t, ys)
+    return Trajectory(
+        t=drives.t, V=drives.V, x1=x1, v1=v1, x2=x2, v2=v2, h=h, z=z, F_f=F_f,
+        F_p=p.k_p * p.d33 * V_pe, x=x, extra=ys[:, 6:], num_steps=num_steps, result=result,
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("cycles", "config", "max_steps"))
+def _simulate_fixed_jit(model: FixedBody, waveform, cycles: int, ts, config: SolverConfig,
+                        max_steps: int):
+    ys, taus, num_steps, result = _solve(model, waveform, cycles, ts, config, max_steps)
+    drives = jax.vmap(waveform.drive)(taus)
+    p = model.params
+    return FixedBodyTrajectory(
+        t=drives.t, V=drives.V, xp=ys[:, 0], vp=ys[:, 1], h=ys[:, 2],
+        F_p=p.k_p * p.d33 * drives.V, num_steps=num_steps, result=result,
+    )
+
+
+def _as_model(params, cls):
+    if isinstance(params, cls):
+        return params
+    if params is None or isinstance(params, IDMParams):
+        return cls(params)
+    if cls is FixedBody and isinstance(params, IDM):
+        return FixedBody(params.params)
+    raise TypeError(f"expected IDMParams or {cls.__name__}, got {type(params).__name__}")
+
+
+def _validate_call(waveform, cycles):
+    require_x64()
+    if not isinstance(waveform, AbstractWaveform):
+        raise TypeError(
+            f"waveform must be an idm_jax waveform (waveforms.ellipse(), ...), got "
+            f"{type(waveform).__name__}"
+        )
+    if isinstance(cycles, bool) or not isinstance(cycles, (int, np.integer)) or cycles < 1:
+        raise ValueError(f"cycles must be a positive integer, got {cycles!r}")
+
+
+def simulate(
+    params: IDMParams | IDM | None,
+    waveform: AbstractWaveform,
+    cycles: int = 1,
+    *,
+    ts=None,
+    dt_save=None,
+    n_per_cycle: int = 100,
+    config: SolverConfig = DEFAULT_SOLVER,
+) -> Trajectory:
+    """Simulate the stepping IDM driven by `waveform` for `cycles` periods.
+
+    **Arguments:**
+
+    - `params`: :class:`IDMParams` (or an :class:`IDM` with effects); None = defaults.
+    - `waveform`: e.g. ``waveforms.ellipse()``; `cycles`: number of periods (static).
+    - `ts`: physical times [s] to save at, or `dt_save` [s], or `n_per_cycle` samples
+      per period (default 100).
+    - `config`: :class:`SolverConfig` (solver, tolerances, step budget, adjoint).
+
+    **Returns:** a :class:`Trajectory` (attributes `t`, `V`, `x1`, ..., `F_f`, `F_p`).
+    Differentiable in every parameter and waveform leaf; works under `jax.vmap`.
+    Raises :class:`SimulationError` with the fix when the solver fails.
+    """
+    _validate_call(waveform, cycles)
+    model = _as_model(params, IDM)
+    ts = _save_times(waveform, cycles, ts, dt_save, n_per_cycle)
+    traj = _simulate_jit(model, waveform, int(cycles), ts, config,
+                         step_budget(waveform, int(cycles), config))
+    x1 = _check(traj.result, traj.num_steps, cycles, traj.x1)
+    return eqx.tree_at(lambda tr: tr.x1, traj, x1)
+
+
+def simulate_fixed_body(
+    params: IDMParams | FixedBody | None,
+    waveform: AbstractWaveform,
+    cycles: int = 1,
+    *,
+    ts=None,
+    dt_save=None,
+    n_per_cycle: int = 100,
+    config: SolverConfig = DEFAULT_SOLVER,
+) -> FixedBodyTrajectory:
+    """Simulate the fixed-body identification rig (eq. 6); see :func:`simulate`."""
+    _validate_call(waveform, cycles)
+    model = _as_model(params, FixedBody)
+    ts = _save_times(waveform, cycles, ts, dt_save, n_per_cycle)
+    traj = _simulate_fixed_jit(model, waveform, int(cycles), ts, config,
+                               step_budget(waveform, int(cycles), config))
+    xp = _check(traj.result, traj.num_steps, cycles, traj.xp)
+    return eqx.tree_at(lambda tr: tr.xp, traj, xp)

@@ -1,0 +1,330 @@
+"""Recordings and cases in the format of DATA.md: read, validate, write.
+
+A recording is a CSV with columns ``t`` [s], ``V`` [V], ``x`` [m] (extra columns are
+kept in :attr:`Recording.extra`); ``#`` lines before the header are comments. A case is
+a folder with ``case.json`` naming its recordings. Every reader checks its input and
+raises :class:`DataError` with the file, the row and the fix. Writers never overwrite
+an existing file unless told to (``overwrite=True``), and never an input file.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SENSOR_RANGE = 25e-6  # +-25 um capacitive gap sensor (Section 4)
+V_LIMIT = 200.0  # amplifier output range +-200 V
+EXPERIMENTS = ("stepping", "fixed_body")
+REQUIRED = ("t", "V", "x")
+
+
+class DataError(ValueError):
+    """A recording or case is malformed; the message names the file, the row and the fix."""
+
+
+class SensorRangeWarning(UserWarning):
+    """A recording leaves the sensor's +-25 um range."""
+
+
+@dataclasses.dataclass
+class Recording:
+    """One recording: time [s], commanded voltage [V], measured displacement [m]."""
+
+    t: np.ndarray
+    V: np.ndarray
+    x: np.ndarray
+    name: str = "recording.csv"
+    experiment: str = "stepping"
+    drive: dict | None = None
+    comments: list[str] = dataclasses.field(default_factory=list)
+    extra: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    @property
+    def dt(self) -> float:
+        return float(np.median(np.diff(self.t)))
+
+    def waveform(self):
+        """The drive as an idm_jax waveform: the analytic `drive` if given, else the V column."""
+        from . import waveforms
+
+        if self.drive:
+            return drive_to_waveform(self.drive)
+        return waveforms.sampled(self.t, self.V)
+
+    def cycles(self) -> int:
+        """Number of periods of the analytic drive (1 for a sampled drive)."""
+        if self.drive:
+            if "cycles" in self.drive:
+                return int(self.drive["cycles"])
+            T = float(self.drive.get("T", 3e-3))
+            return max(1, int(round((self.t[-1] - self.t[0]) / T)))
+        return 1
+
+
+def drive_to_waveform(drive: dict):
+    """A DATA.md ``drive`` object -> :class:`idm_jax.waveforms.Superellipse`."""
+    from . import waveforms
+
+    shape = drive.get("shape", "ellipse")
+    p = {"ellipse": 2.0, "triangle": 1.0}.get(shape)
+    if shape == "superellipse":
+        p = float(drive.get("p", 2.0))
+    if p is None:
+        raise DataError(
+            f"drive shape {shape!r} is unknown: use 'ellipse', 'triangle' or 'superellipse'"
+        )
+    return waveforms.superellipse(
+        p=p,
+        direction=drive.get("direction", "forward"),
+        V_max=float(drive.get("V_max", 100.0)),
+        T=float(drive.get("T", 3e-3)),
+        t_r=float(drive.get("t_r", 5e-4)),
+    )
+
+
+@dataclasses.dataclass
+class Case:
+    """A folder of recordings of one device (DATA.md), with the parameters the user knows."""
+
+    path: Path
+    description: str
+    parameters: dict[str, float]
+    recordings: list[Recording]
+
+    def by_experiment(self, experiment: str) -> list[Recording]:
+        return [r for r in self.recordings if r.experiment == experiment]
+
+
+def _fail(path, msg, row=None) -> DataError:
+    where = f"{path}" + (f", row {row}" if row is not None else "")
+    return DataError(f"{where}: {msg}")
+
+
+def read_recording(path, experiment: str = "stepping", drive: dict | None = None,
+                   check_units: bool = True) -> Recording:
+    """Read and validate one recording CSV (see the module docstring)."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: no such file")
+    comments: list[str] = []
+    with open(path, newline="") as fh:
+        lines = fh.read().splitlines()
+    i = 0
+    while i < len(lines) and (lines[i].startswith("#") or not lines[i].strip()):
+        if lines[i].startswith("#"):
+            comments.append(lines[i][1:].strip())
+        i += 1
+    if i >= len(lines):
+        raise _fail(path, "the file is empty (no header row): it needs a header t,V,x and samples")
+    header_row = i + 1
+    header = [h.strip() for h in next(csv.reader([lines[i]]))]
+    missing = [c for c in REQUIRED if c not in header]
+    if missing:
+        hint = ""
+        lower = {h.lower(): h for h in header}
+        for m in missing:
+            if m.lower() in lower:
+                hint += f" (found {lower[m.lower()]!r}: column names are case-sensitive)"
+        raise _fail(
+            path,
+            f"missing column(s) {', '.join(missing)} in the header {header}; a recording "
+            f"needs columns t [s], V [V], x [m]{hint}",
+            header_row,
+        )
+    body = [ln for ln in lines[i + 1 :] if ln.strip()]
+    if not body:
+        raise _fail(path, "the header has no samples below it: the file holds no data")
+    cols = {h: [] for h in header}
+    for k, ln in enumerate(body):
+        row = header_row + 1 + k
+        vals = next(csv.reader([ln]))
+        if len(vals) != len(header):
+            raise _fail(path, f"expected {len(header)} values, found {len(vals)}", row)
+        for h, v in zip(header, vals):
+            try:
+                cols[h].append(float(v))
+            except ValueError:
+                if h in REQUIRED:
+                    raise _fail(path, f"column {h}: {v!r} is not a number", row) from None
+                cols[h].append(math.nan)
+    arrays = {h: np.asarray(v, dtype=float) for h, v in cols.items()}
+    for h in REQUIRED:
+        bad = ~np.isfinite(arrays[h])
+        if bad.any():
+            j = int(np.argmax(bad))
+            raise _fail(
+                path,
+                f"column {h} holds NaN or inf ({int(bad.sum())} sample(s)); remove or "
+                f"interpolate those rows",
+                header_row + 1 + j,
+            )
+    rec = Recording(
+        t=arrays["t"], V=arrays["V"], x=arrays["x"], name=path.name, experiment=experiment,
+        drive=drive, comments=comments,
+        extra={h: a for h, a in arrays.items() if h not in REQUIRED},
+    )
+    validate_recording(rec, path=path, header_row=header_row, check_units=check_units)
+    return rec
+
+
+def validate_recording(rec: Recording, path=None, header_row: int = 1, check_units=True):
+    """Check a recording's content; raise :class:`DataError` or warn with the fix."""
+    path = path or rec.name
+    if rec.t.size < 2:
+        raise _fail(path, "a recording needs at least two samples")
+    d = np.diff(rec.t)
+    if np.any(d <= 0):
+        j = int(np.argmax(d <= 0))
+        raise _fail(
+            path,
+            f"t is not strictly increasing (t = {rec.t[j + 1]!r} after {rec.t[j]!r}); sort "
+            f"the samples and drop duplicates",
+            header_row + 2 + j,
+        )
+    if rec.experiment not in EXPERIMENTS:
+        raise _fail(path, f"unknown experiment {rec.experiment!r}: use one of {EXPERIMENTS}")
+    if check_units:
+        xmax = float(np.max(np.abs(rec.x)))
+        if xmax > 1e-3:
+            raise _fail(
+                path,
+                f"x reaches {xmax:.4g}, which looks like micrometres (or another unit) "
+                f"written as metres: x must be in metres (divide micrometres by 1e6)",
+            )
+        vmax = float(np.max(np.abs(rec.V)))
+        if vmax <= 0.25 and vmax > 0 and float(np.ptp(rec.V)) > 0:
+            raise _fail(
+                path,
+                f"V spans only {vmax:.4g}: it looks like kilovolts; V must be in volts",
+            )
+        if vmax > V_LIMIT:
+            j = int(np.argmax(np.abs(rec.V) > V_LIMIT))
+            raise _fail(
+                path,
+                f"V reaches {vmax:.4g} V, beyond the amplifier's +-{V_LIMIT:g} V "
+                f"(is V in volts?)",
+                header_row + 1 + j,
+            )
+    out = np.abs(rec.x) > SENSOR_RANGE
+    if out.any():
+        idx = np.flatnonzero(out)
+        warnings.warn(
+            f"{path}: {idx.size} sample(s) of x leave the sensor's +-25 um range "
+            f"(rows {header_row + 1 + idx[0]}..{header_row + 1 + idx[-1]}); a real sensor "
+            f"would clip them",
+            SensorRangeWarning,
+            stacklevel=3,
+        )
+
+
+def write_recording(path, rec: Recording, overwrite: bool = False, protect=()) -> Path:
+    """Write a recording CSV (columns t,V,x plus extras); refuses to overwrite."""
+    path = Path(path)
+    _check_writable(path, overwrite, protect)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = ["t", "V", "x"] + list(rec.extra)
+    cols = [rec.t, rec.V, rec.x] + [rec.extra[k] for k in rec.extra]
+    with open(path, "w", newline="") as fh:
+        for c in rec.comments:
+            fh.write(f"# {c}\n")
+        w = csv.writer(fh)
+        w.writerow(names)
+        for row in zip(*cols):
+            w.writerow([repr(float(v)) for v in row])
+    return path
+
+
+def _check_writable(path: Path, overwrite: bool, protect=()):
+    rp = path.resolve()
+    for q in protect:
+        if Path(q).resolve() == rp:
+            raise DataError(f"{path}: refusing to write over an input file; choose another path")
+    if path.exists() and not overwrite:
+        raise DataError(
+            f"{path} exists: refusing to overwrite it; choose another path or delete it first"
+        )
+
+
+def read_case(path) -> Case:
+    """Read and validate a case folder (``case.json`` plus its recordings)."""
+    path = Path(path)
+    cj = path / "case.json"
+    if not path.is_dir():
+        raise DataError(f"{path}: not a folder; a case is a folder holding case.json")
+    if not cj.is_file():
+        raise DataError(f"{path}: no case.json in the folder (see DATA.md for its format)")
+    try:
+        meta = json.loads(cj.read_text())
+    except json.JSONDecodeError as exc:
+        raise DataError(f"{cj}: malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
+    if not isinstance(meta, dict):
+        raise DataError(f"{cj}: the top level must be an object with 'recordings'")
+    recs = meta.get("recordings")
+    if not isinstance(recs, list) or not recs:
+        raise DataError(f"{cj}: 'recordings' must be a non-empty list of {{file, experiment}}")
+    params = meta.get("parameters", {}) or {}
+    if not isinstance(params, dict):
+        raise DataError(f"{cj}: 'parameters' must be an object of symbol: value")
+    from ._params import PARAMETER_TABLE
+
+    unknown = [k for k in params if k not in PARAMETER_TABLE]
+    if unknown:
+        raise DataError(f"{cj}: unknown parameter(s) {unknown}; use MODEL.md's symbols")
+    root = path.resolve()
+    out = []
+    for j, item in enumerate(recs):
+        if not isinstance(item, dict) or "file" not in item:
+            raise DataError(f"{cj}: recordings[{j}] needs a 'file'")
+        f = (path / item["file"]).resolve()
+        if root not in f.parents:
+            raise DataError(
+                f"{cj}: recordings[{j}] names {item['file']!r}, outside the case folder; "
+                f"refusing to read it (copy the file into the case)"
+            )
+        if not f.is_file():
+            raise DataError(f"{cj}: recordings[{j}] names {item['file']!r}, which does not exist")
+        exp = item.get("experiment", "stepping")
+        if exp not in EXPERIMENTS:
+            raise DataError(
+                f"{cj}: recordings[{j}] has unknown experiment {exp!r}; use 'stepping' or "
+                f"'fixed_body'"
+            )
+        drive = item.get("drive")
+        if drive is not None and not isinstance(drive, dict):
+            raise DataError(f"{cj}: recordings[{j}].drive must be an object")
+        out.append(read_recording(f, experiment=exp, drive=drive))
+        out[-1].name = item["file"]
+    return Case(path=path, description=str(meta.get("description", "")),
+                parameters={k: float(v) for k, v in params.items()}, recordings=out)
+
+
+def write_case(path, recordings: list[Recording], description: str = "",
+               parameters: dict[str, float] | None = None, overwrite: bool = False,
+               extra_meta: dict[str, Any] | None = None) -> Path:
+    """Write a case folder: the recordings as CSV files and ``case.json``."""
+    path = Path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    items = []
+    for rec in recordings:
+        write_recording(path / rec.name, rec, overwrite=overwrite)
+        item = {"file": rec.name, "experiment": rec.experiment}
+        if rec.drive:
+            item["drive"] = rec.drive
+        items.append(item)
+    meta = {"description": description, "parameters": parameters or {}, "recordings": items}
+    if extra_meta:
+        meta.update(extra_meta)
+    cj = path / "case.json"
+    _check_writable(cj, overwrite)
+    cj.write_text(json.dumps(meta, indent=2) + "\n")
+    return path

@@ -1,0 +1,326 @@
+r"""Drive waveforms: the superellipse family (triangle p = 1, ellipse p = 2), forward
+and backward, and sampled waveforms replayed from a recording or a one-period table.
+
+Forward, one period ($T$ = 3 ms, rise $t_r$ = 0.5 ms, amplitude $V_{max}$ = 100 V):
+
+$$V = V_{max}\, t/t_r \quad (0 \le t < t_r), \qquad
+  V = V_{max} (1 - s^p)^{1/p},\; s = \frac{t - t_r}{T - t_r} \quad (t_r \le t < T).$$
+
+Backward is the voltage mirror, shifted to start at 0 V:
+$V_b(t) = V_{max} - V_f(t + t_r)$ — a slow extension along the mirrored shape, then a
+fast contraction in $t_r$ (time reversal would *not* reverse an ellipse drive).
+
+**Phase time.** The quarter ellipse has an infinite slope at its end (and every $p > 1$
+does; $p < 1$ at its start). Each waveform therefore maps a *phase time* $\tau$ (the
+variable the solver integrates in) to physical time $t(\tau)$ and voltage $V(\tau)$,
+with $t$ and $\tau$ equal at every corner of the waveform. On the curved segment
+$\sigma = (\tau - \tau_0)/D$ and $s = 1 - (1 - \sigma)^p$ for $p \ge 1$
+($s = \sigma^{1/p}$ for $p < 1$): then $dt/d\tau$ and $dV/d\tau$ are both finite and
+smooth, and the path $V(t)$ is exactly the one above. Since the Bouc-Wen law is rate
+independent and the mechanics are multiplied by $dt/d\tau$, the solution is exact; only
+the solver's steps are placed differently (denser where the voltage is steep).
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import Literal, NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float
+
+from ._params import ParameterError
+
+V_AMPLIFIER = 200.0  # the amplifier's output range is +-200 V (Section 4)
+_TINY = 1e-300
+
+
+class WaveformError(ParameterError):
+    """A waveform parameter is outside its allowed range."""
+
+
+class Drive(NamedTuple):
+    """The drive at a phase time tau: physical time, dt/dtau, voltage, dV/dtau."""
+
+    t: Float[Array, ""]
+    dt: Float[Array, ""]
+    V: Float[Array, ""]
+    dV: Float[Array, ""]
+
+
+def _pow(x, e):
+    # x**e for x >= 0 with finite derivatives at x = 0 (in x and in e).
+    return jnp.maximum(x, _TINY) ** e
+
+
+def _fall_unit(sigma, p):
+    """Unit superellipse fall in phase variable sigma in [0, 1].
+
+    Returns (s, F): physical fraction s of the segment and F = (1 - s^p)^(1/p), both
+    smooth in sigma with finite derivatives (see the module docstring).
+    """
+    sigma = jnp.clip(sigma, 0.0, 1.0)
+    # p >= 1: s = 1 - w^p, F = w * q^(1/p), q = (1 - s^p) / (1 - s) in [1, p].
+    w = 1.0 - sigma
+    u = _pow(w, p)
+    s_a = 1.0 - u
+    u_c = jnp.minimum(u, 1.0 - 1e-15)
+    one_minus_sp = -jnp.expm1(p * jnp.log1p(-u_c))
+    big = u > 1e-200
+    q = jnp.where(big, one_minus_sp / jnp.where(big, u, 1.0), p)
+    F_a = w * q ** (1.0 / p)
+    # p < 1: s = sigma^(1/p), F = (1 - sigma)^(1/p).
+    s_b = _pow(sigma, 1.0 / p)
+    F_b = _pow(w, 1.0 / p)
+    ge1 = p >= 1.0
+    return jnp.where(ge1, s_a, s_b), jnp.where(ge1, F_a, F_b)
+
+
+def _fall_sigma_of_s(s, p):
+    """Inverse of the phase map: sigma such that s(sigma) = s."""
+    s = jnp.clip(s, 0.0, 1.0)
+    sig_a = 1.0 - _pow(1.0 - s, 1.0 / p)
+    sig_b = _pow(s, p)
+    return jnp.where(p >= 1.0, sig_a, sig_b)
+
+
+def _fall_with_rates(sigma, p):
+    (s, F), (ds, dF) = jax.jvp(lambda x: _fall_unit(x, p), (sigma,), (jnp.ones_like(sigma),))
+    return s, ds, F, dF
+
+
+class AbstractWaveform(eqx.Module):
+    """A drive voltage as a function of phase time (see the module docstring)."""
+
+    @abc.abstractmethod
+    def drive(self, tau: Float[ArrayLike, ""]) -> Drive:
+        """Physical time, dt/dtau, voltage [V] and dV/dtau at phase time tau."""
+
+    @abc.abstractmethod
+    def tau_of_t(self, t: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
+        """Phase time at physical time t (the inverse of ``drive(tau).t``)."""
+
+    @abc.abstractmethod
+    def duration(self, cycles: int) -> Float[Array, ""]:
+        """Physical (and phase) time of `cycles` periods [s]."""
+
+    @abc.abstractmethod
+    def corners(self, cycles: int) -> Float[Array, " k"]:
+        """Phase times where dV/dtau jumps (the solver must step onto them)."""
+
+    def voltage(self, t: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
+        """Voltage [V] at physical times t."""
+        tau = self.tau_of_t(jnp.asarray(t, dtype=float))
+        return jnp.vectorize(lambda x: self.drive(x).V)(tau)
+
+
+class Superellipse(AbstractWaveform):
+    r"""The superellipse drive of MODEL.md: a linear rise in $t_r$ and the fall
+    $V_{max}(1 - s^p)^{1/p}$ (forward), or its voltage mirror (backward).
+
+    `V_max` [V], `T` [s], `t_r` [s] and `p` [-] are differentiable leaves;
+    `direction` is ``"forward"`` or ``"backward"``.
+    """
+
+    V_max: Float[Array, ""]
+    T: Float[Array, ""]
+    t_r: Float[Array, ""]
+    p: Float[Array, ""]
+    direction: Literal["forward", "backward"] = eqx.field(static=True, default="forward")
+
+    def __init__(self, V_max=100.0, T=3e-3, t_r=5e-4, p=2.0, direction="forward"):
+        if direction not in ("forward", "backward"):
+            raise WaveformError(
+                f"direction must be 'forward' or 'backward', got {direction!r}"
+            )
+        self.V_max = jnp.asarray(V_max, dtype=float)
+        self.T = jnp.asarray(T, dtype=float)
+        self.t_r = jnp.asarray(t_r, dtype=float)
+        self.p = jnp.asarray(p, dtype=float)
+        self.direction = direction
+
+    def __check_init__(self):
+        try:
+            V_max, T, t_r, p = (np.asarray(x) for x in (self.V_max, self.T, self.t_r, self.p))
+        except Exception:  # traced: checked by the caller
+            return
+        if np.any(~np.isfinite(T)) or np.any(T <= 0):
+            raise WaveformError(f"period T = {T} s must be positive")
+        if np.any(t_r <= 0) or np.any(t_r >= T):
+            raise WaveformError(
+                f"rise time t_r = {t_r} s must satisfy 0 < t_r < T = {T} s"
+            )
+        if np.any(np.abs(V_max) > V_AMPLIFIER):
+            raise WaveformError(
+                f"amplitude V_max = {V_max} V is beyond the amplifier's +-{V_AMPLIFIER:g} V"
+            )
+        if np.any(p <= 0):
+            raise WaveformError(f"superellipse exponent p = {p} must be positive")
+
+    @property
+    def period(self):
+        return self.T
+
+    def duration(self, cycles):
+        return cycles * self.T
+
+    def _slow(self):
+        return self.T - self.t_r
+
+    def corners(self, cycles):
+        k = jnp.arange(cycles + 1, dtype=float) * self.T
+        inner = k[:-1] + (self.t_r if self.direction == "forward" else self._slow())
+        return jnp.sort(jnp.concatenate([k, inner]))
+
+    def drive(self, tau):
+        T, t_r, a = self.T, self.t_r, self._slow()
+        tau = jnp.asarray(tau, dtype=float)
+        k = jnp.floor(tau / T)
+        phi = tau - k * T
+        if self.direction == "forward":
+            fast_dV = self.V_max / t_r
+            in_fast = phi < t_r
+            sigma = (phi - t_r) / a
+            s, ds, F, dF = _fall_with_rates(sigma, self.p)
+            slow = Drive(k * T + t_r + a * s, ds, self.V_max * F, self.V_max * dF / a)
+            fast = Drive(k * T + phi, jnp.ones_like(phi), fast_dV * phi, fast_dV)
+        else:
+            in_fast = phi >= a
+            sigma = phi / a
+            s, ds, F, dF = _fall_with_rates(sigma, self.p)
+            slow = Drive(k * T + a * s, ds, self.V_max * (1.0 - F), -self.V_max * dF / a)
+            fast_dV = -self.V_max / t_r
+            fast = Drive(
+                k * T + phi, jnp.ones_like(phi), self.V_max + fast_dV * (phi - a), fast_dV
+            )
+        return Drive(*(jnp.where(in_fast, f, sl) for f, sl in zip(fast, slow)))
+
+    def tau_of_t(self, t):
+        T, t_r, a = self.T, self.t_r, self._slow()
+        t = jnp.asarray(t, dtype=float)
+        k = jnp.floor(t / T)
+        phi = t - k * T
+        if self.direction == "forward":
+            in_fast = phi < t_r
+            sigma = _fall_sigma_of_s((phi - t_r) / a, self.p)
+            slow = k * T + t_r + a * sigma
+        else:
+            in_fast = phi >= a
+            sigma = _fall_sigma_of_s(phi / a, self.p)
+            slow = k * T + a * sigma
+        return jnp.where(in_fast, t, slow)
+
+
+def superellipse(p=2.0, direction="forward", V_max=100.0, T=3e-3, t_r=5e-4) -> Superellipse:
+    """The superellipse drive with exponent `p` (defaults: the paper's ellipse)."""
+    return Superellipse(V_max=V_max, T=T, t_r=t_r, p=p, direction=direction)
+
+
+def ellipse(direction="forward", V_max=100.0, T=3e-3, t_r=5e-4) -> Superellipse:
+    """The paper's designed drive (Fig. 8a): a linear rise and a quarter ellipse (p = 2)."""
+    return Superellipse(V_max=V_max, T=T, t_r=t_r, p=2.0, direction=direction)
+
+
+def triangle(direction="forward", V_max=100.0, T=3e-3, t_r=5e-4) -> Superellipse:
+    """The triangular drive of Fig. 9 (p = 1): the same rise, then a straight fall."""
+    return Superellipse(V_max=V_max, T=T, t_r=t_r, p=1.0, direction=direction)
+
+
+class Sampled(AbstractWaveform):
+    """A piecewise-linear voltage through samples `(t_k, V_k)`.
+
+    With ``periodic=True`` the samples are one period (``t[0]`` to ``t[-1] = t[0] + T``,
+    ``V[-1]`` should equal ``V[0]``) repeated for any number of cycles; otherwise the
+    samples are a whole recorded drive and `cycles` is ignored. Times are shifted so
+    that the replay starts at 0. Phase time equals physical time; every sample is a
+    corner for the solver.
+    """
+
+    t: Float[Array, " n"]
+    V: Float[Array, " n"]
+    periodic: bool = eqx.field(static=True, default=False)
+
+    def __init__(self, t, V, periodic=False):
+        t = np.asarray(t, dtype=float) if not isinstance(t, jax.core.Tracer) else t
+        V = np.asarray(V, dtype=float) if not isinstance(V, jax.core.Tracer) else V
+        if isinstance(t, np.ndarray):
+            if t.ndim != 1 or t.shape != np.shape(V) or t.size < 2:
+                raise WaveformError(
+                    f"a sampled waveform needs two 1-D arrays of equal length >= 2, got "
+                    f"t {t.shape} and V {np.shape(V)}"
+                )
+            if not np.all(np.isfinite(t)) or not np.all(np.isfinite(V)):
+                raise WaveformError("the sampled waveform holds NaN or inf")
+            if np.any(np.diff(t) <= 0):
+                i = int(np.argmax(np.diff(t) <= 0))
+                raise WaveformError(
+                    f"time must be strictly increasing, but t[{i + 1}] = {t[i + 1]} <= "
+                    f"t[{i}] = {t[i]}: sort the samples or drop duplicates"
+                )
+            if np.max(np.abs(V)) > V_AMPLIFIER:
+                raise WaveformError(
+                    f"|V| reaches {np.max(np.abs(V)):.4g} V, beyond the amplifier's "
+                    f"+-{V_AMPLIFIER:g} V (is V in the right unit?)"
+                )
+            t = t - t[0]  # phase time starts at 0: replay from the first sample
+        self.t = jnp.asarray(t, dtype=float)
+        self.V = jnp.asarray(V, dtype=float)
+        self.periodic = periodic
+
+    @property
+    def period(self):
+        return self.t[-1] - self.t[0]
+
+    def duration(self, cycles):
+        return cycles * self.period if self.periodic else self.t[-1] - self.t[0]
+
+    def corners(self, cycles):
+        if not self.periodic:
+            return self.t
+        k = jnp.arange(cycles, dtype=float)[:, None] * self.period
+        return jnp.concatenate([(k + self.t[None, :-1]).ravel(), cycles * self.period[None]])
+
+    def _local(self, tau):
+        if self.periodic:
+            k = jnp.floor(tau / self.period)
+            return tau - k * self.period, k * self.period
+        return tau, 0.0
+
+    def drive(self, tau):
+        tau = jnp.asarray(tau, dtype=float)
+        phi, _ = self._local(tau)
+        i = jnp.clip(jnp.searchsorted(self.t, phi, side="right") - 1, 0, self.t.size - 2)
+        t0, t1 = self.t[i], self.t[i + 1]
+        slope = (self.V[i + 1] - self.V[i]) / (t1 - t0)
+        V = self.V[i] + slope * (phi - t0)
+        return Drive(tau, jnp.ones_like(tau), V, slope)
+
+    def tau_of_t(self, t):
+        return jnp.asarray(t, dtype=float)
+
+    def voltage(self, t):
+        t = jnp.asarray(t, dtype=float)
+        phi, _ = self._local(t)
+        return jnp.interp(phi, self.t, self.V)
+
+
+def sampled(t, V, periodic=False) -> Sampled:
+    """A piecewise-linear waveform through samples (see :class:`Sampled`)."""
+    return Sampled(t, V, periodic=periodic)
+
+
+__all__ = [
+    "AbstractWaveform",
+    "Drive",
+    "Sampled",
+    "Superellipse",
+    "WaveformError",
+    "V_AMPLIFIER",
+    "ellipse",
+    "sampled",
+    "superellipse",
+    "triangle",
+]
