@@ -24,12 +24,14 @@ from ._params import (
 )
 from ._simulate import (
     DEFAULT_SOLVER as DEFAULT_SOLVER,
+    FAST_SOLVER as FAST_SOLVER,
     FixedBodyTrajectory as FixedBodyTrajectory,
     SimulationError as SimulationError,
     SolverConfig as SolverConfig,
     Trajectory as Trajectory,
     simulate as simulate,
     simulate_fixed_body as simulate_fixed_body,
+    simulate_final as simulate_final,
 )
 from ._vector_field import (
     STATE_NAMES as STATE_NAMES,
@@ -38,6 +40,24 @@ from ._vector_field import (
     idm_vector_field as idm_vector_field,
 )
 from .waveforms import WaveformError as WaveformError
+from ._freeform import Fourier as Fourier, fourier_fit as fourier_fit
+from . import design as design
+from .design import (
+    Constraints as Constraints,
+    DesignError as DesignError,
+    FreeformFamily as FreeformFamily,
+    SuperellipseFamily as SuperellipseFamily,
+    make_family as make_family,
+    mean_velocity as mean_velocity,
+    optimize as optimize,
+    step_per_cycle as step_per_cycle,
+)
+from . import compensator as compensator
+from .compensator import (
+    Compensated as Compensated,
+    CompensatorClipWarning as CompensatorClipWarning,
+    compensate as compensate,
+)
 
 try:
     __version__ = version("idm_jax")

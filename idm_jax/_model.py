@@ -30,6 +30,9 @@ class AbstractEffect(eqx.Module):
     name: ClassVar[str] = "effect"
     n_states: ClassVar[int] = 0
     state_scale: ClassVar[tuple[float, ...]] = ()
+    # Whether the effect also acts in the fixed-body rig (eq. 6): effects of the PE, the
+    # amplifier and the sensor do; effects on the main body or the track do not.
+    acts_on_fixed_body: ClassVar[bool] = False
 
     def initial_state(self, params: IDMParams) -> Float[Array, " n"]:
         return jnp.zeros(self.n_states)
@@ -57,6 +60,18 @@ class AbstractEffect(eqx.Module):
     def measure(self, t, x, y, ye, params):
         """The sensor's reading of the main body position x [m]."""
         return x
+
+    def stroke(self, t, ye, V, params):
+        """Extra free stroke of the PE [m] (its rest length grows by d33 V - h + this)."""
+        return 0.0
+
+    def track_velocity(self, t, y, ye, params):
+        """Velocity of the track [m/s]: friction acts on v1 minus this (default: fixed)."""
+        return 0.0
+
+    def hysteresis_increment(self, t, h, ye, dt, dV, dh, params):
+        """A last say on the Bouc-Wen increment `dh` for the step (dt, dV)."""
+        return dh
 
 
 class IDM(eqx.Module):
@@ -104,7 +119,16 @@ class IDM(eqx.Module):
         for e, ye in zip(self.effects, ext):
             f1, f2 = e.forces(t, core, ye, V, p)
             F1, F2 = F1 + f1, F2 + f2
-        dy = idm_rates(core, V, d.dt, dV, p, F1, F2)
+        if not self.effects:  # the paper's model, exactly as MODEL.md writes it
+            return idm_rates(core, V, d.dt, dV, p, F1, F2)
+        S = sum(e.stroke(t, ye, V, p) for e, ye in zip(self.effects, ext))
+        F1, F2 = F1 + p.k_p * S, F2 - p.k_p * S  # the PE pushes both ends apart
+        v_track = sum(e.track_velocity(t, core, ye, p) for e, ye in zip(self.effects, ext))
+        dy = idm_rates(core, V, d.dt, dV, p, F1, F2, v_track=v_track)
+        dh = dy[4]
+        for e, ye in zip(self.effects, ext):
+            dh = e.hysteresis_increment(t, core[4], ye, d.dt, dV, dh, p)
+        dy = dy.at[4].set(dh)
         for e, ye in zip(self.effects, ext):
             dy = e.core_rates(t, core, ye, V, d.dt, dV, p, dy)
         parts = [dy] + [
@@ -129,21 +153,76 @@ class IDM(eqx.Module):
 
 
 class FixedBody(eqx.Module):
-    """The identification rig of eq. (6): main body screwed down, state (x_p, v_p, h)."""
+    """The identification rig of eq. (6): main body screwed down, state (x_p, v_p, h).
+
+    `effects` may hold the same effects as an :class:`IDM`; only those whose
+    ``acts_on_fixed_body`` is true (the amplifier, the PE, the sensor) act here, the
+    others keep their states at zero. With no effects it is exactly eq. (6).
+    """
 
     params: IDMParams
+    effects: tuple[AbstractEffect, ...] = ()
 
-    n_states: ClassVar[int] = 3
-
-    def __init__(self, params: IDMParams | None = None):
+    def __init__(self, params: IDMParams | None = None, effects=()):
         self.params = IDMParams() if params is None else params
+        self.effects = tuple(effects)
+
+    @property
+    def n_states(self) -> int:
+        return 3 + sum(e.n_states for e in self.effects)
 
     @property
     def state_scale(self):
-        return jnp.asarray((1e-6, 1e-3, 1e-6))
+        scales = [1e-6, 1e-3, 1e-6]
+        for e in self.effects:
+            scales.extend(e.state_scale)
+        return jnp.asarray(scales, dtype=float)
 
     def initial_state(self):
-        return jnp.zeros(3)
+        parts = [jnp.zeros(3)] + [e.initial_state(self.params) for e in self.effects]
+        return jnp.concatenate(parts)
+
+    def split(self, y):
+        core, out, i = y[:3], [], 3
+        for e in self.effects:
+            out.append(y[i : i + e.n_states])
+            i += e.n_states
+        return core, out
 
     def rates(self, tau, y, d: Drive):
-        return fixed_body_rates(y, d.V, d.dt, d.dV, self.params)
+        if not self.effects:
+            return fixed_body_rates(y, d.V, d.dt, d.dV, self.params)
+        core, ext = self.split(y)
+        t, V, dV, p = d.t, d.V, d.dV, self.params
+        active = [(e, ye) for e, ye in zip(self.effects, ext) if e.acts_on_fixed_body]
+        for e, ye in active:
+            V, dV = e.pe_voltage(t, V, d.dt, dV, ye, p)
+        S = sum(e.stroke(t, ye, V, p) for e, ye in active)
+        dy = fixed_body_rates(core, V, d.dt, dV, p, F=p.k_p * S)
+        dh = dy[2]
+        for e, ye in active:
+            dh = e.hysteresis_increment(t, core[2], ye, d.dt, dV, dh, p)
+        dy = dy.at[2].set(dh)
+        parts = [dy]
+        for e, ye in zip(self.effects, ext):
+            if e.acts_on_fixed_body:
+                parts.append(e.state_rates(t, core, ye, V, d.dt, dV, p))
+            else:
+                parts.append(jnp.zeros(e.n_states))
+        return jnp.concatenate(parts)
+
+    def pe_voltage(self, t, y, V):
+        _, ext = self.split(y)
+        for e, ye in zip(self.effects, ext):
+            if e.acts_on_fixed_body:
+                V, _ = e.pe_voltage(t, V, 1.0, 0.0, ye, self.params)
+        return V
+
+    def measure(self, t, y):
+        """What the displacement sensor reads of the PE end x_p [m]."""
+        core, ext = self.split(y)
+        x = core[0]
+        for e, ye in zip(self.effects, ext):
+            if e.acts_on_fixed_body:
+                x = e.measure(t, x, core, ye, self.params)
+        return x

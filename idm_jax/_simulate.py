@@ -69,6 +69,8 @@ class FixedBodyTrajectory(eqx.Module):
     F_p: Float[Array, " k"]
     num_steps: Int[Array, ""]
     result: diffrax.RESULTS
+    x: Float[Array, " k"] | None = None  # what the sensor reads (x_p unless an effect changes it)
+    extra: Float[Array, "k m"] | None = None  # states of the composed effects
 
     def columns(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(getattr(self, k)) for k in ("t", "V", "xp", "vp", "h")}
@@ -82,10 +84,34 @@ class SolverConfig(eqx.Module):
     atol: float = 1e-8
     max_steps_per_ms: int = eqx.field(static=True, default=2000)
     max_steps: int | None = eqx.field(static=True, default=None)
-    adjoint: diffrax.AbstractAdjoint = diffrax.RecursiveCheckpointAdjoint()
+    # None = automatic: diffrax.ForwardMode (a plain while loop: the fastest primal, and
+    # exact forward-mode sensitivities for jvp/jacfwd/Levenberg-Marquardt); under
+    # jax.grad/vjp the reverse-mode rule is assembled from forward-mode sensitivities
+    # (`_reverse_via_forward`). diffrax's reverse-mode adjoints are NOT used by default:
+    # with diffrax 0.7.2, Tsit5/Dopri5 and a PID controller, RecursiveCheckpointAdjoint
+    # and DirectAdjoint gradients of this model disagree with forward mode and with
+    # finite differences, and move away as the tolerance tightens (forward mode
+    # converges). Set an adjoint explicitly to override.
+    adjoint: diffrax.AbstractAdjoint | None = None
+    # PID step-size control (diffrax.PIDController's coefficients; the default, pure
+    # integral control, took the fewest steps at rtol = atol = 1e-8: see benchmarks/).
+    pcoeff: float = 0.0
+    icoeff: float = 1.0
+    dtmax: float | None = None  # largest step, in phase time (cycles for a superellipse)
+
+    def controller(self, waveform: AbstractWaveform, cycles: int):
+        """The step-size controller: PID on the scaled state, stepping onto the corners."""
+        return diffrax.ClipStepSizeController(
+            diffrax.PIDController(rtol=self.rtol, atol=self.atol, pcoeff=self.pcoeff,
+                                  icoeff=self.icoeff, dtmax=self.dtmax),
+            jump_ts=waveform.corners(cycles),
+        )
 
 
 DEFAULT_SOLVER = SolverConfig()
+# About 2x fewer steps than DEFAULT_SOLVER, x1 within ~0.4 nm of the reference after 10
+# cycles (benchmarks/RESULTS.md): for sweeps and batches where 1 nm is enough.
+FAST_SOLVER = SolverConfig(rtol=1e-6, atol=1e-6, pcoeff=0.4, icoeff=0.3)
 
 
 def _save_times(waveform, cycles, ts, dt_save, n_per_cycle):
@@ -115,20 +141,24 @@ def step_budget(waveform, cycles: int, config: SolverConfig) -> int:
 
 
 def _solve(model, waveform: AbstractWaveform, cycles: int, ts, config: SolverConfig,
-           max_steps: int):
+           max_steps: int, final_only: bool = False):
     scale = model.state_scale
 
     def field(tau, u, args):
         m, w = args
         return m.rates(tau, u * scale, w.drive(tau)) / scale
 
-    t1 = waveform.duration(cycles)
-    taus = waveform.tau_of_t(ts)
-    taus = jnp.clip(taus, 0.0, t1)
-    controller = diffrax.ClipStepSizeController(
-        diffrax.PIDController(rtol=config.rtol, atol=config.atol),
-        jump_ts=waveform.corners(cycles),
-    )
+    t1 = waveform.tau_span(cycles)
+    if final_only:
+        # Only the end points: no per-step save loop (about 40 % less time per step than
+        # SaveAt(ts=...) here) and memory independent of the number of cycles.
+        taus = jnp.stack([jnp.zeros_like(t1), t1]).astype(float)
+        saveat = diffrax.SaveAt(t0=True, t1=True)
+    else:
+        taus = waveform.tau_of_t(ts)
+        taus = jnp.clip(taus, 0.0, t1)
+        saveat = diffrax.SaveAt(ts=taus)
+    controller = config.controller(waveform, cycles)
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(field),
         config.solver,
@@ -137,7 +167,7 @@ def _solve(model, waveform: AbstractWaveform, cycles: int, ts, config: SolverCon
         dt0=None,
         y0=model.initial_state() / scale,
         args=(model, waveform),
-        saveat=diffrax.SaveAt(ts=taus),
+        saveat=saveat,
         stepsize_controller=controller,
         max_steps=max_steps,
         adjoint=config.adjoint,
@@ -155,11 +185,11 @@ def _check(result, num_steps, cycles, ys):
         "(or max_steps) in SolverConfig, or loosen rtol/atol; check the parameters for non-physical "
         "values (a negative stiffness, a zero mass)"
     )
-    try:
-        res = np.asarray(result._value)  # concrete: raise a Python error
-    except Exception:
+    traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves((result, ys)))
+    if traced:  # under the caller's jit/vmap/grad: fail inside the computation
         bad = (result != diffrax.RESULTS.successful) | jnp.any(~jnp.isfinite(ys))
         return eqx.error_if(ys, bad, msg.format(what="see diffrax's RESULTS", cycles=cycles))
+    res = np.asarray(result._value)
     if int(res) != 0:
         what = diffrax.RESULTS[result] if hasattr(diffrax.RESULTS, "__getitem__") else str(res)
         if result == diffrax.RESULTS.max_steps_reached:
@@ -170,9 +200,11 @@ def _check(result, num_steps, cycles, ys):
     return ys
 
 
-@functools.partial(jax.jit, static_argnames=("cycles", "config", "max_steps"))
-def _simulate_jit(model: IDM, waveform, cycles: int, ts, config: SolverConfig, max_steps: int):
-    ys, taus, num_steps, result = _solve(model, waveform, cycles, ts, config, max_steps)
+def _trajectory(model: IDM, waveform, cycles: int, ts, config: SolverConfig, max_steps: int,
+                final_only: bool = False) -> Trajectory:
+    """The unchecked, un-jitted solve behind :func:`simulate` (for vmap and sharding)."""
+    ys, taus, num_steps, result = _solve(model, waveform, cycles, ts, config, max_steps,
+                                         final_only)
     drives = jax.vmap(waveform.drive)(taus)
     p = model.params
     V_pe = jax.vmap(model.pe_voltage)(drives.t, ys, drives.V)
@@ -186,15 +218,23 @@ def _simulate_jit(model: IDM, waveform, cycles: int, ts, config: SolverConfig, m
     )
 
 
+_simulate_jit = jax.jit(_trajectory, static_argnames=("cycles", "config", "max_steps",
+                                                     "final_only"))
+_simulate_final_jit = jax.jit(functools.partial(_trajectory, final_only=True),
+                              static_argnames=("cycles", "config", "max_steps"))
+
+
 @functools.partial(jax.jit, static_argnames=("cycles", "config", "max_steps"))
 def _simulate_fixed_jit(model: FixedBody, waveform, cycles: int, ts, config: SolverConfig,
                         max_steps: int):
     ys, taus, num_steps, result = _solve(model, waveform, cycles, ts, config, max_steps)
     drives = jax.vmap(waveform.drive)(taus)
     p = model.params
+    x = jax.vmap(model.measure)(drives.t, ys)
     return FixedBodyTrajectory(
         t=drives.t, V=drives.V, xp=ys[:, 0], vp=ys[:, 1], h=ys[:, 2],
         F_p=p.k_p * p.d33 * drives.V, num_steps=num_steps, result=result,
+        x=x, extra=ys[:, 3:],
     )
 
 
@@ -204,8 +244,76 @@ def _as_model(params, cls):
     if params is None or isinstance(params, IDMParams):
         return cls(params)
     if cls is FixedBody and isinstance(params, IDM):
-        return FixedBody(params.params)
+        return FixedBody(params.params, params.effects)
     raise TypeError(f"expected IDMParams or {cls.__name__}, got {type(params).__name__}")
+
+
+def _ad_kind(*trees) -> str | None:
+    """'reverse' under jax.grad/vjp/linearize, 'forward' under jvp/jacfwd, else None."""
+    kind = None
+    for leaf in jax.tree_util.tree_leaves(trees):
+        if isinstance(leaf, jax.core.Tracer):
+            name = type(leaf).__name__
+            if "Linearize" in name:
+                return "reverse"
+            if "JVP" in name:
+                kind = "forward"
+    return kind
+
+
+def resolve_adjoint(config: SolverConfig, *trees) -> SolverConfig:
+    """Fill in the automatic adjoint (see :class:`SolverConfig`): ForwardMode."""
+    if config.adjoint is not None:
+        return config
+    return eqx.tree_at(lambda c: c.adjoint, config, diffrax.ForwardMode(),
+                       is_leaf=lambda x: x is None)
+
+
+@eqx.filter_custom_vjp
+def _reverse_via_forward(diff, fn, ts, cycles, config, max_steps):
+    """``fn(*diff, cycles, ts, config, max_steps)`` with a reverse-mode rule built from
+    forward-mode sensitivities (one vmapped jvp per differentiated scalar), because
+    diffrax's reverse-mode adjoints disagree with finite differences on this model
+    (see :class:`SolverConfig`); forward-mode sensitivities converge with the tolerance.
+    """
+    return fn(*diff, cycles, ts, config, max_steps)
+
+
+@_reverse_via_forward.def_fwd
+def _reverse_via_forward_fwd(perturbed, diff, fn, ts, cycles, config, max_steps):
+    return fn(*diff, cycles, ts, config, max_steps), None
+
+
+@_reverse_via_forward.def_bwd
+def _reverse_via_forward_bwd(residuals, grad_obj, perturbed, diff, fn, ts, cycles, config,
+                             max_steps):
+    from jax.flatten_util import ravel_pytree
+
+    dyn, static = eqx.partition(diff, perturbed)
+    flat, unravel = ravel_pytree(dyn)
+
+    def out_dot_g(v):
+        out = fn(*eqx.combine(unravel(v), static), cycles, ts, config, max_steps)
+        pairs = jax.tree_util.tree_map(
+            lambda o, g: jnp.sum(o * g) if (g is not None and eqx.is_inexact_array(o)) else 0.0,
+            out, grad_obj, is_leaf=lambda x: x is None,
+        )
+        return sum(jax.tree_util.tree_leaves(pairs))
+
+    if flat.size == 0:
+        return jax.tree_util.tree_map(lambda _: None, diff)
+    basis = jnp.eye(flat.size, dtype=flat.dtype)
+    g_flat = jax.vmap(lambda e: jax.jvp(out_dot_g, (flat,), (e,))[1])(basis)
+    return unravel(g_flat)  # None on every leaf that is not differentiated
+
+
+def _run(fn, model, waveform, cycles, ts, config, max_steps):
+    """Call a jitted solve, choosing how it is differentiated (see SolverConfig)."""
+    kind = _ad_kind(model, waveform, ts)
+    cfg = resolve_adjoint(config)
+    if kind == "reverse" and config.adjoint is None:
+        return _reverse_via_forward((model, waveform), fn, ts, cycles, cfg, max_steps)
+    return fn(model, waveform, cycles, ts, cfg, max_steps)
 
 
 def _validate_call(waveform, cycles):
@@ -246,8 +354,29 @@ def simulate(
     _validate_call(waveform, cycles)
     model = _as_model(params, IDM)
     ts = _save_times(waveform, cycles, ts, dt_save, n_per_cycle)
-    traj = _simulate_jit(model, waveform, int(cycles), ts, config,
+    traj = _run(_simulate_jit, model, waveform, int(cycles), ts, config,
                          step_budget(waveform, int(cycles), config))
+    x1 = _check(traj.result, traj.num_steps, cycles, traj.x1)
+    return eqx.tree_at(lambda tr: tr.x1, traj, x1)
+
+
+def simulate_final(
+    params: IDMParams | IDM | None,
+    waveform: AbstractWaveform,
+    cycles: int = 1,
+    *,
+    config: SolverConfig = DEFAULT_SOLVER,
+) -> Trajectory:
+    """Simulate like :func:`simulate`, but keep only the initial and the final state.
+
+    The cheapest way to get the net displacement of a long drive: no per-step saving,
+    and memory that does not grow with `cycles` (a 10 000-cycle solve holds two
+    samples). Returns a :class:`Trajectory` with two samples, at t = 0 and at the end.
+    """
+    _validate_call(waveform, cycles)
+    model = _as_model(params, IDM)
+    traj = _run(_simulate_final_jit, model, waveform, int(cycles), None, config,
+                step_budget(waveform, int(cycles), config))
     x1 = _check(traj.result, traj.num_steps, cycles, traj.x1)
     return eqx.tree_at(lambda tr: tr.x1, traj, x1)
 
@@ -266,7 +395,7 @@ def simulate_fixed_body(
     _validate_call(waveform, cycles)
     model = _as_model(params, FixedBody)
     ts = _save_times(waveform, cycles, ts, dt_save, n_per_cycle)
-    traj = _simulate_fixed_jit(model, waveform, int(cycles), ts, config,
+    traj = _run(_simulate_fixed_jit, model, waveform, int(cycles), ts, config,
                                step_budget(waveform, int(cycles), config))
     xp = _check(traj.result, traj.num_steps, cycles, traj.xp)
     return eqx.tree_at(lambda tr: tr.xp, traj, xp)

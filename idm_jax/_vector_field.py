@@ -50,14 +50,17 @@ def idm_rates(
     p: IDMParams,
     F1: Float[ArrayLike, ""] = 0.0,
     F2: Float[ArrayLike, ""] = 0.0,
+    v_track: Float[ArrayLike, ""] = 0.0,
 ) -> Float[Array, " 6"]:
     r"""Increment of $y = (x_1, v_1, x_2, v_2, h, z)$ for a step `dt` [s] and `dV` [V].
 
     `F1`, `F2` [N] are extra external forces on the main body and the weight (zero in
-    the paper's model; effects use them). Returns $F(y, V)\,dt + G(y)\,dV$.
+    the paper's model; effects use them). `v_track` [m/s] is the track's velocity
+    (zero: a rigid track); friction acts on the sliding velocity $v_1 - v_{track}$.
+    Returns $F(y, V)\,dt + G(y)\,dV$.
     """
     x1, v1, x2, v2, h, z = (y[i] for i in range(6))
-    zdot, Ff = friction_rates(z, v1, p)
+    zdot, Ff = friction_rates(z, v1 - v_track, p)
     spring = p.c_p * (v1 - v2) + p.k_p * (x1 - x2)
     drive = piezo_force(V, p) - p.k_p * h
     a1 = (-spring + drive - Ff + F1) / p.m1
@@ -66,10 +69,11 @@ def idm_rates(
     return jnp.stack([v1 * dt, a1 * dt, v2 * dt, a2 * dt, dh, zdot * dt])
 
 
-def fixed_body_rates(y, V, dt, dV, p: IDMParams) -> Float[Array, " 3"]:
-    r"""Increment of $(x_p, v_p, h)$ for the fixed-body rig, eq. (6)."""
+def fixed_body_rates(y, V, dt, dV, p: IDMParams, F=0.0) -> Float[Array, " 3"]:
+    r"""Increment of $(x_p, v_p, h)$ for the fixed-body rig, eq. (6) (`F` [N]: an extra
+    force on the PE end, zero in the paper's model)."""
     xp, vp, h = y[0], y[1], y[2]
-    ap = (piezo_force(V, p) - p.k_p * h - p.c_p * vp - p.k_p * xp) / p.m_p
+    ap = (piezo_force(V, p) - p.k_p * h - p.c_p * vp - p.k_p * xp + F) / p.m_p
     dh = bouc_wen_rate(h, dV, p.alpha, p.beta, p.gamma, p.d33)
     return jnp.stack([vp * dt, ap * dt, dh])
 

@@ -5,11 +5,32 @@ kept in :attr:`Recording.extra`); ``#`` lines before the header are comments. A 
 a folder with ``case.json`` naming its recordings. Every reader checks its input and
 raises :class:`DataError` with the file, the row and the fix. Writers never overwrite
 an existing file unless told to (``overwrite=True``), and never an input file.
+
+Bad input and what it raises (each message names the file, the row where there is one,
+and the fix):
+
+| input | error |
+|---|---|
+| file missing / empty / header only / one sample | `DataError` "no such file" / "the file is empty" / "holds no data" / "at least two samples" |
+| a required column missing, or a header typo (`T`, `volt`, ...) | `DataError` "missing column(s) ..." with the closest header names ("did you mean") |
+| a column named twice | `DataError` "column ... appears twice" |
+| a row with too few/many values, a non-number | `DataError` "expected N values" / "is not a number" |
+| `t` not strictly increasing | `DataError` "t is not strictly increasing" |
+| NaN or inf in `t`, `V` or `x` | `DataError` "holds NaN or inf" |
+| `x` above 1 mm (micrometres written as metres) | `DataError` "looks like micrometres" |
+| `V` below 0.25 V peak (kilovolts written as volts) | `DataError` "looks like kilovolts" |
+| `V` beyond the amplifier's +-200 V | `DataError` "beyond the amplifier's +-200 V" |
+| `x` outside the sensor's +-25 um | :class:`SensorRangeWarning` naming the rows |
+| `case.json` missing, malformed, not an object, no recordings | `DataError` |
+| a recording file that does not exist / lies outside the case folder | `DataError` "does not exist" / "outside the case folder; refusing" |
+| an unknown `experiment`, an unknown parameter, a bad `drive` object | `DataError` |
+| writing onto an existing file or an input file | `DataError` "refusing to overwrite" / "refusing to write over an input file" |
 """
 
 from __future__ import annotations
 
 import csv
+import difflib
 import dataclasses
 import json
 import math
@@ -128,13 +149,23 @@ def read_recording(path, experiment: str = "stepping", drive: dict | None = None
         raise _fail(path, "the file is empty (no header row): it needs a header t,V,x and samples")
     header_row = i + 1
     header = [h.strip() for h in next(csv.reader([lines[i]]))]
+    dups = sorted({h for h in header if header.count(h) > 1})
+    if dups:
+        raise _fail(path, f"column(s) {', '.join(dups)} appear twice in the header "
+                          f"{header}; rename or drop the duplicate", header_row)
     missing = [c for c in REQUIRED if c not in header]
     if missing:
         hint = ""
         lower = {h.lower(): h for h in header}
+        others = [h for h in header if h not in REQUIRED]
         for m in missing:
             if m.lower() in lower:
                 hint += f" (found {lower[m.lower()]!r}: column names are case-sensitive)"
+            else:
+                near = difflib.get_close_matches(m, others, n=1, cutoff=0.5) or [
+                    h for h in others if h.lower().startswith(m.lower())][:1]
+                if near:
+                    hint += f" (did you mean {near[0]!r} for {m!r}?)"
         raise _fail(
             path,
             f"missing column(s) {', '.join(missing)} in the header {header}; a recording "
@@ -302,6 +333,14 @@ def read_case(path) -> Case:
         drive = item.get("drive")
         if drive is not None and not isinstance(drive, dict):
             raise DataError(f"{cj}: recordings[{j}].drive must be an object")
+        if drive is not None:
+            try:
+                drive_to_waveform(drive)
+            except (DataError, ValueError, TypeError) as exc:
+                raise DataError(f"{cj}: recordings[{j}].drive is invalid: {exc}") from None
+        names = [r.name for r in out]
+        if item["file"] in names:
+            raise DataError(f"{cj}: recordings[{j}] names {item['file']!r} a second time")
         out.append(read_recording(f, experiment=exp, drive=drive))
         out[-1].name = item["file"]
     return Case(path=path, description=str(meta.get("description", "")),

@@ -9,12 +9,15 @@ range. Seeded: the same seed gives the same recording.
 
 from __future__ import annotations
 
+import math
+import warnings
+
 import numpy as np
 
 from . import waveforms as W
 from ._model import IDM, FixedBody
 from ._simulate import simulate, simulate_fixed_body
-from .io import SENSOR_RANGE, V_LIMIT, Recording
+from .io import EXPERIMENTS, SENSOR_RANGE, V_LIMIT, Recording, SensorRangeWarning
 
 DA_BITS = 12
 SENSOR_QUANTUM = 10e-9
@@ -31,6 +34,25 @@ def quantize_sensor(x, quantum: float = SENSOR_QUANTUM):
     if quantum <= 0:
         return np.asarray(x)
     return np.round(np.asarray(x) / quantum) * quantum
+
+
+def _check_measure_args(cycles, fs, noise, quantum, da_bits, experiment):
+    """Clear errors for a measurement chain that cannot exist."""
+    if isinstance(cycles, bool) or not isinstance(cycles, (int, np.integer)) or cycles < 1:
+        raise ValueError(f"cycles must be a positive integer, got {cycles!r}")
+    if not (isinstance(fs, (int, float, np.number)) and math.isfinite(fs) and fs > 0):
+        raise ValueError(f"sampling rate fs = {fs!r} Hz must be a positive number")
+    if not (math.isfinite(noise) and noise >= 0):
+        raise ValueError(f"sensor noise = {noise!r} m must be >= 0 (a standard deviation)")
+    if noise > 1e-6:
+        raise ValueError(f"sensor noise = {noise!r} m is above 1 um: is it in metres? "
+                         f"(the paper's sensor resolves 10 nm)")
+    if not (math.isfinite(quantum) and quantum >= 0):
+        raise ValueError(f"sensor quantum = {quantum!r} m must be >= 0 (0 disables it)")
+    if da_bits is not None and (not isinstance(da_bits, (int, np.integer)) or da_bits < 1):
+        raise ValueError(f"da_bits = {da_bits!r} must be a positive integer or None")
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"experiment {experiment!r} is unknown: use one of {EXPERIMENTS}")
 
 
 def drive_dict(waveform: W.Superellipse, cycles: int) -> dict:
@@ -72,6 +94,7 @@ def measure(
     interpolated (a DA converter with a reconstruction filter) — at 100 kHz this
     rounds off the ellipse's steep end and changes the step by several percent.
     """
+    _check_measure_args(cycles, fs, noise, quantum, da_bits, experiment)
     rng = np.random.default_rng(seed)
     duration = float(waveform.duration(cycles))
     n = int(np.floor(duration * fs + 1e-9)) + 1
@@ -85,13 +108,21 @@ def measure(
         drive, sim_cycles = waveform, cycles
     kw = {} if config is None else {"config": config}
     if experiment == "fixed_body":
-        tr = simulate_fixed_body(model if not isinstance(model, IDM) else FixedBody(model.params),
-                                 drive, sim_cycles, ts=t, **kw)
-        x = np.asarray(tr.xp)
+        rig = FixedBody(model.params, model.effects) if isinstance(model, IDM) else model
+        tr = simulate_fixed_body(rig, drive, sim_cycles, ts=t, **kw)
+        x = np.asarray(tr.xp if tr.x is None else tr.x)  # the sensor's reading of x_p
     else:
         tr = simulate(model, drive, sim_cycles, ts=t, **kw)
         x = np.asarray(tr.x)
     x = x + noise * rng.standard_normal(x.shape)
+    out = np.abs(x) > SENSOR_RANGE
+    if out.any():
+        idx = np.flatnonzero(out)
+        warnings.warn(
+            f"{name}: {idx.size} sample(s) leave the sensor's +-25 um range (samples "
+            f"{idx[0]}..{idx[-1]}, t = {t[idx[0]]:.6g}..{t[idx[-1]]:.6g} s) and are clipped "
+            f"as the real sensor would; lower V_max or the number of cycles",
+            SensorRangeWarning, stacklevel=2)
     x = np.clip(quantize_sensor(x, quantum), -SENSOR_RANGE, SENSOR_RANGE)
     d = drive_dict(waveform, cycles) if isinstance(waveform, W.Superellipse) else None
     return Recording(

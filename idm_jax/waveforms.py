@@ -36,6 +36,7 @@ from ._params import ParameterError
 
 V_AMPLIFIER = 200.0  # the amplifier's output range is +-200 V (Section 4)
 _TINY = 1e-300
+FAST_PHASE = 1.0 / 6.0  # share of a cycle's phase time given to the fast segment
 
 
 class WaveformError(ParameterError):
@@ -62,29 +63,40 @@ def _fall_unit(sigma, p):
     Returns (s, F): physical fraction s of the segment and F = (1 - s^p)^(1/p), both
     smooth in sigma with finite derivatives (see the module docstring).
     """
-    sigma = jnp.clip(sigma, 0.0, 1.0)
+    # Clamp to [0, 1] with `where` (jnp.clip halves the derivative at the bounds).
+    sigma = jnp.where(sigma < 0.0, 0.0, jnp.where(sigma > 1.0, 1.0, sigma))
+    ge1 = p >= 1.0
+    # Each branch sees an exponent from its own range ("double where"), so the branch
+    # that is not selected has finite derivatives of every order used here.
+    pa = jnp.where(ge1, p, 1.0)
+    pb = jnp.where(ge1, 0.5, p)
     # p >= 1: s = 1 - w^p, F = w * q^(1/p), q = (1 - s^p) / (1 - s) in [1, p].
     w = 1.0 - sigma
-    u = _pow(w, p)
+    u = _pow(w, pa)
     s_a = 1.0 - u
-    u_c = jnp.minimum(u, 1.0 - 1e-15)
-    one_minus_sp = -jnp.expm1(p * jnp.log1p(-u_c))
+    # 1 - s^p: via expm1/log1p while u = 1 - s is small (no cancellation), directly
+    # otherwise (no log of zero at s = 0).
+    small = u < 0.5
+    u_s = jnp.where(small, u, 0.25)
+    one_minus_sp = jnp.where(small, -jnp.expm1(pa * jnp.log1p(-u_s)), 1.0 - _pow(s_a, pa))
     big = u > 1e-200
-    q = jnp.where(big, one_minus_sp / jnp.where(big, u, 1.0), p)
-    F_a = w * q ** (1.0 / p)
+    q = jnp.where(big, one_minus_sp / jnp.where(big, u, 1.0), pa)
+    F_a = w * q ** (1.0 / pa)
     # p < 1: s = sigma^(1/p), F = (1 - sigma)^(1/p).
-    s_b = _pow(sigma, 1.0 / p)
-    F_b = _pow(w, 1.0 / p)
-    ge1 = p >= 1.0
+    s_b = _pow(sigma, 1.0 / pb)
+    F_b = _pow(w, 1.0 / pb)
     return jnp.where(ge1, s_a, s_b), jnp.where(ge1, F_a, F_b)
 
 
 def _fall_sigma_of_s(s, p):
     """Inverse of the phase map: sigma such that s(sigma) = s."""
-    s = jnp.clip(s, 0.0, 1.0)
-    sig_a = 1.0 - _pow(1.0 - s, 1.0 / p)
-    sig_b = _pow(s, p)
-    return jnp.where(p >= 1.0, sig_a, sig_b)
+    s = jnp.where(s < 0.0, 0.0, jnp.where(s > 1.0, 1.0, s))
+    ge1 = p >= 1.0
+    pa = jnp.where(ge1, p, 1.0)
+    pb = jnp.where(ge1, 0.5, p)
+    sig_a = 1.0 - _pow(1.0 - s, 1.0 / pa)
+    sig_b = _pow(s, pb)
+    return jnp.where(ge1, sig_a, sig_b)
 
 
 def _fall_with_rates(sigma, p):
@@ -107,6 +119,10 @@ class AbstractWaveform(eqx.Module):
     def duration(self, cycles: int) -> Float[Array, ""]:
         """Physical (and phase) time of `cycles` periods [s]."""
 
+    def tau_span(self, cycles: int) -> Float[Array, ""]:
+        """Phase time at the end of `cycles` periods (the solver's t1)."""
+        return self.duration(cycles)
+
     @abc.abstractmethod
     def corners(self, cycles: int) -> Float[Array, " k"]:
         """Phase times where dV/dtau jumps (the solver must step onto them)."""
@@ -123,6 +139,13 @@ class Superellipse(AbstractWaveform):
 
     `V_max` [V], `T` [s], `t_r` [s] and `p` [-] are differentiable leaves;
     `direction` is ``"forward"`` or ``"backward"``.
+
+    Phase time is counted in cycles: cycle k spans $\tau \in [k, k+1)$ and the fast
+    segment always takes the fraction :data:`FAST_PHASE` of it, whatever `t_r` and `T`.
+    The corners therefore sit at fixed phase times, and every parameter (`t_r`, `T`,
+    `p`, `V_max`) enters only through the smooth maps $t(\tau)$ and $V(\tau)$ — which
+    keeps the derivative of the discrete solution equal to the derivative of the
+    solution (a corner that moved with `t_r` would drag the solver's mesh with it).
     """
 
     V_max: Float[Array, ""]
@@ -167,51 +190,55 @@ class Superellipse(AbstractWaveform):
     def duration(self, cycles):
         return cycles * self.T
 
+    def tau_span(self, cycles):
+        return jnp.asarray(float(cycles))
+
     def _slow(self):
         return self.T - self.t_r
 
     def corners(self, cycles):
-        k = jnp.arange(cycles + 1, dtype=float) * self.T
-        inner = k[:-1] + (self.t_r if self.direction == "forward" else self._slow())
-        return jnp.sort(jnp.concatenate([k, inner]))
+        k = np.arange(cycles + 1, dtype=float)
+        inner = k[:-1] + (FAST_PHASE if self.direction == "forward" else 1.0 - FAST_PHASE)
+        return jnp.asarray(np.sort(np.concatenate([k, inner])))
 
     def drive(self, tau):
-        T, t_r, a = self.T, self.t_r, self._slow()
+        T, t_r, a, rho = self.T, self.t_r, self._slow(), FAST_PHASE
         tau = jnp.asarray(tau, dtype=float)
-        k = jnp.floor(tau / T)
-        phi = tau - k * T
+        k = jnp.floor(tau)
+        phi = tau - k
+        one = jnp.ones_like(phi)
         if self.direction == "forward":
-            fast_dV = self.V_max / t_r
-            in_fast = phi < t_r
-            sigma = (phi - t_r) / a
-            s, ds, F, dF = _fall_with_rates(sigma, self.p)
-            slow = Drive(k * T + t_r + a * s, ds, self.V_max * F, self.V_max * dF / a)
-            fast = Drive(k * T + phi, jnp.ones_like(phi), fast_dV * phi, fast_dV)
+            in_fast = phi < rho
+            psi = phi / rho
+            fast = Drive(k * T + t_r * psi, t_r / rho * one, self.V_max * psi,
+                         self.V_max / rho * one)
+            s, ds, F, dF = _fall_with_rates((phi - rho) / (1.0 - rho), self.p)
+            slow = Drive(k * T + t_r + a * s, a * ds / (1.0 - rho), self.V_max * F,
+                         self.V_max * dF / (1.0 - rho))
         else:
-            in_fast = phi >= a
-            sigma = phi / a
-            s, ds, F, dF = _fall_with_rates(sigma, self.p)
-            slow = Drive(k * T + a * s, ds, self.V_max * (1.0 - F), -self.V_max * dF / a)
-            fast_dV = -self.V_max / t_r
-            fast = Drive(
-                k * T + phi, jnp.ones_like(phi), self.V_max + fast_dV * (phi - a), fast_dV
-            )
+            in_fast = phi >= 1.0 - rho
+            psi = (phi - (1.0 - rho)) / rho
+            fast = Drive(k * T + a + t_r * psi, t_r / rho * one, self.V_max * (1.0 - psi),
+                         -self.V_max / rho * one)
+            s, ds, F, dF = _fall_with_rates(phi / (1.0 - rho), self.p)
+            slow = Drive(k * T + a * s, a * ds / (1.0 - rho), self.V_max * (1.0 - F),
+                         -self.V_max * dF / (1.0 - rho))
         return Drive(*(jnp.where(in_fast, f, sl) for f, sl in zip(fast, slow)))
 
     def tau_of_t(self, t):
-        T, t_r, a = self.T, self.t_r, self._slow()
+        T, t_r, a, rho = self.T, self.t_r, self._slow(), FAST_PHASE
         t = jnp.asarray(t, dtype=float)
         k = jnp.floor(t / T)
         phi = t - k * T
         if self.direction == "forward":
             in_fast = phi < t_r
-            sigma = _fall_sigma_of_s((phi - t_r) / a, self.p)
-            slow = k * T + t_r + a * sigma
+            fast = k + rho * phi / t_r
+            slow = k + rho + (1.0 - rho) * _fall_sigma_of_s((phi - t_r) / a, self.p)
         else:
             in_fast = phi >= a
-            sigma = _fall_sigma_of_s(phi / a, self.p)
-            slow = k * T + a * sigma
-        return jnp.where(in_fast, t, slow)
+            fast = k + 1.0 - rho + rho * (phi - a) / t_r
+            slow = k + (1.0 - rho) * _fall_sigma_of_s(phi / a, self.p)
+        return jnp.where(in_fast, fast, slow)
 
 
 def superellipse(p=2.0, direction="forward", V_max=100.0, T=3e-3, t_r=5e-4) -> Superellipse:

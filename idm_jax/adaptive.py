@@ -1,0 +1,327 @@
+r"""The paper's adaptive identification of the Bouc-Wen parameters (Section 5, eqs. 6-9).
+
+On a fixed-body recording (main body screwed down, `x` = the PE end $x_p$):
+
+1. **Recover h from x_p (eq. 6).** $h = d_{33} V - x_p - (m_p \ddot x_p + c_p \dot x_p)/k_p$.
+   The derivatives of a noisy, 10 nm-quantised signal come from a **Savitzky-Golay
+   filter**: a least-squares polynomial of degree `polyorder` (default 3) over a
+   sliding window of `window` samples (default: the odd number of samples closest to
+   0.1 ms), differentiated analytically; $x_p$ itself is taken from the same smoothing.
+   Why it is safe here: the inertial and damping terms are small (with Table 1,
+   $m_p/k_p = 7\times10^{-10}\,s^2$ and $c_p/k_p = 9\times10^{-7}\,s$), so the
+   derivatives' noise, amplified by $1/(w\,\Delta t)^2$, enters h at the sub-nanometre
+   level, while the smoothing removes most of the sensor noise from $x_p$. The window
+   is the knob: too short lets noise through, too long rounds off the 0.5 ms rise.
+2. **Estimator and projection law (eqs. 7-9),** run as one jitted `lax.scan`:
+   $\hat h(k) = h(k-1) + \phi(k-1)^T\hat\theta(k-1)$, $e(k) = \hat h(k) - h(k)$,
+   $\mu(k) = \theta(k-1) - \gamma_0 e(k)\phi(k-1)/(\beta_0 + |\phi(k-1)|^2)$, and
+   $\theta(k) = \mu(k)$ if $|\mu(k)| \le M_\theta$, else $M_\theta\,\mu(k)/|\mu(k)|$.
+
+**The regressor scaling (MODEL.md defect 2).** Literally, $\theta = (\alpha, \beta,
+\gamma)$ and $\phi = \Delta t\,[d_{33}\dot V, -|\dot V| h, -\dot V |h|]$ in metres: then
+$|\phi|^2 \approx 10^{-14}$, the gain $\gamma_0/(\beta_0+|\phi|^2)\,e\,\phi$ moves
+$\theta$ by ~1e-18 per sample, and the paper's $\alpha = 10$ lies outside the ball
+$|\theta| \le M_\theta = 3$ it projects onto. The project runs the law on
+**dimensionless variables**: $\tilde h = h / h_s$ with $h_s = d_{33} V_{ref}$ (the free
+stroke at the drive's peak voltage $V_{ref} = \max|V|$), and a scaled parameter
+vector $\tilde\theta = (\alpha/s_\alpha, \beta/s_\beta, \gamma/s_\gamma)$ with the
+parameter scales `theta_scale` $= (10, 10/V_{ref}, 10/V_{ref})$. Eq. (7) holds exactly
+in these variables, $\tilde h(k) = \tilde h(k-1) + \tilde\phi^T\tilde\theta$, with
+$\tilde\phi = [s_\alpha \Delta V/V_{ref},\; -s_\beta |\Delta V|\tilde h,\; -s_\gamma
+\Delta V |\tilde h|]$, so nothing is approximated. The choice (i) makes every
+component of $\tilde\phi$ O(sample voltage step / peak voltage), so Table 1's
+$\gamma_0 = 25$, $\beta_0 = 1000$ give a per-sample gain that converges in a few to a
+few tens of cycles and is far inside the normalised-gradient stability limit
+($\gamma_0|\tilde\phi|^2/(\beta_0+|\tilde\phi|^2) < 2$); (ii) puts the paper's values
+$(10, 0.06, -0.06)$ at $(1, 0.6, -0.6)$ for $V_{ref}$ = 100 V, norm 1.3, inside
+$M_\theta = 3$, so the projection bounds the estimates without excluding the answer.
+
+**Regressor.** `regressor="midpoint"` (default) evaluates the h-terms of $\phi$ at
+$(h(k-1) + h(k))/2$, the measured values on either side of the step: the discrete
+model is then second-order accurate in the voltage step, and the estimates are not
+biased by the Euler error of eq. (7) (~$\beta\Delta V/2$, about 1 % at 100 kHz).
+`regressor="euler"` is eq. (7) as printed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._params import IDMParams
+from .io import Recording
+
+#: Default scaled-parameter scales: alpha / 10, beta / (10 / V_ref), gamma / (10 / V_ref).
+ALPHA_SCALE = 10.0
+BW_SCALE_VOLTS = 10.0
+#: Peak of the first (alpha) regressor component; fixes the length scale h_s.
+PHI_MAX = 7.0
+
+
+class AdaptiveError(ValueError):
+    """Bad input to the adaptive identification."""
+
+
+# ---------------------------------------------------------------------------------------
+# Savitzky-Golay derivatives
+
+
+def savgol_coefficients(window: int, polyorder: int, deriv: int, dt: float) -> np.ndarray:
+    """Convolution weights of the Savitzky-Golay `deriv`-th derivative at the centre."""
+    if window % 2 != 1 or window < polyorder + 2:
+        raise AdaptiveError(
+            f"Savitzky-Golay window = {window} must be odd and > polyorder + 1 = {polyorder + 1}"
+        )
+    half = window // 2
+    k = np.arange(-half, half + 1, dtype=float)
+    A = np.vander(k, polyorder + 1, increasing=True)  # columns k^0 .. k^p
+    pinv = np.linalg.pinv(A)  # (p+1, window): polynomial coefficients from samples
+    return pinv[deriv] * math_factorial(deriv) / dt**deriv
+
+
+def math_factorial(n: int) -> int:
+    out = 1
+    for i in range(2, n + 1):
+        out *= i
+    return out
+
+
+def savgol(x, window: int, polyorder: int = 3, deriv: int = 0, dt: float = 1.0) -> np.ndarray:
+    """Savitzky-Golay smoothing / derivative of uniformly sampled `x`.
+
+    Interior points use the centred window; the first and last `window // 2` points
+    use the polynomial fitted to the first / last full window, evaluated there (as
+    scipy's ``mode="interp"``).
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    if n < window:
+        raise AdaptiveError(f"{n} samples are fewer than the Savitzky-Golay window {window}")
+    c = savgol_coefficients(window, polyorder, deriv, dt)
+    out = np.convolve(x, c[::-1], mode="same")
+    half = window // 2
+    k = np.arange(-half, half + 1, dtype=float)
+    A = np.vander(k, polyorder + 1, increasing=True)
+    if half:
+        for seg, pos, sl in ((x[:window], k[:half], slice(0, half)),
+                             (x[-window:], k[-half:], slice(n - half, n))):
+            coef = np.linalg.lstsq(A, seg, rcond=None)[0]
+            out[sl] = np.polynomial.Polynomial(coef).deriv(deriv)(pos) / dt**deriv
+    return out
+
+
+def default_window(dt: float, span: float = 1e-4, polyorder: int = 3) -> int:
+    """The odd window closest to `span` seconds (at least polyorder + 2, odd)."""
+    w = int(round(span / dt))
+    w = max(w, polyorder + 2)
+    return w + 1 if w % 2 == 0 else w
+
+
+def recover_h(rec: Recording, params: IDMParams | None = None, *, window: int | None = None,
+              polyorder: int = 3, use_drive: bool = True):
+    r"""The Bouc-Wen state from a fixed-body recording via eq. (6).
+
+    $h = d_{33} V - x_p - (m_p \ddot x_p + c_p \dot x_p)/k_p$ with Savitzky-Golay
+    estimates of $x_p$, $\dot x_p$, $\ddot x_p$ (see the module docstring).
+    `use_drive`: take V from the recording's analytic ``drive`` when it has one (the
+    ``V`` column is the 12-bit quantised command), else from the ``V`` column.
+
+    **Returns:** ``(t, V, h)`` as numpy arrays (t from 0).
+    """
+    if not isinstance(rec, Recording):
+        raise AdaptiveError(f"expected an idm_jax.io.Recording, got {type(rec).__name__}")
+    if rec.experiment != "fixed_body":
+        raise AdaptiveError(
+            f"{rec.name}: the adaptive law needs a fixed_body recording (x = x_p, eq. 6), "
+            f"got a {rec.experiment!r} one"
+        )
+    p = IDMParams() if params is None else params
+    t = np.asarray(rec.t - rec.t[0], dtype=float)
+    dts = np.diff(t)
+    dt = float(np.median(dts))
+    if np.max(np.abs(dts - dt)) > 1e-6 * dt + 1e-15:
+        raise AdaptiveError(f"{rec.name}: Savitzky-Golay derivatives need uniform sampling; "
+                            f"resample the recording first")
+    w = default_window(dt, polyorder=polyorder) if window is None else int(window)
+    x = savgol(rec.x, w, polyorder, 0, dt)
+    v = savgol(rec.x, w, polyorder, 1, dt)
+    a = savgol(rec.x, w, polyorder, 2, dt)
+    if use_drive and rec.drive:
+        V = np.asarray(rec.waveform().voltage(t))
+    else:
+        V = np.asarray(rec.V, dtype=float)
+    d33, k_p, m_p, c_p = (float(getattr(p, n)) for n in ("d33", "k_p", "m_p", "c_p"))
+    h = d33 * V - x - (m_p * a + c_p * v) / k_p
+    return t, V, h
+
+
+# ---------------------------------------------------------------------------------------
+# The projection law
+
+
+@dataclasses.dataclass
+class AdaptiveResult:
+    """Tracking of the adaptive law: `theta` (n x 3) physical (alpha, beta, gamma) after
+    each sample, `theta_scaled` the law's own (scaled) vector, `error` e(k) [m],
+    `values` the final estimates, `t` [s], and the fixed quantities used."""
+
+    t: np.ndarray
+    theta: np.ndarray
+    theta_scaled: np.ndarray
+    error: np.ndarray
+    h: np.ndarray
+    V: np.ndarray
+    values: dict[str, float]
+    theta_scale: np.ndarray
+    h_scale: float
+    M_theta: float
+
+    def time_to_converge(self, target=None, tol: float = 0.01) -> float:
+        """First time [s] after which every parameter stays within `tol` (relative to
+        max(|target|, 1e-2 * max|target|)) of `target` (default: the final estimate).
+        inf when it never settles."""
+        target = np.asarray(
+            [self.values[n] for n in ("alpha", "beta", "gamma")] if target is None
+            else [target[n] for n in ("alpha", "beta", "gamma")] if isinstance(target, dict)
+            else target, dtype=float)
+        floor = 1e-2 * np.max(np.abs(target))
+        ok = np.all(np.abs(self.theta - target) <= tol * np.maximum(np.abs(target), floor),
+                    axis=1)
+        if not ok[-1]:
+            return float("inf")
+        bad = np.flatnonzero(~ok)
+        return float(self.t[0] if bad.size == 0 else self.t[min(bad[-1] + 1, ok.size - 1)])
+
+
+def regressor_matrix(h, V, d33, midpoint: bool = True):
+    """The raw regressor of eq. (7) in metres, one row per step k-1 -> k:
+    ``[d33 dV, -|dV| h, -dV |h|]`` with h at k-1 (euler) or the step's midpoint."""
+    xp = jnp if isinstance(h, jax.Array) else np
+    dV = xp.diff(V)
+    h_reg = 0.5 * (h[:-1] + h[1:]) if midpoint else h[:-1]
+    return xp.stack([d33 * dV, -xp.abs(dV) * h_reg, -dV * xp.abs(h_reg)], axis=1)
+
+
+def _project(mu, M):
+    norm = jnp.sqrt(jnp.sum(mu**2))
+    return jnp.where(norm <= M, mu, M * mu / jnp.maximum(norm, 1e-300))
+
+
+@functools.partial(jax.jit, static_argnames=("midpoint",))
+def projection_law(h, V, theta0, scale, h_scale, d33, gamma0, beta0, M_theta,
+                   midpoint: bool = True):
+    r"""Run eqs. (8)-(9) over the samples (one `lax.scan`, jitted).
+
+    **Arguments:** `h` [m] and `V` [V] sample arrays; `theta0` the scaled start
+    vector; `scale` the parameter scales $(s_\alpha, s_\beta, s_\gamma)$; `h_scale`
+    [m]; `d33` [m/V]; Table 1's `gamma0`, `beta0`, `M_theta`.
+
+    **Returns:** ``(theta_scaled (n-1, 3), e (n-1,))``: the scaled estimate after each
+    step and the a-priori estimation error $e(k) = \hat h(k) - h(k)$ in units of h_scale.
+    """
+    hs = h / h_scale
+    phi = regressor_matrix(h, V, d33, midpoint) * scale[None, :] / h_scale
+    h_prev, h_next = hs[:-1], hs[1:]
+
+    def step(theta, inp):
+        ph, hp, hn = inp
+        h_hat = hp + ph @ theta
+        e = h_hat - hn
+        mu = theta - gamma0 / (beta0 + ph @ ph) * e * ph
+        theta = _project(mu, M_theta)
+        return theta, (theta, e)
+
+    _, (thetas, errors) = jax.lax.scan(step, theta0, (phi, h_prev, h_next))
+    return thetas, errors
+
+
+def adaptive_identify(rec_or_h, params: IDMParams | None = None, *, theta0=None,
+                      theta_scale=None, gamma0=None, beta0=None,
+                      M_theta=None, window: int | None = None, polyorder: int = 3,
+                      regressor: str = "midpoint", passes: int = 1,
+                      use_drive: bool = True, phi_max: float = PHI_MAX) -> AdaptiveResult:
+    """Identify alpha, beta, gamma with the paper's projection law.
+
+    **Arguments:**
+
+    - `rec_or_h`: a fixed-body :class:`~idm_jax.io.Recording` (h is recovered through
+      eq. 6, see :func:`recover_h`), or a tuple ``(t, V, h)`` of arrays when h is known.
+    - `params`: the rig's constants (d33, k_p, m_p, c_p, and Table 1's M_theta, beta0,
+      gamma0 unless given here); default MODEL.md's values.
+    - `theta0`: physical start (alpha, beta, gamma), default (0, 0, 0).
+    - `theta_scale`: parameter scales (default ``(10, 10/V_ref, 10/V_ref)``); `V_ref`
+      default ``max|V|``. See the module docstring for why.
+    - `regressor`: ``"midpoint"`` (default) or ``"euler"`` (eq. 7 as printed).
+    - `passes`: run over the record this many times (the estimate carries over).
+
+    **Returns:** an :class:`AdaptiveResult`.
+    """
+    p = IDMParams() if params is None else params
+    if isinstance(rec_or_h, Recording):
+        t, V, h = recover_h(rec_or_h, p, window=window, polyorder=polyorder,
+                            use_drive=use_drive)
+    else:
+        try:
+            t, V, h = (np.asarray(a, dtype=float) for a in rec_or_h)
+        except (TypeError, ValueError):
+            raise AdaptiveError("pass a fixed_body Recording or a tuple (t, V, h) of arrays") from None
+        if not (t.shape == V.shape == h.shape and t.ndim == 1 and t.size >= 2):
+            raise AdaptiveError(f"t, V, h must be 1-D arrays of one length >= 2, got "
+                                f"{t.shape}, {V.shape}, {h.shape}")
+    for name, a in (("t", t), ("V", V), ("h", h)):
+        if not np.all(np.isfinite(a)):
+            raise AdaptiveError(f"{name} holds NaN or inf")
+    if regressor not in ("midpoint", "euler"):
+        raise AdaptiveError(f"regressor must be 'midpoint' or 'euler', got {regressor!r}")
+    if not (isinstance(passes, (int, np.integer)) and passes >= 1):
+        raise AdaptiveError(f"passes must be a positive integer, got {passes!r}")
+    d33 = float(p.d33)
+    midpoint = regressor == "midpoint"
+    raw = regressor_matrix(h, V, d33, midpoint)
+    peak = np.max(np.abs(raw), axis=0)
+    h_scale = float(np.max(np.abs(np.diff(h))))
+    if not (np.all(peak > 0) and h_scale > 0):
+        raise AdaptiveError("the voltage or h is constant: nothing excites the hysteresis")
+    if theta_scale is None:
+        # balance the components (equal rms), then fix the overall size so that the
+        # largest |phi~(k)| over the record is phi_max (see the module docstring)
+        rms = np.sqrt(np.mean(raw**2, axis=0))
+        scale = h_scale / rms
+        scale *= float(phi_max) / np.max(np.linalg.norm(raw * scale / h_scale, axis=1))
+    else:
+        scale = np.asarray(theta_scale, dtype=float)
+    g0 = float(p.gamma0 if gamma0 is None else gamma0)
+    b0 = float(p.beta0 if beta0 is None else beta0)
+    M = float(p.M_theta if M_theta is None else M_theta)
+    th0 = np.zeros(3) if theta0 is None else np.asarray(theta0, dtype=float) / scale
+    thetas, errs = [], []
+    th = jnp.asarray(th0)
+    for _ in range(int(passes)):
+        T, E = projection_law(jnp.asarray(h), jnp.asarray(V), th, jnp.asarray(scale),
+                              h_scale, d33, g0, b0, M, midpoint=midpoint)
+        th = T[-1]
+        thetas.append(np.asarray(T))
+        errs.append(np.asarray(E))
+    T = np.concatenate(thetas)
+    E = np.concatenate(errs) * h_scale
+    dt_total = t[-1] - t[0]
+    tt = np.concatenate([t[1:] + k * (dt_total + (t[1] - t[0])) for k in range(int(passes))])
+    phys = T * scale[None, :]
+    values = dict(zip(("alpha", "beta", "gamma"), map(float, phys[-1])))
+    return AdaptiveResult(t=tt, theta=phys, theta_scaled=T, error=E, h=h, V=V, values=values,
+                          theta_scale=scale, h_scale=h_scale, M_theta=M)
+
+
+__all__ = [
+    "AdaptiveError",
+    "AdaptiveResult",
+    "adaptive_identify",
+    "projection_law",
+    "recover_h",
+    "savgol",
+]

@@ -1,0 +1,37 @@
+"""Diagnose missing physics: locate the mismatch, name the effect, refit, decide.
+
+``diagnose(io.read_case(folder))`` fits the paper's model to all recordings of a case,
+says where the residual lives (:mod:`._locate`), ranks the effects of
+:mod:`idm_jax.effects` by a score test and refits the best (:mod:`._name`), and decides
+by BIC, held-out error and the noise floor (:mod:`._core`). The result's ``report()``
+is DATA.md's diagnosis report.
+"""
+
+from ._core import (
+    DBIC_MIN as DBIC_MIN,
+    EXPLAIN_MIN as EXPLAIN_MIN,
+    EXPLAIN_TOTAL_MIN as EXPLAIN_TOTAL_MIN,
+    RHO_OK as RHO_OK,
+    Diagnosis as Diagnosis,
+    Step as Step,
+    diagnose as diagnose,
+)
+from ._locate import (
+    Location as Location,
+    drive_labels as drive_labels,
+    locate as locate,
+    motion_labels as motion_labels,
+    noise_floor as noise_floor,
+)
+from ._name import (
+    BASELINE_FREE as BASELINE_FREE,
+    Score as Score,
+    bic as bic,
+    loo_ssr as loo_ssr,
+    predict as predict,
+    probe_columns as probe_columns,
+    score_tests as score_tests,
+)
+from ._report import make_report as make_report, plot as plot, verdict as verdict
+
+REPORT_KEYS = ("baseline", "located", "detected", "unmodelled", "final")

@@ -1,0 +1,246 @@
+"""The diagnosis: baseline fit, locate, name (score tests, refits), decide."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+
+import numpy as np
+
+from .. import effects as E
+from .._model import IDM
+from .._params import IDMParams
+from ..fit import FitError, fit
+from ..io import Case
+from ._locate import Location, locate, noise_floor
+from ._name import (
+    BASELINE_FREE,
+    Score,
+    bic,
+    fit_fields,
+    loo_ssr,
+    predict,
+    probe_columns,
+    score_tests,
+    start_effect,
+)
+
+# ---- the decision rule (calibrated on the concealed cases, see docs/sections/diagnose.md)
+#: a fit "explains the data" when its rmse is within this factor of the noise floor
+RHO_OK = 1.15
+#: BIC improvement an effect must bring (strong evidence on Kass & Raftery's scale)
+DBIC_MIN = 10.0
+#: share of the current excess residual energy (above the noise) an effect must remove
+EXPLAIN_MIN = 0.4
+#: share of the baseline's excess energy the accepted effects must explain together when
+#: a significant residual remains; below it they are withdrawn (never name the least bad)
+EXPLAIN_TOTAL_MIN = 0.8
+#: score test: a candidate is refitted only if its p-value is below 10**this
+LOG10_P_MAX = -6.0
+#: Bouc-Wen alpha values tried (by simulation only) to start the baseline fit
+ALPHA_GRID = (0.0, 0.15, 0.3, 0.5, 1.0, 2.0, 5.0, 10.0)
+
+
+@dataclasses.dataclass
+class Step:
+    """One accepted or rejected refit."""
+
+    effect: str
+    fit: object  # FitResult
+    delta_bic: float
+    loo_ratio: float  # held-out SSR of the extended model / of the current one
+    explained: float  # share of the current excess energy removed
+    accepted: bool
+    reason: str
+
+
+@dataclasses.dataclass
+class Diagnosis:
+    """Everything :func:`diagnose` found; :meth:`report` is DATA.md's report."""
+
+    case: Case
+    baseline: object  # FitResult of the paper's model
+    final: object  # FitResult of the selected model
+    location: Location
+    noise: float
+    scores: list[list[Score]]  # score tests, one list per round
+    steps: list[Step]
+    detected: list[Step]
+    unmodelled: bool
+    free: tuple[str, ...]
+    time_s: float
+    timings: dict
+
+    def report(self) -> dict:
+        """The report of DATA.md, exactly its keys."""
+        from ._report import make_report
+
+        return make_report(self)
+
+    def verdict(self) -> str:
+        from ._report import verdict
+
+        return verdict(self)
+
+
+def _log(progress, msg, t0):
+    if progress:
+        sys.stderr.write(f"[diagnose {time.perf_counter() - t0:6.1f} s] {msg}\n")
+        sys.stderr.flush()
+
+
+def _rho(res, sigma):
+    return res.rmse_total / sigma if sigma > 0 else float("inf")
+
+
+def baseline_start(params: IDMParams, recordings, free) -> IDMParams:
+    """A start for the baseline fit: the best alpha of :data:`ALPHA_GRID` (by
+    simulation only; MODEL.md's literal alpha = 10 is far from most devices)."""
+    if "alpha" not in free:
+        return params
+    best, best_ssr = params, math.inf
+    for a in ALPHA_GRID:
+        p = params.replace(alpha=a)
+        pred = predict(IDM(p), recordings)
+        if pred is None:
+            continue
+        ssr = sum(float(np.sum((pp - r.x) ** 2)) for pp, r in zip(pred, recordings))
+        if np.isfinite(ssr) and ssr < best_ssr:
+            best, best_ssr = p, ssr
+    return best
+
+
+def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
+             free=None, max_steps: int = 40, refit_steps: int = 25, rtol: float = 1e-7,
+             progress: bool = False) -> Diagnosis:
+    """Diagnose a case: fit the paper's model, locate the residual, name the missing
+    effect(s) of the library, refit, decide.
+
+    **Arguments:**
+
+    - `case`: an :class:`idm_jax.io.Case` (``io.read_case(folder)``).
+    - `candidates`: effect names to consider (default: the whole vocabulary).
+    - `max_effects`: how many effects to add at most (greedy, one per round).
+    - `top`: candidates refitted per round (the best by score test).
+    - `free`: baseline parameters to fit (default :data:`BASELINE_FREE` minus those
+      the case's ``parameters`` fix).
+    - `max_steps`, `refit_steps`, `rtol`: Levenberg-Marquardt limits.
+    - `progress`: print what it is doing (and the fits' progress) on stderr.
+
+    **Returns:** a :class:`Diagnosis`; ``.report()`` is DATA.md's report and
+    ``.verdict()`` a short text for a person.
+    """
+    t0 = time.perf_counter()
+    timings = {}
+    recs = list(case.recordings)
+    candidates = tuple(E.VOCABULARY if candidates is None else candidates)
+    params = IDMParams(**case.parameters)
+    if free is None:
+        free = tuple(s for s in BASELINE_FREE if s not in case.parameters)
+    free = tuple(free)
+    if not free:
+        raise FitError("every baseline parameter is fixed by the case: nothing to fit")
+    stepping = any(r.experiment == "stepping" for r in recs)
+    if not stepping:  # the rig has no friction: fit what it can see
+        free = tuple(f for f in free if f not in ("mu_s", "mu_k", "sigma0"))
+        candidates = tuple(c for c in candidates if E.get_effect(c).acts_on_fixed_body)
+    n = sum(len(r) for r in recs)
+
+    # 1. the paper's model
+    _log(progress, f"{len(recs)} recording(s), {n} samples; fitting the paper's model "
+         f"({', '.join(free)})", t0)
+    start = baseline_start(params, recs, free)
+    _log(progress, f"start alpha = {float(start.alpha):g}", t0)
+    base = fit(IDM(start), recs, free, max_steps=max_steps, rtol=rtol, progress=progress,
+               throw=False)
+    timings["baseline_fit"] = time.perf_counter() - t0
+    sigma = noise_floor(list(base.residuals.values()))
+    _log(progress, f"baseline rmse {base.rmse_total:.3g} m, noise floor {sigma:.3g} m "
+         f"({base.rmse_total / sigma:.2f}x)", t0)
+
+    # 2. locate
+    loc = locate(recs, base.residuals, base.predictions, noise=sigma)
+    _log(progress, loc.headline(), t0)
+
+    # 3. name, greedily
+    current, cur_free = base, list(free)
+    scores_all, steps, accepted = [], [], []
+    remaining = list(candidates)
+    for rnd in range(max_effects):
+        if _rho(current, sigma) <= RHO_OK or not remaining:
+            break
+        ts = time.perf_counter()
+        cols = probe_columns(current.model, remaining, recs,
+                             progress=(lambda m: _log(progress, m, t0)) if progress else None)
+        scores = score_tests(current, recs, cols, sigma)
+        scores_all.append(scores)
+        timings[f"score_tests_{rnd + 1}"] = time.perf_counter() - ts
+        _log(progress, "score tests: " + ", ".join(
+            f"{s.effect} LM={s.lm:.3g} ({100 * s.explained:.0f} %)" for s in scores[:4]), t0)
+        todo = [s for s in scores if s.log10_p < LOG10_P_MAX][:top]
+        if len(todo) > 1 and todo[0].lm > 4 * todo[1].lm:
+            todo = todo[:1]  # a clear winner: no need to refit the runner-up
+        tried = []
+        ssr0 = current.cost
+        excess0 = max(ssr0 - n * sigma**2, 1e-300)
+        loo0 = loo_ssr(current, recs)
+        for s in todo:
+            tr = time.perf_counter()
+            eff = start_effect(s.effect, s.step)
+            model = IDM(current.model.params, tuple(current.model.effects) + (eff,))
+            efree = [f"{s.effect}.{f}" for f in fit_fields(type(eff))]
+            _log(progress, f"refit with {s.effect} (start "
+                 + ", ".join(f"{f}={float(getattr(eff, f)):.3g}" for f in fit_fields(type(eff)))
+                 + ")", t0)
+            try:
+                res = fit(model, recs, cur_free + efree, max_steps=refit_steps, rtol=rtol,
+                          progress=progress, throw=False)
+            except FitError as exc:
+                _log(progress, f"refit with {s.effect} failed: {exc}", t0)
+                continue
+            timings[f"refit_{rnd + 1}_{s.effect}"] = time.perf_counter() - tr
+            if not np.isfinite(res.cost):
+                continue
+            k0, k1 = len(current.names), len(res.names)
+            dbic = bic(res.cost, n, k1) - bic(ssr0, n, k0)
+            explained = (ssr0 - res.cost) / excess0
+            loo_ratio = loo_ssr(res, recs) / max(loo0, 1e-300)
+            ok = dbic < -DBIC_MIN and explained >= EXPLAIN_MIN and loo_ratio < 1.0
+            reason = ("accepted" if ok else
+                      "BIC does not improve enough" if dbic >= -DBIC_MIN else
+                      "explains too little of the residual" if explained < EXPLAIN_MIN else
+                      "does not improve the held-out error")
+            _log(progress, f"  {s.effect}: rmse {res.rmse_total:.3g} m, dBIC {dbic:.1f}, "
+                 f"explains {100 * explained:.0f} % of the excess, held-out ratio "
+                 f"{loo_ratio:.2f} -> {reason}", t0)
+            tried.append(Step(s.effect, res, dbic, loo_ratio, explained, ok, reason))
+        steps.extend(tried)
+        good = [st for st in tried if st.accepted]
+        if not good:
+            break
+        best = min(good, key=lambda st: st.delta_bic)
+        accepted.append(best)
+        current = best.fit
+        cur_free = list(best.fit.names)
+        remaining.remove(best.effect)
+
+    # 4. decide
+    unmodelled = _rho(current, sigma) > RHO_OK
+    if unmodelled and accepted:
+        excess_b = max(base.cost - n * sigma**2, 1e-300)
+        share = (base.cost - current.cost) / excess_b
+        if share < EXPLAIN_TOTAL_MIN:
+            _log(progress, f"the accepted effects explain only {100 * share:.0f} % of the "
+                 f"baseline's excess residual: withdrawn", t0)
+            for st in accepted:
+                st.accepted = False
+                st.reason = "withdrawn: explains only part of a residual the library cannot"
+            accepted, current = [], base
+    timings["total"] = time.perf_counter() - t0
+    _log(progress, f"done in {timings['total']:.0f} s", t0)
+    return Diagnosis(case=case, baseline=base, final=current, location=loc, noise=sigma,
+                     scores=scores_all, steps=steps, detected=accepted,
+                     unmodelled=bool(unmodelled), free=free, time_s=timings["total"],
+                     timings=timings)

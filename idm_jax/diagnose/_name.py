@@ -1,0 +1,182 @@
+r"""Name: which effect of the library explains the residual.
+
+At the current fit (first the paper's model) every candidate effect is tested by a
+*score* (Lagrange-multiplier) test, which needs no fit of the extended model: with $r$
+the residual, $J_b$ the Jacobian of the fitted parameters and $J_e$ the derivative of
+the prediction with respect to the effect's parameters at their null value,
+
+$$LM = \frac{\| P_{\tilde J_e}\, r \|^2}{\hat\sigma^2},\qquad
+  \tilde J_e = (I - P_{J_b})\, J_e ,$$
+
+the residual energy that one Gauss-Newton step of the extended model would remove,
+in units of the noise variance (asymptotically $\chi^2_q$ under the null). $J_e$ is a
+finite difference from the null value to the effect's `probe` value, computed for
+all candidates with one compiled "super-model" that holds every effect at its null
+value (so the ten probes share one compilation). The top candidates are refitted
+(the baseline parameters and the effect's together, started at the Gauss-Newton step)
+and judged by BIC and by the error on held-out recordings (leave one recording out,
+by a Gauss-Newton step from the optimum).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from scipy import stats
+
+from .. import effects as E
+from .._model import IDM, FixedBody
+from .._simulate import SimulationError, simulate, simulate_fixed_body
+
+#: parameters of the paper's model fitted in every diagnosis (unless the case knows them)
+BASELINE_FREE = ("d33", "alpha", "beta", "gamma", "mu_s", "mu_k", "sigma0")
+
+
+def fit_fields(cls) -> tuple[str, ...]:
+    """The effect fields freed in a refit (`fit_fields` ClassVar, else its probes)."""
+    return tuple(getattr(cls, "fit_fields", None) or cls.probe)
+
+
+def predict(model: IDM, recordings) -> list[np.ndarray] | None:
+    """The model's sensor reading at every recording's samples (None if a solve fails)."""
+    out = []
+    for rec in recordings:
+        ts = rec.t - rec.t[0]
+        w, cyc = rec.waveform(), rec.cycles()
+        try:
+            if rec.experiment == "fixed_body":
+                tr = simulate_fixed_body(FixedBody(model.params, model.effects), w, cyc, ts=ts)
+            else:
+                tr = simulate(model, w, cyc, ts=ts)
+        except SimulationError:
+            return None
+        out.append(np.asarray(tr.x))
+    return out
+
+
+def probe_columns(model: IDM, candidates, recordings, progress=None) -> dict:
+    """d(prediction)/d(effect parameter) at the null value, by a finite difference to
+    the effect's probe, for every candidate (one compiled super-model for all)."""
+    nulls = [E.null_effect(c) for c in candidates]
+    sup = IDM(model.params, tuple(model.effects) + tuple(nulls))
+    base = predict(sup, recordings)
+    if base is None:
+        raise SimulationError("the current model cannot be simulated for the score tests")
+    base = np.concatenate(base)
+    off = len(model.effects)
+    cols = {}
+    for j, c in enumerate(candidates):
+        cls = E.get_effect(c)
+        fields, J = [], []
+        for field, val in cls.probe.items():
+            eff = eqx.tree_at(lambda e: getattr(e, field), nulls[j], jnp.asarray(float(val)))
+            m = eqx.tree_at(lambda mm: mm.effects[off + j], sup, eff)
+            p = predict(m, recordings)
+            if p is None:
+                continue
+            fields.append(field)
+            J.append((np.concatenate(p) - base) / float(val))
+        if fields:
+            cols[c] = (tuple(fields), np.stack(J, axis=1))
+        if progress:
+            progress(f"score test columns: {c}")
+    return cols
+
+
+def _orth(J, rcond=1e-9):
+    """Orthonormal basis of the column space of J (columns normalised first)."""
+    if J.size == 0:
+        return np.zeros((J.shape[0], 0))
+    nrm = np.linalg.norm(J, axis=0)
+    keep = nrm > 0
+    if not keep.any():
+        return np.zeros((J.shape[0], 0))
+    U, s, _ = np.linalg.svd(J[:, keep] / nrm[keep], full_matrices=False)
+    return U[:, s > rcond * s[0]]
+
+
+@dataclasses.dataclass
+class Score:
+    """A candidate's score test at the current fit."""
+
+    effect: str
+    lm: float  # LM statistic (noise-variance units)
+    df: int
+    log10_p: float
+    explained: float  # share of the excess residual energy one GN step would remove
+    step: dict  # Gauss-Newton estimate of the effect's parameters
+
+
+def score_tests(fitres, recordings, cols: dict, sigma: float) -> list[Score]:
+    """Score test of every candidate (module docstring), best first."""
+    r = np.concatenate([fitres.residuals[rec.name] for rec in recordings])
+    n = r.size
+    Q = _orth(np.asarray(fitres.jacobian))
+    excess = max(float(r @ r) - n * sigma**2, 1e-300)
+    out = []
+    for c, (fields, Je) in cols.items():
+        Jt = Je - Q @ (Q.T @ Je)
+        U = _orth(Jt)
+        if U.shape[1] == 0:
+            continue
+        proj = U.T @ r
+        red = float(proj @ proj)
+        lm = red / sigma**2
+        df = U.shape[1]
+        lp = float(stats.chi2.logsf(lm, df) / math.log(10))
+        delta = np.linalg.lstsq(Jt, -r, rcond=None)[0]
+        cls = E.get_effect(c)
+        null = cls()
+        step = {f: float(getattr(null, f)) + float(d) for f, d in zip(fields, delta)}
+        out.append(Score(effect=c, lm=lm, df=df, log10_p=lp, explained=red / excess, step=step))
+    out.sort(key=lambda s: s.log10_p)
+    return out
+
+
+def start_effect(name: str, step: dict):
+    """The effect at the score test's Gauss-Newton estimate, kept inside its domain."""
+    cls = E.get_effect(name)
+    kw = {}
+    for f, v in step.items():
+        transform, typical = cls.param_info.get(f, ("linear", 1.0))
+        probe = float(cls.probe.get(f, typical))
+        if transform == "log":
+            v = v if np.isfinite(v) and v > 0 else probe
+            v = float(np.clip(v, probe / 30, probe * 30))
+        else:
+            lim = 20 * abs(typical)
+            v = float(np.clip(v, -lim, lim)) if np.isfinite(v) else 0.0
+            if v == 0.0:
+                v = 0.1 * probe  # a linear parameter at exactly 0 is fine, but nudge it
+        kw[f] = v
+    return cls(**kw)
+
+
+def bic(ssr: float, n: int, k: int) -> float:
+    """Bayesian information criterion of a Gaussian least-squares fit."""
+    return n * math.log(max(ssr, 1e-300) / n) + k * math.log(n)
+
+
+def loo_ssr(fitres, recordings) -> float:
+    r"""Held-out error: the sum over recordings of the squared residual of each one when
+    the fit is done without it, by one Gauss-Newton step from the optimum:
+    $\delta_{-i} = (J^TJ - J_i^TJ_i)^{+} J_i^T r_i$, held-out residual $r_i + J_i\delta_{-i}$."""
+    J = np.asarray(fitres.jacobian)
+    nrm = np.linalg.norm(J, axis=0)
+    nrm = np.where(nrm > 0, nrm, 1.0)
+    Jn = J / nrm
+    A = Jn.T @ Jn
+    total, i = 0.0, 0
+    for rec in recordings:
+        m = len(rec)
+        Ji, ri = Jn[i:i + m], np.asarray(fitres.residuals[rec.name])
+        Ai = A - Ji.T @ Ji
+        d = np.linalg.pinv(Ai, rcond=1e-10) @ (Ji.T @ ri)
+        e = ri + Ji @ d
+        total += float(e @ e)
+        i += m
+    return total

@@ -1,0 +1,147 @@
+"""The diagnosis report (DATA.md), the verdict for a person, and the plots."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ._locate import trend_phrases
+
+
+def _clean(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def effect_params(fitres, name) -> dict:
+    """The report's params of an effect: its `report()` at the fitted values."""
+    for e in fitres.model.effects:
+        if e.name == name:
+            return {k: _clean(v) for k, v in e.report().items()}
+    return {}
+
+
+def make_report(d) -> dict:
+    """Exactly DATA.md's keys: baseline, located, detected, unmodelled, final."""
+    return {
+        "baseline": {"rmse": float(d.baseline.rmse_total),
+                     "params": {k: float(v) for k, v in d.baseline.values.items()}},
+        "located": [{"recording": e["recording"], "phase": e["phase"],
+                     "t_start": float(e["t_start"]), "t_end": float(e["t_end"]),
+                     "share": float(e["share"])} for e in d.location.located],
+        "detected": [{"effect": st.effect, "params": effect_params(st.fit, st.effect),
+                      "delta_bic": float(st.delta_bic), "rmse": float(st.fit.rmse_total)}
+                     for st in d.detected],
+        "unmodelled": bool(d.unmodelled),
+        "final": {"rmse": float(d.final.rmse_total)},
+    }
+
+
+def _fmt_param(fitres, name, field, value):
+    key = f"{name}.{field}"
+    err = fitres.stderr.get(key)
+    if field == "f_c":
+        tkey = f"{name}.tau"
+        tau, etau = fitres.values.get(tkey), fitres.stderr.get(tkey)
+        if tau and etau is not None and math.isfinite(etau):
+            return f"f_c = {value / 1e3:.3g} kHz +- {value * etau / tau / 1e3:.2g}"
+        return f"f_c = {value / 1e3:.3g} kHz"
+    if err is not None and math.isfinite(err):
+        return f"{field} = {value:.3g} +- {err:.2g}"
+    return f"{field} = {value:.3g}"
+
+
+def verdict(d) -> str:
+    """A few sentences a person understands."""
+    nm = lambda x: f"{x * 1e9:.3g} nm"  # noqa: E731
+    lines = []
+    b, f = d.baseline, d.final
+    lines.append(f"The paper's model fits with an RMS error of {nm(b.rmse_total)} "
+                 f"(noise floor {nm(d.noise)}, {b.rmse_total / d.noise:.1f}x).")
+    rho = b.rmse_total / d.noise
+    if not d.detected and not d.unmodelled:
+        lines.append("It explains the recordings to within the noise: no missing physics "
+                     "detected.")
+        return "\n".join(lines)
+    loc = d.location.headline()
+    tr = trend_phrases(d.location)
+    lines.append(loc[0].upper() + loc[1:] + ("; " + "; ".join(tr[:3]) if tr else "") + ".")
+    for st in d.detected:
+        ps = effect_params(st.fit, st.effect)
+        shown = [k for k in ps if k not in ("tau", "k_t")] or list(ps)
+        pp = ", ".join(_fmt_param(st.fit, st.effect, k, ps[k]) for k in shown
+                       if ps[k] is not None)
+        lines.append(f"Explained by {st.effect.replace('_', ' ')} ({pp}; delta BIC "
+                     f"{st.delta_bic:.0f}).")
+    if d.detected:
+        lines.append(f"RMS error {nm(b.rmse_total)} -> {nm(f.rmse_total)}"
+                     + (" (the noise floor)." if f.rmse_total <= 1.15 * d.noise else "."))
+    if d.unmodelled:
+        rej = ", ".join(sorted({st.effect for st in d.steps if not st.accepted}))
+        lines.append("A significant residual remains that no effect of the library explains "
+                     f"({f.rmse_total / d.noise:.1f}x the noise)"
+                     + (f"; tried and rejected: {rej}" if rej else "")
+                     + ". Physics outside the library is missing (see `unmodelled`).")
+    del rho
+    return "\n".join(lines)
+
+
+def plot(d, out_dir) -> list[Path]:
+    """Before/after fits, residuals, where the residual lives, its spectrum."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    recs = d.case.recordings
+    nr = len(recs)
+    fig, axes = plt.subplots(nr, 2, figsize=(12, 2.6 * nr), squeeze=False)
+    for i, rec in enumerate(recs):
+        t = (rec.t - rec.t[0]) * 1e3
+        ax = axes[i, 0]
+        ax.plot(t, rec.x * 1e6, ".", ms=1.5, color="0.5", label="measured")
+        ax.plot(t, d.baseline.predictions[rec.name] * 1e6, lw=1, label="paper's model")
+        if d.final is not d.baseline:
+            ax.plot(t, d.final.predictions[rec.name] * 1e6, lw=1, ls="--", label="final model")
+        ax.set_ylabel("x [um]")
+        ax.set_title(f"{rec.name} ({rec.experiment})", fontsize=9)
+        ax.legend(fontsize=7, loc="best")
+        ax = axes[i, 1]
+        ax.plot(t, d.baseline.residuals[rec.name] * 1e9, lw=0.7, label="paper's model")
+        if d.final is not d.baseline:
+            ax.plot(t, d.final.residuals[rec.name] * 1e9, lw=0.7, label="final model")
+        ax.axhspan(-d.noise * 1e9, d.noise * 1e9, color="0.85", label="noise floor")
+        ax.set_ylabel("residual [nm]")
+        ax.legend(fontsize=7, loc="best")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [ms]")
+    fig.tight_layout()
+    p = out / "fits_and_residuals.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    files.append(p)
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 3.6))
+    ent = d.location.located[:12]
+    a1.barh([f"{e['recording']}\n{e['phase']}" for e in ent][::-1],
+            [100 * e["share"] for e in ent][::-1])
+    a1.set_xlabel("share of residual energy [%]")
+    a1.tick_params(axis="y", labelsize=6)
+    a1.set_title("where the paper's model misses")
+    for name, sp in d.location.spectrum.items():
+        a2.semilogy(sp["freqs"] / 1e3, sp["power"] + 1e-40, lw=0.7, label=name)
+    a2.set_xlabel("frequency [kHz]")
+    a2.set_ylabel("residual power")
+    a2.legend(fontsize=6)
+    a2.set_title("residual spectrum (paper's model)")
+    fig.tight_layout()
+    p = out / "location_and_spectrum.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    files.append(p)
+    return files
