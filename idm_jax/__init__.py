@@ -40,6 +40,28 @@ from ._vector_field import (
     idm_vector_field as idm_vector_field,
 )
 from .waveforms import WaveformError as WaveformError
+from .fit import (
+    FitError as FitError,
+    FitResult as FitResult,
+    fit as fit,
+    fit_batch as fit_batch,
+    residual_function as residual_function,
+)
+from .adaptive import (
+    AdaptiveError as AdaptiveError,
+    AdaptiveResult as AdaptiveResult,
+    adaptive_identify as adaptive_identify,
+    projection_law as projection_law,
+    recover_h as recover_h,
+)
+from . import sweep as sweep
+from ._sharding import (
+    batch_mesh as batch_mesh,
+    initialize_distributed as initialize_distributed,
+    sharded_vmap as sharded_vmap,
+    simulate_batch as simulate_batch,
+    stack as stack,
+)
 from ._freeform import Fourier as Fourier, fourier_fit as fourier_fit
 from . import design as design
 from .design import (
@@ -57,6 +79,23 @@ from .compensator import (
     Compensated as Compensated,
     CompensatorClipWarning as CompensatorClipWarning,
     compensate as compensate,
+)
+
+from . import effects as effects  # the missing-physics library (DATA.md's vocabulary)
+from . import diagnose as diagnose  # idm_jax.diagnose.diagnose(case): name missing physics
+from . import synth_cases as synth_cases  # cases with effects concealed in them
+from .diagnose import Diagnosis as Diagnosis
+from .effects import (
+    AmplifierBandwidth as AmplifierBandwidth,
+    ExternalForce as ExternalForce,
+    FrictionPositionDependence as FrictionPositionDependence,
+    MountCompliance as MountCompliance,
+    NormalForceModulation as NormalForceModulation,
+    PiezoCreep as PiezoCreep,
+    PreloadSpring as PreloadSpring,
+    RateDependentHysteresis as RateDependentHysteresis,
+    SensorGain as SensorGain,
+    SensorLowpass as SensorLowpass,
 )
 
 try:

@@ -3,15 +3,21 @@ r"""The paper's adaptive identification of the Bouc-Wen parameters (Section 5, e
 On a fixed-body recording (main body screwed down, `x` = the PE end $x_p$):
 
 1. **Recover h from x_p (eq. 6).** $h = d_{33} V - x_p - (m_p \ddot x_p + c_p \dot x_p)/k_p$.
-   The derivatives of a noisy, 10 nm-quantised signal come from a **Savitzky-Golay
-   filter**: a least-squares polynomial of degree `polyorder` (default 3) over a
-   sliding window of `window` samples (default: the odd number of samples closest to
-   0.1 ms), differentiated analytically; $x_p$ itself is taken from the same smoothing.
-   Why it is safe here: the inertial and damping terms are small (with Table 1,
-   $m_p/k_p = 7\times10^{-10}\,s^2$ and $c_p/k_p = 9\times10^{-7}\,s$), so the
-   derivatives' noise, amplified by $1/(w\,\Delta t)^2$, enters h at the sub-nanometre
-   level, while the smoothing removes most of the sensor noise from $x_p$. The window
-   is the knob: too short lets noise through, too long rounds off the 0.5 ms rise.
+   The derivatives of the noisy, 10 nm-quantised signal come from a **Savitzky-Golay
+   filter**: a least-squares polynomial of degree `polyorder` (default 4) over a
+   sliding window of `window` samples, differentiated analytically; $x_p$ itself is
+   taken from the same fit. The default window is a quarter period of the rig's PE
+   mode, $\frac{\pi}{2}\sqrt{m_p/k_p}$ = 35 us with Table 1. It cannot be longer:
+   every corner of the drive makes the lightly damped (2 %) 7.1 kHz mode ring, and
+   the inertial term $m_p\ddot x_p/k_p$ is then as large as the ringing itself
+   (~0.2-0.5 um for a 0.5 ms, 100 V rise), so a window that smooths the ringing
+   puts that error straight into h. Measured consequence (notebook 02, and
+   ``tests/test_adaptive.py``): the recovered h is good to ~1 % of its size, which
+   pins alpha and beta but biases the weakly excited gamma by tens of percent
+   unless the record is sampled fast (>= 300 kHz) and the drive has slow corners
+   (the triangle, not the ellipse, whose infinite end slope is an impulse to the
+   mode). Output-error least squares (:func:`idm_jax.fit.fit`) needs no derivatives
+   and does not have this problem.
 2. **Estimator and projection law (eqs. 7-9),** run as one jitted `lax.scan`:
    $\hat h(k) = h(k-1) + \phi(k-1)^T\hat\theta(k-1)$, $e(k) = \hat h(k) - h(k)$,
    $\mu(k) = \theta(k-1) - \gamma_0 e(k)\phi(k-1)/(\beta_0 + |\phi(k-1)|^2)$, and
@@ -21,20 +27,30 @@ On a fixed-body recording (main body screwed down, `x` = the PE end $x_p$):
 \gamma)$ and $\phi = \Delta t\,[d_{33}\dot V, -|\dot V| h, -\dot V |h|]$ in metres: then
 $|\phi|^2 \approx 10^{-14}$, the gain $\gamma_0/(\beta_0+|\phi|^2)\,e\,\phi$ moves
 $\theta$ by ~1e-18 per sample, and the paper's $\alpha = 10$ lies outside the ball
-$|\theta| \le M_\theta = 3$ it projects onto. The project runs the law on
-**dimensionless variables**: $\tilde h = h / h_s$ with $h_s = d_{33} V_{ref}$ (the free
-stroke at the drive's peak voltage $V_{ref} = \max|V|$), and a scaled parameter
-vector $\tilde\theta = (\alpha/s_\alpha, \beta/s_\beta, \gamma/s_\gamma)$ with the
-parameter scales `theta_scale` $= (10, 10/V_{ref}, 10/V_{ref})$. Eq. (7) holds exactly
-in these variables, $\tilde h(k) = \tilde h(k-1) + \tilde\phi^T\tilde\theta$, with
-$\tilde\phi = [s_\alpha \Delta V/V_{ref},\; -s_\beta |\Delta V|\tilde h,\; -s_\gamma
-\Delta V |\tilde h|]$, so nothing is approximated. The choice (i) makes every
-component of $\tilde\phi$ O(sample voltage step / peak voltage), so Table 1's
-$\gamma_0 = 25$, $\beta_0 = 1000$ give a per-sample gain that converges in a few to a
-few tens of cycles and is far inside the normalised-gradient stability limit
-($\gamma_0|\tilde\phi|^2/(\beta_0+|\tilde\phi|^2) < 2$); (ii) puts the paper's values
-$(10, 0.06, -0.06)$ at $(1, 0.6, -0.6)$ for $V_{ref}$ = 100 V, norm 1.3, inside
-$M_\theta = 3$, so the projection bounds the estimates without excluding the answer.
+$|\theta| \le M_\theta = 3$ it projects onto. The project runs the law on scaled
+variables, $\tilde h = h/h_s$ and $\tilde\theta_i = \theta_i / s_i$, for which eq. (7)
+holds exactly: $\tilde h(k) = \tilde h(k-1) + \tilde\phi^T\tilde\theta$ with
+$\tilde\phi_i = s_i \phi_i / h_s$. The choice, made from the data before the law runs
+(no knowledge of the answer):
+
+- $h_s = \max_k |h(k) - h(k-1)|$, the largest per-sample increment of h;
+- $s_i \propto h_s / \mathrm{rms}(\phi_i)$: each scaled regressor component has the
+  same rms over the record (a diagonal preconditioner: unscaled, the beta and gamma
+  components are ~100x weaker than alpha's and their directions converge ~1e4x
+  slower);
+- one common factor so that $\max_k |\tilde\phi(k)| = $ `phi_max` = 2. With Table 1's
+  $\gamma_0 = 25$, $\beta_0 = 1000$ the per-sample gain
+  $\gamma_0 |\tilde\phi|^2/(\beta_0 + |\tilde\phi|^2)$ then never exceeds 0.1, far
+  inside the normalised-gradient stability limit of 2 (which needs $|\tilde\phi|^2 <
+  87$). Measured trade-off (triangle drive, 100 kHz): `phi_max` = 7 (gain <= 1.2)
+  converges on exact h in ~10 cycles but weights recent samples so heavily that the
+  h-recovery errors at each drive corner move the final estimate (alpha 23 % low on a
+  noise-free 1 MHz record); `phi_max` = 2 needs ~75 cycles (``passes`` repeats a
+  record) and lands within 1.5 % on the same record.
+
+The scaled truth then has a norm of order 1 (the scales make every term of eq. 7
+comparable), inside $M_\theta = 3$: the projection bounds the estimate without
+excluding the answer (:class:`AdaptiveResult` records whether it ever acted).
 
 **Regressor.** `regressor="midpoint"` (default) evaluates the h-terms of $\phi$ at
 $(h(k-1) + h(k))/2$, the measured values on either side of the step: the discrete
@@ -56,11 +72,8 @@ import numpy as np
 from ._params import IDMParams
 from .io import Recording
 
-#: Default scaled-parameter scales: alpha / 10, beta / (10 / V_ref), gamma / (10 / V_ref).
-ALPHA_SCALE = 10.0
-BW_SCALE_VOLTS = 10.0
 #: Peak of the first (alpha) regressor component; fixes the length scale h_s.
-PHI_MAX = 7.0
+PHI_MAX = 2.0
 
 
 class AdaptiveError(ValueError):
@@ -73,9 +86,9 @@ class AdaptiveError(ValueError):
 
 def savgol_coefficients(window: int, polyorder: int, deriv: int, dt: float) -> np.ndarray:
     """Convolution weights of the Savitzky-Golay `deriv`-th derivative at the centre."""
-    if window % 2 != 1 or window < polyorder + 2:
+    if window % 2 != 1 or window < polyorder + 1:
         raise AdaptiveError(
-            f"Savitzky-Golay window = {window} must be odd and > polyorder + 1 = {polyorder + 1}"
+            f"Savitzky-Golay window = {window} must be odd and >= polyorder + 1 = {polyorder + 1}"
         )
     half = window // 2
     k = np.arange(-half, half + 1, dtype=float)
@@ -91,7 +104,7 @@ def math_factorial(n: int) -> int:
     return out
 
 
-def savgol(x, window: int, polyorder: int = 3, deriv: int = 0, dt: float = 1.0) -> np.ndarray:
+def savgol(x, window: int, polyorder: int = 4, deriv: int = 0, dt: float = 1.0) -> np.ndarray:
     """Savitzky-Golay smoothing / derivative of uniformly sampled `x`.
 
     Interior points use the centred window; the first and last `window // 2` points
@@ -115,7 +128,7 @@ def savgol(x, window: int, polyorder: int = 3, deriv: int = 0, dt: float = 1.0) 
     return out
 
 
-def default_window(dt: float, span: float = 1e-4, polyorder: int = 3) -> int:
+def default_window(dt: float, span: float, polyorder: int = 4) -> int:
     """The odd window closest to `span` seconds (at least polyorder + 2, odd)."""
     w = int(round(span / dt))
     w = max(w, polyorder + 2)
@@ -123,7 +136,7 @@ def default_window(dt: float, span: float = 1e-4, polyorder: int = 3) -> int:
 
 
 def recover_h(rec: Recording, params: IDMParams | None = None, *, window: int | None = None,
-              polyorder: int = 3, use_drive: bool = True):
+              polyorder: int = 4, use_drive: bool = True):
     r"""The Bouc-Wen state from a fixed-body recording via eq. (6).
 
     $h = d_{33} V - x_p - (m_p \ddot x_p + c_p \dot x_p)/k_p$ with Savitzky-Golay
@@ -147,7 +160,10 @@ def recover_h(rec: Recording, params: IDMParams | None = None, *, window: int | 
     if np.max(np.abs(dts - dt)) > 1e-6 * dt + 1e-15:
         raise AdaptiveError(f"{rec.name}: Savitzky-Golay derivatives need uniform sampling; "
                             f"resample the recording first")
-    w = default_window(dt, polyorder=polyorder) if window is None else int(window)
+    d33, k_p, m_p, c_p = (float(getattr(p, n)) for n in ("d33", "k_p", "m_p", "c_p"))
+    # a quarter period of the rig's PE mode (7.1 kHz with Table 1: 35 us)
+    quarter = 0.25 * 2 * np.pi * np.sqrt(m_p / k_p)
+    w = default_window(dt, quarter, polyorder) if window is None else int(window)
     x = savgol(rec.x, w, polyorder, 0, dt)
     v = savgol(rec.x, w, polyorder, 1, dt)
     a = savgol(rec.x, w, polyorder, 2, dt)
@@ -155,7 +171,6 @@ def recover_h(rec: Recording, params: IDMParams | None = None, *, window: int | 
         V = np.asarray(rec.waveform().voltage(t))
     else:
         V = np.asarray(rec.V, dtype=float)
-    d33, k_p, m_p, c_p = (float(getattr(p, n)) for n in ("d33", "k_p", "m_p", "c_p"))
     h = d33 * V - x - (m_p * a + c_p * v) / k_p
     return t, V, h
 
@@ -180,6 +195,7 @@ class AdaptiveResult:
     theta_scale: np.ndarray
     h_scale: float
     M_theta: float
+    projected: bool = False  # whether the projection onto |theta~| <= M_theta ever acted
 
     def time_to_converge(self, target=None, tol: float = 0.01) -> float:
         """First time [s] after which every parameter stays within `tol` (relative to
@@ -242,9 +258,10 @@ def projection_law(h, V, theta0, scale, h_scale, d33, gamma0, beta0, M_theta,
 
 def adaptive_identify(rec_or_h, params: IDMParams | None = None, *, theta0=None,
                       theta_scale=None, gamma0=None, beta0=None,
-                      M_theta=None, window: int | None = None, polyorder: int = 3,
+                      M_theta=None, window: int | None = None, polyorder: int = 4,
                       regressor: str = "midpoint", passes: int = 1,
-                      use_drive: bool = True, phi_max: float = PHI_MAX) -> AdaptiveResult:
+                      use_drive: bool = True, phi_max: float = PHI_MAX,
+                      h_scale: float | None = None) -> AdaptiveResult:
     """Identify alpha, beta, gamma with the paper's projection law.
 
     **Arguments:**
@@ -254,8 +271,10 @@ def adaptive_identify(rec_or_h, params: IDMParams | None = None, *, theta0=None,
     - `params`: the rig's constants (d33, k_p, m_p, c_p, and Table 1's M_theta, beta0,
       gamma0 unless given here); default MODEL.md's values.
     - `theta0`: physical start (alpha, beta, gamma), default (0, 0, 0).
-    - `theta_scale`: parameter scales (default ``(10, 10/V_ref, 10/V_ref)``); `V_ref`
-      default ``max|V|``. See the module docstring for why.
+    - `theta_scale`: the scales $s_i$ of the law's parameter vector (default: chosen
+      from the data, see the module docstring); `phi_max` the peak scaled regressor;
+      `h_scale` [m] the length scale of h (default: its largest per-sample step).
+      ``theta_scale=(1, 1, 1), h_scale=1.0`` is the law exactly as printed.
     - `regressor`: ``"midpoint"`` (default) or ``"euler"`` (eq. 7 as printed).
     - `passes`: run over the record this many times (the estimate carries over).
 
@@ -284,7 +303,7 @@ def adaptive_identify(rec_or_h, params: IDMParams | None = None, *, theta0=None,
     midpoint = regressor == "midpoint"
     raw = regressor_matrix(h, V, d33, midpoint)
     peak = np.max(np.abs(raw), axis=0)
-    h_scale = float(np.max(np.abs(np.diff(h))))
+    h_scale = float(np.max(np.abs(np.diff(h)))) if h_scale is None else float(h_scale)
     if not (np.all(peak > 0) and h_scale > 0):
         raise AdaptiveError("the voltage or h is constant: nothing excites the hysteresis")
     if theta_scale is None:
@@ -313,8 +332,10 @@ def adaptive_identify(rec_or_h, params: IDMParams | None = None, *, theta0=None,
     tt = np.concatenate([t[1:] + k * (dt_total + (t[1] - t[0])) for k in range(int(passes))])
     phys = T * scale[None, :]
     values = dict(zip(("alpha", "beta", "gamma"), map(float, phys[-1])))
+    norms = np.linalg.norm(T, axis=1)
     return AdaptiveResult(t=tt, theta=phys, theta_scaled=T, error=E, h=h, V=V, values=values,
-                          theta_scale=scale, h_scale=h_scale, M_theta=M)
+                          theta_scale=scale, h_scale=h_scale, M_theta=M,
+                          projected=bool(np.any(norms >= M * (1 - 1e-12))))
 
 
 __all__ = [

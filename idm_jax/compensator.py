@@ -112,8 +112,9 @@ class Compensated(AbstractWaveform):
         """(h, dh/dtau): the compensator's predicted Bouc-Wen state at phase time tau."""
         P = _tau_span(self.desired, 1)
         tau = jnp.asarray(tau, dtype=float)
-        k = jnp.floor(tau / P)
-        tl = tau - jnp.maximum(k - (self.cycles - 1), 0.0) * P
+        # beyond the computed span, repeat its last period (the span's end stays put)
+        extra = jnp.ceil((tau - self.cycles * P) / P)
+        tl = tau - jnp.maximum(extra, 0.0) * P
         n = self.knots.shape[0]
         i = jnp.clip(jnp.searchsorted(self.knots, tl, side="right") - 1, 0, n - 2)
         t0, t1 = self.knots[i], self.knots[i + 1]

@@ -51,7 +51,8 @@ from . import _simulate
 from ._simulate import DEFAULT_SOLVER, SimulationError, SolverConfig
 from .waveforms import V_AMPLIFIER, AbstractWaveform, Superellipse, WaveformError
 
-_resolve_adjoint = getattr(_simulate, "resolve_adjoint", None)
+_run = getattr(_simulate, "_run", None)
+_tree_norm = getattr(getattr(optax, "tree", None), "norm", None) or optax.global_norm
 
 # The inner-loop solver: looser than the default (1e-8); against it the mean velocity
 # of 4 ellipse cycles differs by ~1e-4 relative.
@@ -97,7 +98,9 @@ def _tau_span(waveform, cycles: int):
 
 
 @eqx.filter_jit
-def _boundary_x1(model: IDM, waveform, cycles: int, config: SolverConfig, max_steps: int):
+def _boundary_x1(model: IDM, waveform, cycles: int, ts, config: SolverConfig, max_steps: int):
+    # (the signature of the core's jitted solves, so that `_simulate._run` can choose
+    # how it is differentiated; `ts` is unused: we save at the period boundaries)
     scale = model.state_scale
     taus = jnp.stack([jnp.asarray(_tau_span(waveform, k), dtype=float) for k in range(cycles + 1)])
 
@@ -105,10 +108,13 @@ def _boundary_x1(model: IDM, waveform, cycles: int, config: SolverConfig, max_st
         m, w = args
         return m.rates(tau, u * scale, w.drive(tau)) / scale
 
-    controller = diffrax.ClipStepSizeController(
-        diffrax.PIDController(rtol=config.rtol, atol=config.atol),
-        jump_ts=waveform.corners(cycles),
-    )
+    if hasattr(config, "controller"):
+        controller = config.controller(waveform, cycles)
+    else:
+        controller = diffrax.ClipStepSizeController(
+            diffrax.PIDController(rtol=config.rtol, atol=config.atol),
+            jump_ts=waveform.corners(cycles),
+        )
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(field_),
         config.solver,
@@ -120,17 +126,21 @@ def _boundary_x1(model: IDM, waveform, cycles: int, config: SolverConfig, max_st
         saveat=diffrax.SaveAt(ts=taus),
         stepsize_controller=controller,
         max_steps=max_steps,
-        adjoint=config.adjoint,
+        adjoint=config.adjoint if config.adjoint is not None else diffrax.ForwardMode(),
         throw=False,
     )
     x1 = sol.ys[:, 0] * scale[0]
-    ok = (sol.result == diffrax.RESULTS.successful) & jnp.all(jnp.isfinite(x1))
+    # success as a float (1/0): a boolean output of the core's custom reverse rule
+    # would need a derivative of jnp.all under vmap, which JAX does not define
+    ok = jnp.where(sol.result == diffrax.RESULTS.successful, 1.0, 0.0) * jnp.min(
+        jnp.where(jnp.isfinite(x1), 1.0, 0.0))
     return x1, ok, sol.stats["num_steps"]
 
 
 def boundary_positions(params, waveform: AbstractWaveform, cycles: int,
                        config: SolverConfig = DEFAULT_SOLVER, *, T_max: float | None = None):
-    """x1 [m] at the period boundaries 0, T, ..., N T, and a success flag (traceable).
+    """x1 [m] at the period boundaries 0, T, ..., N T, a success flag (1.0 / 0.0) and
+    the number of solver steps (traceable).
 
     Works under `jax.grad`/`jax.vmap`; `T_max` [s] sizes the static step budget when
     the period is traced (default: the concrete period, or 3 ms).
@@ -143,13 +153,13 @@ def boundary_positions(params, waveform: AbstractWaveform, cycles: int,
                 jax.errors.TracerArrayConversionError):
             T_max = 3e-3
     model = _model(params)
-    if getattr(config, "adjoint", None) is None and _resolve_adjoint is not None:
-        # The core's automatic choice (ForwardMode when nothing is differentiated,
-        # DirectAdjoint under autodiff); decided here, outside the jit, where the
-        # autodiff tracers are still visible.
-        config = _resolve_adjoint(config, model, waveform)
-    return _boundary_x1(model, waveform, int(cycles), config,
-                        _max_steps(int(cycles), config, max(T_max, 3e-3)))
+    max_steps = _max_steps(int(cycles), config, max(T_max, 3e-3))
+    if _run is not None:
+        # The core's rule (see SolverConfig): forward-mode sensitivities, and under
+        # jax.grad a reverse rule assembled from them (diffrax's reverse adjoints
+        # disagree with finite differences on this model).
+        return _run(_boundary_x1, model, waveform, int(cycles), None, config, max_steps)
+    return _boundary_x1(model, waveform, int(cycles), None, config, max_steps)
 
 
 def mean_velocity(params, waveform: AbstractWaveform, cycles: int = 4, skip: int = 2,
@@ -162,6 +172,7 @@ def mean_velocity(params, waveform: AbstractWaveform, cycles: int = 4, skip: int
     if not 0 <= skip < cycles:
         raise DesignError(f"need 0 <= skip < cycles, got skip={skip}, cycles={cycles}")
     x1, ok, _ = boundary_positions(params, waveform, cycles, config, T_max=T_max)
+    ok = jax.lax.stop_gradient(ok) > 0.5
     v = (x1[cycles] - x1[skip]) / ((cycles - skip) * waveform.period)
     return jnp.where(ok, v, jnp.nan), ok
 
@@ -177,7 +188,7 @@ def step_per_cycle(params, waveform: AbstractWaveform, cycles: int = 10, skip: i
     if not 0 <= skip < cycles:
         raise DesignError(f"need 0 <= skip < cycles, got skip={skip}, cycles={cycles}")
     x1, ok, nsteps = boundary_positions(params, waveform, cycles, config)
-    if not bool(ok):
+    if not float(ok) > 0.5:
         raise SimulationError(
             f"the IDM solve failed after {int(nsteps)} steps: raise max_steps_per_ms in "
             "SolverConfig or check the parameters"
@@ -327,6 +338,10 @@ class SuperellipseFamily(AbstractFamily):
     rise_bounds: tuple[float, float] = eqx.field(static=True, default=(0.02, 0.98))
     fixed: tuple[str, ...] = eqx.field(static=True, default=())
     start: tuple[float, float, float, float] = eqx.field(static=True, default=(2.0, 1 / 6, 100.0, 3e-3))
+    # The superellipse's own orientation: the design direction's (False), or the
+    # opposite one (True): a "backward" superellipse with p < 1 steps *forward*, and
+    # further than any forward-oriented member (see the map, docs/sections/design.md).
+    mirrored: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):
         if self.constraints.v_min > 0:
@@ -384,14 +399,22 @@ class SuperellipseFamily(AbstractFamily):
 
     def waveform(self, theta) -> Superellipse:
         p, rise, V_max, T = self._values(theta)
-        return Superellipse(V_max=V_max, T=T, t_r=rise * T, p=p, direction=self.direction)
+        return Superellipse(V_max=V_max, T=T, t_r=rise * T, p=p, direction=self.orientation)
+
+    @property
+    def orientation(self) -> str:
+        """The waveform's own direction (``direction``, or its opposite if mirrored)."""
+        if not self.mirrored:
+            return self.direction
+        return "backward" if self.direction == "forward" else "forward"
 
     def describe(self, theta) -> dict:
         p, rise, V_max, T = (float(x) for x in self._values(theta))
-        return {"p": p, "rise_fraction": rise, "t_r": rise * T, "V_max": V_max, "T": T}
+        return {"p": p, "rise_fraction": rise, "t_r": rise * T, "V_max": V_max, "T": T,
+                "orientation": self.orientation}
 
     def summary(self, theta) -> dict:
-        return self.describe(theta)
+        return {k: v for k, v in self.describe(theta).items() if k != "orientation"}
 
 
 def _refine_extremum(f1, f2, t, iters=3):
@@ -592,7 +615,7 @@ def optimize(family: AbstractFamily, params=None, theta0: dict | None = None, *,
                 f"{family.describe(theta)}): loosen the constraints or raise "
                 "max_steps_per_ms in the SolverConfig"
             )
-        gnorm = float(optax.global_norm(g))
+        gnorm = float(_tree_norm(g))
         rec = {"iteration": i, "mean_velocity": float(v), "objective": float(s * v),
                "grad_norm": gnorm, "seconds": time.perf_counter() - t0,
                **family.summary(theta)}

@@ -34,6 +34,7 @@ reporting huge standard errors without comment.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import sys
 import time
@@ -214,6 +215,7 @@ def _concrete_float(x, name) -> float:
 
 class _Problem(eqx.Module):
     model: IDM
+    scales: jax.Array  # (k,) transform scales: a leaf, so new start values do not recompile
     waveforms: tuple
     ts: tuple
     xs: tuple
@@ -224,7 +226,8 @@ class _Problem(eqx.Module):
     config: SolverConfig = eqx.field(static=True)
 
     def to_model(self, y) -> IDM:
-        vals = [s.from_y(y[i]) for i, s in enumerate(self.specs)]
+        vals = [self.scales[i] * (jnp.exp(y[i]) if s.transform == "log" else y[i])
+                for i, s in enumerate(self.specs)]
         getters = tuple(self.specs)
         return eqx.tree_at(lambda m: tuple(s.get(m) for s in getters), self.model,
                            tuple(jnp.asarray(v, dtype=float) for v in vals))
@@ -438,11 +441,13 @@ def _build_problem(model, recordings, free, config, progress=False):
         cyc.append(int(c))
         ms.append(step_budget(w, int(c), cfg))
         kinds.append(r.experiment)
-    problem = _Problem(model=idm, waveforms=tuple(ws), ts=tuple(ts), xs=tuple(xs),
-                       specs=specs, kinds=tuple(kinds), cycles=tuple(cyc),
+    structural = tuple(dataclasses.replace(sp, scale=1.0) for sp in specs)
+    problem = _Problem(model=idm, scales=jnp.asarray([sp.scale for sp in specs], dtype=float),
+                       waveforms=tuple(ws), ts=tuple(ts), xs=tuple(xs),
+                       specs=structural, kinds=tuple(kinds), cycles=tuple(cyc),
                        max_steps=tuple(ms), config=cfg)
-    y0 = jnp.asarray([s.to_y(s.get(idm)) for s in specs], dtype=float)
-    return problem, y0, recordings
+    y0 = jnp.asarray([sp.to_y(sp.get(idm)) for sp in specs], dtype=float)
+    return problem, y0, recordings, specs
 
 
 def residual_function(model, recordings, free, *, config=None):
@@ -453,9 +458,9 @@ def residual_function(model, recordings, free, *, config=None):
     `y0` the transformed start vector; `info` with ``to_model(y)``, ``to_values(y)``,
     ``to_y(values)`` and `names`.
     """
-    problem, y0, _ = _build_problem(model, recordings, free, config)
-    info = ResidualInfo(names=tuple(s.name for s in problem.specs), problem=problem,
-                        specs=problem.specs, template=model)
+    problem, y0, _, specs = _build_problem(model, recordings, free, config)
+    info = ResidualInfo(names=tuple(s.name for s in specs), problem=problem,
+                        specs=specs, template=model)
     return _residual, y0, info
 
 
@@ -571,19 +576,22 @@ def _result(model, problem, recordings, specs, y, n_iter, code, r, J, preds, t_e
     )
 
 
-def _start_y(problem, y0, start):
+def _start_y(specs, y0, start):
     if start is None:
         return y0
     if isinstance(start, dict):
-        unknown = set(start) - {s.name for s in problem.specs}
+        unknown = set(start) - {s.name for s in specs}
         if unknown:
             raise FitError(f"start names {sorted(unknown)} are not among the free parameters")
+        for s in specs:
+            if s.name in start and s.transform == "log" and not float(start[s.name]) > 0:
+                raise FitError(f"start value of {s.name!r} must be positive (log space)")
         return jnp.asarray([s.to_y(float(start[s.name])) if s.name in start else y0[i]
-                            for i, s in enumerate(problem.specs)])
+                            for i, s in enumerate(specs)])
     start = np.asarray(start, dtype=float)
-    if start.shape != (len(problem.specs),):
-        raise FitError(f"start must hold {len(problem.specs)} physical values, got {start.shape}")
-    return jnp.asarray([s.to_y(float(v)) for s, v in zip(problem.specs, start)])
+    if start.shape != (len(specs),):
+        raise FitError(f"start must hold {len(specs)} physical values, got {start.shape}")
+    return jnp.asarray([s.to_y(float(v)) for s, v in zip(specs, start)])
 
 
 def fit(model, recordings, free, *, config=None, max_steps: int = 50, rtol: float = 1e-8,
@@ -607,8 +615,8 @@ def fit(model, recordings, free, *, config=None, max_steps: int = 50, rtol: floa
 
     **Returns:** a :class:`FitResult`.
     """
-    problem, y0, recordings = _build_problem(model, recordings, free, config, progress)
-    y0 = _start_y(problem, y0, start)
+    problem, y0, recordings, specs = _build_problem(model, recordings, free, config, progress)
+    y0 = _start_y(specs, y0, start)
     t0 = time.perf_counter()
     if progress:
         _BAR.start("fit", max_steps)
@@ -618,7 +626,7 @@ def fit(model, recordings, free, *, config=None, max_steps: int = 50, rtol: floa
     finally:
         _BAR.stop()
     t_el = time.perf_counter() - t0
-    res = _result(model, problem, recordings, problem.specs, y, int(n_iter), code, r, J,
+    res = _result(model, problem, recordings, specs, y, int(n_iter), code, r, J,
                   preds, t_el, np.asarray(y0))
     if throw and not np.all(np.isfinite(res.rmse_total)):
         raise FitError("the fit failed: " + "; ".join(res.warnings))
@@ -652,7 +660,7 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
     built = [_build_problem(model, rl, free, config, progress) for rl in recording_lists]
     p0 = built[0][0]
     shapes0 = [x.shape for x in p0.xs]
-    for b, (p, _, rl) in enumerate(built):
+    for b, (p, _, rl, _s) in enumerate(built):
         if (p.kinds != p0.kinds or p.cycles != p0.cycles
                 or [x.shape for x in p.xs] != shapes0
                 or jax.tree.structure(p.waveforms) != jax.tree.structure(p0.waveforms)):
@@ -661,19 +669,19 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
                 f"(number of recordings, experiments, sample counts, drive type or cycles "
                 f"must match); fit it separately with fit()"
             )
-    ms = tuple(max(p.max_steps[i] for p, _, _ in built) for i in range(len(p0.max_steps)))
-    problems = [dataclasses.replace(p, max_steps=ms) for p, _, _ in built]
+    ms = tuple(max(b[0].max_steps[i] for b in built) for i in range(len(p0.max_steps)))
+    problems = [dataclasses.replace(b[0], max_steps=ms) for b in built]
     if starts is None:
-        Y0 = jnp.stack([y0 for _, y0, _ in built])
+        Y0 = jnp.stack([b[1] for b in built])
     elif isinstance(starts, (list, tuple)) and starts and isinstance(starts[0], dict):
         if len(starts) != len(built):
             raise FitError(f"starts has {len(starts)} entries for {len(built)} fits")
-        Y0 = jnp.stack([_start_y(p, y0, s) for (p, y0, _), s in zip(built, starts)])
+        Y0 = jnp.stack([_start_y(b[3], b[1], s) for b, s in zip(built, starts)])
     else:
         S = np.asarray(starts, dtype=float)
         if S.shape != (len(built), len(p0.specs)):
             raise FitError(f"starts must be ({len(built)}, {len(p0.specs)}), got {S.shape}")
-        Y0 = jnp.stack([_start_y(p, y0, s) for (p, y0, _), s in zip(built, S)])
+        Y0 = jnp.stack([_start_y(b[3], b[1], s) for b, s in zip(built, S)])
     arrays, static = eqx.partition(problems, eqx.is_array)
     stacked = _stack(arrays)
     static0 = static[0]
@@ -689,8 +697,8 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
     t_el = time.perf_counter() - t0
     y, n_iter, code, r, J, preds = out
     results = []
-    for b, (p, y0, rl) in enumerate(built):
-        res = _result(model, p, rl, p.specs, y[b], int(n_iter[b]), code[b], r[b], J[b],
+    for b, (p, y0, rl, specs) in enumerate(built):
+        res = _result(model, p, rl, specs, y[b], int(n_iter[b]), code[b], r[b], J[b],
                       tuple(pp[b] for pp in preds), t_el, np.asarray(Y0[b]))
         if throw and not res.success:
             raise FitError(f"fit {b} of the batch failed: " + "; ".join(res.warnings))
@@ -707,6 +715,127 @@ def _run_batch(Y0, stacked, static, max_steps, rtol):
     return jax.vmap(one)(Y0, stacked)
 
 
+
+
+# ---------------------------------------------------------------------------------------
+# Quasi-static Bouc-Wen: the PE far below its resonance (real actuator data at ~1 Hz)
+
+
+@functools.partial(jax.jit, static_argnames=("substeps",))
+def quasi_static_bouc_wen(V, d33, alpha, beta, gamma, x0=0.0, h0=0.0, substeps: int = 4):
+    r"""The PE's displacement $x = d_{33} V - h + x_0$ with eq. (3) integrated along V.
+
+    Far below the PE's resonance (a 1 Hz drive against a kHz mode) eq. (6) reduces to
+    $k_p x_p = F_p - k_p h$, i.e. $x_p = d_{33}V - h$. Because eq. (3) is rate
+    independent, h follows from the voltage path alone: between samples V is linear,
+    and $dh/ds = \alpha d_{33}\Delta V - \beta|\Delta V| h - \gamma \Delta V |h|$ is
+    integrated over $s \in [0, 1]$ with `substeps` RK4 steps (a `lax.scan`).
+
+    **Returns:** ``(x, h)`` at the samples [m].
+    """
+    V = jnp.asarray(V, dtype=float)
+    dV = jnp.diff(V)
+
+    def rate(h, d):
+        return alpha * d33 * d - beta * jnp.abs(d) * h - gamma * d * jnp.abs(h)
+
+    def step(h, d):
+        ds = 1.0 / substeps
+
+        def sub(h, _):
+            k1 = rate(h, d)
+            k2 = rate(h + 0.5 * ds * k1, d)
+            k3 = rate(h + 0.5 * ds * k2, d)
+            k4 = rate(h + ds * k3, d)
+            return h + ds / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), None
+
+        h, _ = jax.lax.scan(sub, h, None, length=substeps)
+        return h, h
+
+    _, hs = jax.lax.scan(step, jnp.asarray(h0, dtype=float), dV)
+    h = jnp.concatenate([jnp.asarray(h0, dtype=float)[None], hs])
+    return d33 * V - h + x0, h
+
+
+#: Quasi-static parameters: name -> (transform, typical scale).
+QS_PARAMS = {"d33": ("log", 1e-7), "alpha": ("linear", 0.1), "beta": ("linear", 1e-3),
+             "gamma": ("linear", 1e-3), "x0": ("linear", 1e-6)}
+
+
+def _qs_residual(y, args):
+    V, x, mask, fixed, names, scales = args
+    vals = dict(fixed)
+    for i, n in enumerate(names):
+        vals[n] = scales[i] * (jnp.exp(y[i]) if QS_PARAMS[n][0] == "log" else y[i])
+    pred, _ = quasi_static_bouc_wen(V, vals["d33"], vals["alpha"], vals["beta"], vals["gamma"],
+                                    vals["x0"])
+    return jnp.where(mask, pred - x, 0.0) / RESIDUAL_SCALE
+
+
+@functools.partial(jax.jit, static_argnames=("names", "max_steps"))
+def _qs_run(y0, V, x, mask, fixed, names, scales, max_steps, rtol):
+    solver = optx.LevenbergMarquardt(rtol=rtol, atol=rtol)
+    args = (V, x, mask, fixed, names, scales)
+    sol = optx.least_squares(_qs_residual, solver, y0, args, max_steps=max_steps, throw=False)
+    r = _qs_residual(sol.value, args)
+    J = jax.jacfwd(_qs_residual)(sol.value, args)
+    return sol.value, sol.stats["num_steps"], sol.result._value, r, J
+
+
+def fit_quasi_static(V, x, start: dict, free=("d33", "alpha", "beta", "gamma", "x0"), *,
+                     mask=None, max_steps: int = 100, rtol: float = 1e-10) -> FitResult:
+    """Fit the quasi-static Bouc-Wen model (:func:`quasi_static_bouc_wen`) to `x` [m].
+
+    `start` gives every parameter of ``QS_PARAMS`` (d33, alpha, beta, gamma, x0); those
+    not in `free` stay fixed. `mask` (bool array) selects the samples that enter the
+    fit (the model always runs over the whole record, so the state h is continuous):
+    fit on one part, validate on the rest. Standard errors as in :func:`fit`.
+    """
+    V = jnp.asarray(V, dtype=float)
+    x = jnp.asarray(x, dtype=float)
+    mask = jnp.ones(x.shape, bool) if mask is None else jnp.asarray(mask, bool)
+    free = tuple(free)
+    missing = set(QS_PARAMS) - set(start)
+    if missing:
+        raise FitError(f"start needs values for {sorted(missing)}")
+    unknown = set(free) - set(QS_PARAMS)
+    if unknown:
+        raise FitError(f"unknown quasi-static parameter(s) {sorted(unknown)}; use {list(QS_PARAMS)}")
+    specs = []
+    for n in free:
+        tr, typ = QS_PARAMS[n]
+        specs.append(_new_spec(n, -1, n, tr, typ if tr == "log" else
+                               (abs(float(start[n])) or typ), float(start[n])))
+    scales = jnp.asarray([s.scale for s in specs])
+    y0 = jnp.asarray([s.to_y(float(start[s.name])) for s in specs])
+    fixed = {k: jnp.asarray(float(v)) for k, v in start.items() if k not in free}
+    t0 = time.perf_counter()
+    y, n_iter, code, r, J = _qs_run(y0, V, x, mask, fixed, free, scales, int(max_steps),
+                                    float(rtol))
+    t_el = time.perf_counter() - t0
+    y = np.asarray(y)
+    m = np.asarray(mask)
+    r = np.asarray(r)[m] * RESIDUAL_SCALE
+    J = np.asarray(J)[m] * RESIDUAL_SCALE
+    values = {s.name: float(s.from_y(y[i])) for i, s in enumerate(specs)}
+    dv = np.array([s.dvalue_dy(values[s.name]) for s in specs])
+    J_phys = J / dv[None, :]
+    stderr, corr, cov, warn = _uncertainty(J_phys, r, values, specs, free)
+    allv = {**{k: float(v) for k, v in start.items()}, **values}
+    pred = np.asarray(quasi_static_bouc_wen(V, allv["d33"], allv["alpha"], allv["beta"],
+                                            allv["gamma"], allv["x0"])[0])
+    if int(code) != 0:
+        warn.insert(0, f"Levenberg-Marquardt did not converge in {int(n_iter)} steps")
+    return FitResult(
+        model=allv, values=values, stderr=stderr, corr=corr, names=free,
+        rmse={"fit": float(np.sqrt(np.mean(r**2)))}, rmse_total=float(np.sqrt(np.mean(r**2))),
+        residuals={"fit": r}, predictions={"all": pred}, jacobian=J_phys,
+        cost=float(np.sum(r**2)), n_data=int(r.size), n_iter=int(n_iter),
+        success=int(code) == 0, warnings=warn, cov=cov, time_s=t_el,
+        start={k: float(start[k]) for k in free},
+    )
+
+
 __all__ = [
     "FIT_SOLVER",
     "FitError",
@@ -715,5 +844,7 @@ __all__ = [
     "ResidualInfo",
     "fit",
     "fit_batch",
+    "fit_quasi_static",
+    "quasi_static_bouc_wen",
     "residual_function",
 ]

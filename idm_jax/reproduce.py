@@ -59,6 +59,8 @@ FIGURES = {
     "defect3_literal_bouc_wen.png": "Defect 3: x1 with the literal Bouc-Wen values",
 }
 OUTPUT_FILES = tuple(FIGURES) + ("reproduction.json", "reproduction.md")
+# written by idm_jax.compensator.reproduction_entry, when that module is installed
+COMPENSATOR_FILES = ("fig10_compensator.png",)
 
 
 def drive(key: str, **kw) -> waveforms.Superellipse:
@@ -472,7 +474,7 @@ def compensator_entry(params: IDMParams, out_dir) -> dict | None:
 def existing_outputs(out_dir) -> list[Path]:
     """The files of a reproduction that already exist in `out_dir`."""
     out_dir = Path(out_dir)
-    return [out_dir / f for f in OUTPUT_FILES if (out_dir / f).exists()]
+    return [out_dir / f for f in OUTPUT_FILES + COMPENSATOR_FILES if (out_dir / f).exists()]
 
 
 def write_reproduction(out_dir, force: bool = False, cycles: int = 10, n_per_cycle: int = 300,

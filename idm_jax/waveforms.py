@@ -100,8 +100,42 @@ def _fall_sigma_of_s(s, p):
 
 
 def _fall_with_rates(sigma, p):
-    (s, F), (ds, dF) = jax.jvp(lambda x: _fall_unit(x, p), (sigma,), (jnp.ones_like(sigma),))
-    return s, ds, F, dF
+    """(s, ds/dsigma, F, dF/dsigma) of :func:`_fall_unit`, with the rates in closed form.
+
+    The same values as ``jax.jvp`` of :func:`_fall_unit` (to round-off; and exact at the
+    segment ends, where the jvp of the clamps gave 0 for the triangle), with about half
+    the transcendental functions: this runs in every stage of every solver step. Every
+    power is an exp of a log, shared between a value and its rate:
+    p >= 1: ds = p w^(p-1), dF = -p s^(p-1) q^(-(p-1)/p);  p < 1: s = sigma^(1/p),
+    F = w^(1/p) and their derivatives.
+    """
+    inside = (sigma >= 0.0) & (sigma <= 1.0)
+    sigma = jnp.where(sigma < 0.0, 0.0, jnp.where(sigma > 1.0, 1.0, sigma))
+    ge1 = p >= 1.0
+    pa = jnp.where(ge1, p, 1.0)
+    pb = jnp.where(ge1, 0.5, p)
+    w = 1.0 - sigma
+    lw = jnp.log(jnp.maximum(w, _TINY))
+    u = jnp.exp(pa * lw)
+    ds_a = pa * jnp.exp((pa - 1.0) * lw)
+    s_a = 1.0 - u
+    small = u < 0.5
+    u_s = jnp.where(small, u, 0.25)
+    one_minus_sp = jnp.where(small, -jnp.expm1(pa * jnp.log1p(-u_s)), 1.0 - _pow(s_a, pa))
+    big = u > 1e-200
+    q = jnp.where(big, one_minus_sp / jnp.where(big, u, 1.0), pa)
+    lq = jnp.log(q)
+    F_a = w * jnp.exp(lq / pa)
+    dF_a = -pa * _pow(s_a, pa - 1.0) * jnp.exp(-(pa - 1.0) / pa * lq)
+    e = 1.0 / pb
+    ls = jnp.log(jnp.maximum(sigma, _TINY))
+    s_b = jnp.exp(e * ls)
+    ds_b = e * jnp.exp((e - 1.0) * ls)
+    F_b = jnp.exp(e * lw)
+    dF_b = -e * jnp.exp((e - 1.0) * lw)
+    z = jnp.where(inside, 1.0, 0.0)  # the clamped (constant) region has zero rates
+    return (jnp.where(ge1, s_a, s_b), z * jnp.where(ge1, ds_a, ds_b),
+            jnp.where(ge1, F_a, F_b), z * jnp.where(ge1, dF_a, dF_b))
 
 
 class AbstractWaveform(eqx.Module):

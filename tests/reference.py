@@ -52,8 +52,13 @@ def _segments(shape, direction, V_max, T, t_r):
 
 
 def integrate(shape="ellipse", direction="forward", cycles=10, V_max=100.0, T=3e-3,
-              t_r=5e-4, fixed_body=False, rtol=1e-11, atol_scale=1e-12, **overrides):
-    """Final state and x at every period boundary: returns (t_k, y_k) at t = k T."""
+              t_r=5e-4, fixed_body=False, rtol=1e-11, atol_scale=1e-12, method="Radau",
+              **overrides):
+    """Final state and x at every period boundary: returns (t_k, y_k) at t = k T.
+
+    `method` is any scipy ``solve_ivp`` method: Radau (the default, implicit) or, about
+    20x faster here and as accurate at rtol = 1e-11, DOP853 (explicit, 8th order).
+    """
     P = {**DEFAULTS, **overrides}
     rhs = rhs_fixed if fixed_body else rhs_stepping
     n = 3 if fixed_body else 6
@@ -70,7 +75,7 @@ def integrate(shape="ellipse", direction="forward", cycles=10, V_max=100.0, T=3e
                     V = V0 + slope * (t - t0)
                     return rhs(u * scale, V, slope, P) / scale
 
-                sol = solve_ivp(f, (t0, t0 + dur), y / scale, method="Radau",
+                sol = solve_ivp(f, (t0, t0 + dur), y / scale, method=method,
                                 rtol=rtol, atol=atol_scale / 1e-6 * 1e-6)
             else:  # quarter ellipse, in theta
                 mirror = kind.startswith("mirror")
@@ -83,7 +88,7 @@ def integrate(shape="ellipse", direction="forward", cycles=10, V_max=100.0, T=3e
                         V, dV = V_max * np.cos(th), -V_max * np.sin(th)
                     return rhs(u * scale, V, dV, P, dt=dt) / scale
 
-                sol = solve_ivp(f, (0.0, np.pi / 2), y / scale, method="Radau",
+                sol = solve_ivp(f, (0.0, np.pi / 2), y / scale, method=method,
                                 rtol=rtol, atol=atol_scale / 1e-6 * 1e-6)
             assert sol.success, sol.message
             y = sol.y[:, -1] * scale

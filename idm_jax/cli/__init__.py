@@ -41,7 +41,19 @@ def _enable_compile_cache() -> None:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     except Exception:  # a read-only home: run without the cache
-        pass
+        return
+    # JAX never caches an executable that holds a host callback, and equinox's runtime
+    # checks (eqx.error_if, e.g. diffrax's "ts must be increasing") are host callbacks
+    # in their default "raise" mode. The CLI checks every result itself (SimulationError
+    # on a failed solve or a NaN state), so it switches those checks to "nan" mode (no
+    # callback): then the simulate executables are cached. EQX_ON_ERROR, if set, wins.
+    if "EQX_ON_ERROR" not in os.environ:
+        try:
+            import equinox._errors as _eqx_errors
+
+            _eqx_errors.EQX_ON_ERROR = "nan"
+        except (ImportError, AttributeError):  # another equinox: the cache just misses
+            pass
 
 
 def build_parser() -> argparse.ArgumentParser:

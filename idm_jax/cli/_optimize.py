@@ -48,6 +48,9 @@ def add_parser(sub):
     o.add_argument("--skip", type=int, default=2,
                    help="start-up cycles left out of the objective (default 2)")
     o.add_argument("--harmonics", type=int, default=16, help="freeform: Fourier harmonics K")
+    o.add_argument("--mirrored", action="store_true",
+                   help="superellipse: use the opposite orientation, started at p = 0.5, "
+                        "t_r/T = 0.45 (steps about twice as far as the ellipse; see the map)")
     o.add_argument("--final-cycles", type=int, default=10,
                    help="cycles of the final default-tolerance check (default 10)")
     o.add_argument("--samples", type=int, default=2000,
@@ -107,7 +110,12 @@ def run_optimize(args):
     cons = D.Constraints(v_limit=args.amplitude_limit, v_min=args.v_min,
                          slew_limit=args.slew_limit, period=period,
                          period_bounds=tuple(args.period_bounds))
-    kw = {"K": args.harmonics} if args.family == "freeform" else {}
+    if args.family == "freeform":
+        kw = {"K": args.harmonics}
+        if args.mirrored:
+            raise ValueError("--mirrored applies to --family superellipse only")
+    else:
+        kw = {"mirrored": True, "start": (0.5, 0.45, 100.0, 3e-3)} if args.mirrored else {}
     notes = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

@@ -33,7 +33,7 @@ RHO_OK = 1.15
 #: BIC improvement an effect must bring (strong evidence on Kass & Raftery's scale)
 DBIC_MIN = 10.0
 #: share of the current excess residual energy (above the noise) an effect must remove
-EXPLAIN_MIN = 0.4
+EXPLAIN_MIN = 0.25
 #: share of the baseline's excess energy the accepted effects must explain together when
 #: a significant residual remains; below it they are withdrawn (never name the least bad)
 EXPLAIN_TOTAL_MIN = 0.8
@@ -169,7 +169,9 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
     scores_all, steps, accepted = [], [], []
     remaining = list(candidates)
     for rnd in range(max_effects):
-        if _rho(current, sigma) <= RHO_OK or not remaining:
+        # The score tests run even when the fit looks like noise: a weak effect can be
+        # significant in many samples; the refits and their criteria decide.
+        if not remaining or (rnd > 0 and _rho(current, sigma) <= RHO_OK):
             break
         ts = time.perf_counter()
         cols = probe_columns(current.model, remaining, recs,
@@ -182,9 +184,8 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
         todo = [s for s in scores if s.log10_p < LOG10_P_MAX][:top]
         if len(todo) > 1 and todo[0].lm > 4 * todo[1].lm:
             todo = todo[:1]  # a clear winner: no need to refit the runner-up
-        tried = []
+        fits = []
         ssr0 = current.cost
-        excess0 = max(ssr0 - n * sigma**2, 1e-300)
         loo0 = loo_ssr(current, recs)
         for s in todo:
             tr = time.perf_counter()
@@ -201,8 +202,13 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
                 _log(progress, f"refit with {s.effect} failed: {exc}", t0)
                 continue
             timings[f"refit_{rnd + 1}_{s.effect}"] = time.perf_counter() - tr
-            if not np.isfinite(res.cost):
-                continue
+            if np.isfinite(res.cost):
+                fits.append((s.effect, res))
+                # a better fit gives a less biased noise estimate
+                sigma = min(sigma, noise_floor(list(res.residuals.values())))
+        excess0 = max(ssr0 - n * sigma**2, 1e-300)
+        tried = []
+        for name, res in fits:
             k0, k1 = len(current.names), len(res.names)
             dbic = bic(res.cost, n, k1) - bic(ssr0, n, k0)
             explained = (ssr0 - res.cost) / excess0
@@ -212,10 +218,10 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
                       "BIC does not improve enough" if dbic >= -DBIC_MIN else
                       "explains too little of the residual" if explained < EXPLAIN_MIN else
                       "does not improve the held-out error")
-            _log(progress, f"  {s.effect}: rmse {res.rmse_total:.3g} m, dBIC {dbic:.1f}, "
+            _log(progress, f"  {name}: rmse {res.rmse_total:.3g} m, dBIC {dbic:.1f}, "
                  f"explains {100 * explained:.0f} % of the excess, held-out ratio "
                  f"{loo_ratio:.2f} -> {reason}", t0)
-            tried.append(Step(s.effect, res, dbic, loo_ratio, explained, ok, reason))
+            tried.append(Step(name, res, dbic, loo_ratio, explained, ok, reason))
         steps.extend(tried)
         good = [st for st in tried if st.accepted]
         if not good:

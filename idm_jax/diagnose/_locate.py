@@ -30,24 +30,35 @@ DRIVE_LABELS = ("rapid_extension", "slow_contraction", "slow_extension", "rapid_
 MOTION_LABELS = ("stick", "slip")
 
 
+NOISE_BLOCK = 24  # samples per block of the noise estimator
+#: E[25 % quantile of the block std of first differences] / (sqrt(2) sigma) for white
+#: noise with 10 nm quantisation (measured by simulation: 0.872 +- 0.04 for 600 samples)
+NOISE_Q25 = 0.8716
+
+
 def noise_floor(residuals) -> float:
     r"""The measurement noise [m] estimated from the residuals themselves.
 
-    The residual's first differences remove whatever the model misses slowly (a misfit
-    is smooth on the sampling scale), leaving $\sqrt 2\,\sigma$ of white noise; a
-    median absolute deviation keeps the few sharp misfit samples from counting. The
-    estimate is pooled over the recordings.
+    First differences remove what the model misses slowly, leaving $\sqrt 2\,\sigma$ of
+    white noise. The misfit is not slow everywhere (the rapid extension, the PE's
+    ringing), so the differences are cut into blocks of :data:`NOISE_BLOCK` samples and
+    the noise is read off the quietest quarter of them: the 25 % quantile of the block
+    standard deviations, divided by its value for pure noise (:data:`NOISE_Q25`). It
+    stays unbiased while up to three quarters of the blocks hold misfit. Pooled over
+    the recordings (one sensor).
     """
+    blocks = []
+    for r in residuals:
+        d = np.diff(np.asarray(r, dtype=float))
+        m = d.size // NOISE_BLOCK
+        if m:
+            blocks.append(d[: m * NOISE_BLOCK].reshape(m, NOISE_BLOCK).std(axis=1))
+    if blocks and sum(b.size for b in blocks) >= 4:
+        return float(np.quantile(np.concatenate(blocks), 0.25) / (np.sqrt(2) * NOISE_Q25))
     d = np.concatenate([np.diff(np.asarray(r)) for r in residuals])
     if d.size < 2:
         return float("nan")
-    mad = np.median(np.abs(d - np.median(d)))
-    sig_mad = mad / 0.6745 / np.sqrt(2)
-    # Quantised data with little noise make the MAD collapse (many zero differences):
-    # fall back on the standard deviation, trimmed of the largest 1 %.
-    q = np.quantile(np.abs(d), 0.99)
-    sig_std = np.std(d[np.abs(d) <= q]) / np.sqrt(2)
-    return float(max(sig_mad, sig_std))
+    return float(np.std(d) / np.sqrt(2))
 
 
 def _period(rec: Recording) -> float:

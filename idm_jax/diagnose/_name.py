@@ -73,7 +73,9 @@ def probe_columns(model: IDM, candidates, recordings, progress=None) -> dict:
         cls = E.get_effect(c)
         fields, J = [], []
         for field, val in cls.probe.items():
-            eff = eqx.tree_at(lambda e: getattr(e, field), nulls[j], jnp.asarray(float(val)))
+            # dtype given: a weakly typed leaf would make jit compile the model again
+            eff = eqx.tree_at(lambda e: getattr(e, field), nulls[j],
+                              jnp.asarray(float(val), dtype=float))
             m = eqx.tree_at(lambda mm: mm.effects[off + j], sup, eff)
             p = predict(m, recordings)
             if p is None:

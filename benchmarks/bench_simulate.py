@@ -1,0 +1,196 @@
+"""Simulation benchmark (issue 7 item 1, issue 2 item 11).
+
+Forward ellipse drive, 10 and 100 cycles (1000 with --long): idm_jax against scipy
+solve_ivp (LSODA, Radau; Python right-hand side, tests/reference.py) and a fixed-step
+RK4 written in C (rk4_floor.c, compiled here with `cc`), all at the same final-x1
+accuracy: every method walks a ladder of settings from loose to tight and is timed at
+the first one whose final-x1 error against the reference is within --target-nm. Also:
+idm_jax at its default tolerances, `simulate` with 100 samples per cycle, compile time
+of each entry point (first call and warm) and of the CLI with a cold and a warm
+persistent compilation cache.
+
+    python benchmarks/bench_simulate.py [--long] [--target-nm 1.0] [--alpha 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from _common import (ROOT, I, W, block, c_floor, c_rk4_x1, machine, reference_x1, save_json,
+                     scipy_x1, table, time_min, timeit)
+
+JAX_LADDER = [
+    ("FAST_SOLVER (Tsit5, rtol=atol=1e-6, PI 0.4/0.3)", I.FAST_SOLVER),
+    ("Tsit5, rtol=atol=3e-7, PI 0.4/0.3", I.SolverConfig(rtol=3e-7, atol=3e-7, pcoeff=0.4, icoeff=0.3)),
+    ("Tsit5, rtol=atol=1e-7, PI 0.4/0.3", I.SolverConfig(rtol=1e-7, atol=1e-7, pcoeff=0.4, icoeff=0.3)),
+    ("DEFAULT_SOLVER (Tsit5, rtol=atol=1e-8, I)", I.DEFAULT_SOLVER),
+]
+SCIPY_LADDER = [1e-6, 3e-7, 1e-7, 3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e-10, 1e-11]
+C_LADDER = [500, 750, 1000, 1500, 2000, 3000, 4000, 6000, 8000, 12000, 16000, 24000, 32000,
+            48000, 64000]
+
+
+def walk(ladder, run, ref, target, start=0):
+    """First ladder entry (from `start`) whose |x1 - ref| <= target: (index, err, tries)."""
+    tries = []
+    for i in range(start, len(ladder)):
+        x1 = run(ladder[i])
+        err = abs(x1 - ref)
+        tries.append((i, err))
+        if err <= target:
+            return i, err, tries
+    return len(ladder) - 1, err, tries
+
+
+def bench_cycles(p, cycles, target, repeats, radau, start):
+    w = W.ellipse()
+    ref = reference_x1(p, "ellipse", cycles)
+    rows, res = [], {}
+
+    # idm_jax: simulate_final (only the end state is kept)
+    def run_jax(cfg):
+        return float(I.simulate_final(p, w, cycles, config=cfg).x1[-1])
+
+    ij, err, tries = walk([c for _, c in JAX_LADDER], run_jax, ref, target, start.get("jax", 0))
+    name, cfg = JAX_LADDER[ij]
+    first, best, tr = timeit(lambda: I.simulate_final(p, w, cycles, config=cfg), repeats)
+    steps = int(tr.num_steps)
+    res["jax"] = dict(setting=name, s=best, err_nm=err * 1e9, steps=steps,
+                      tried=[(JAX_LADDER[i][0], e * 1e9) for i, e in tries])
+    rows.append(["idm_jax simulate_final", name, f"{best:.4f}", f"{best / cycles * 1e3:.3f}",
+                 f"{err * 1e9:.3f}", f"{steps / cycles:.0f} steps/cycle"])
+    # the default tolerances, and simulate() with 100 samples per cycle
+    _, bd, trd = timeit(lambda: I.simulate_final(p, w, cycles), repeats)
+    errd = abs(float(trd.x1[-1]) - ref)
+    res["jax_default"] = dict(s=bd, err_nm=errd * 1e9, steps=int(trd.num_steps))
+    rows.append(["idm_jax simulate_final", JAX_LADDER[-1][0], f"{bd:.4f}",
+                 f"{bd / cycles * 1e3:.3f}", f"{errd * 1e9:.3f}",
+                 f"{int(trd.num_steps) / cycles:.0f} steps/cycle"])
+    _, bs, trs = timeit(lambda: I.simulate(p, w, cycles, n_per_cycle=100, config=cfg).x1, repeats)
+    res["jax_samples"] = dict(s=bs)
+    rows.append(["idm_jax simulate, 100 samples/cycle", name, f"{bs:.4f}",
+                 f"{bs / cycles * 1e3:.3f}", f"{abs(float(trs[-1]) - ref) * 1e9:.3f}", ""])
+
+    # C RK4 floor
+    if c_floor() is not None:
+        ic, errc, _ = walk(C_LADDER, lambda n: c_rk4_x1(p, "ellipse", cycles, n), ref, target,
+                           start.get("c", 0))
+        n = C_LADDER[ic]
+        bc, _ = time_min(lambda: c_rk4_x1(p, "ellipse", cycles, n), repeats)
+        res["c_rk4"] = dict(n_per_cycle=n, s=bc, err_nm=errc * 1e9)
+        rows.append(["C fixed-step RK4 (cc -O3 -march=native)", f"{n} steps/cycle",
+                     f"{bc:.4f}", f"{bc / cycles * 1e3:.3f}", f"{errc * 1e9:.3f}", ""])
+        start["c"] = ic
+
+    # scipy, Python right-hand side
+    for method in ("LSODA", "Radau"):
+        if method == "Radau" and not radau:
+            continue
+        t_of = {}
+
+        def run_sp(rtol, method=method):
+            t0 = time.perf_counter()
+            x = scipy_x1(p, "ellipse", cycles, method, rtol)
+            t_of[rtol] = time.perf_counter() - t0
+            return x
+
+        isp, errs, _ = walk(SCIPY_LADDER, run_sp, ref, target, start.get(method, 0))
+        rtol = SCIPY_LADDER[isp]
+        bsp = t_of[rtol]
+        if repeats > 1 and bsp < 20:
+            b2, _ = time_min(lambda: scipy_x1(p, "ellipse", cycles, method, rtol), 1)
+            bsp = min(bsp, b2)
+        res[method] = dict(rtol=rtol, s=bsp, err_nm=errs * 1e9)
+        rows.append([f"scipy solve_ivp {method}", f"rtol=atol={rtol:g} (scaled state)",
+                     f"{bsp:.3f}", f"{bsp / cycles * 1e3:.3f}", f"{errs * 1e9:.3f}", ""])
+        start[method] = isp
+    start["jax"] = ij
+    return rows, res
+
+
+def compile_times():
+    """First call (trace + compile + run) and warm call of each entry point."""
+    p, w = I.IDMParams(alpha=0.0), W.ellipse()
+    rows, out = [], {}
+    for name, fn in [
+        ("simulate(10 cycles, 100 samples/cycle)", lambda: I.simulate(p, w, 10).x1),
+        ("simulate_final(10 cycles)", lambda: I.simulate_final(p, w, 10).x1),
+        ("simulate_fixed_body(10 cycles)", lambda: I.simulate_fixed_body(p, w, 10).xp),
+    ]:
+        first, warm, _ = timeit(fn, 3)
+        out[name] = dict(first_s=first, warm_s=warm)
+        rows.append([name, f"{first:.2f}", f"{warm:.4f}"])
+    # the CLI: a cold and a warm persistent compilation cache (fresh processes)
+    idm = [sys.executable, "-m", "idm_jax"]
+    with tempfile.TemporaryDirectory() as d:
+        env = {**os.environ, "IDM_JAX_CACHE_DIR": str(Path(d) / "cache")}
+        times = []
+        for k in range(2):
+            t0 = time.perf_counter()
+            subprocess.run(idm + ["simulate", "--cycles", "10", "--out", str(Path(d) / f"o{k}.csv")],
+                           check=True, env=env, capture_output=True, cwd=ROOT)
+            times.append(time.perf_counter() - t0)
+        env["IDM_JAX_CACHE_DIR"] = "off"
+        t0 = time.perf_counter()
+        subprocess.run(idm + ["simulate", "--cycles", "10", "--out", str(Path(d) / "o2.csv")],
+                       check=True, env=env, capture_output=True, cwd=ROOT)
+        t_off = time.perf_counter() - t0
+    out["cli"] = dict(cold_cache_s=times[0], warm_cache_s=times[1], no_cache_s=t_off)
+    rows.append(["`idm simulate --cycles 10` (whole process), cold cache", f"{times[0]:.2f}", ""])
+    rows.append(["`idm simulate --cycles 10` (whole process), warm cache", f"{times[1]:.2f}", ""])
+    rows.append(["`idm simulate --cycles 10` (whole process), cache off", f"{t_off:.2f}", ""])
+    return rows, out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--long", action="store_true", help="add 1000 cycles, and Radau at 100")
+    ap.add_argument("--target-nm", type=float, default=1.0, help="final-x1 accuracy to match")
+    ap.add_argument("--alpha", type=float, default=0.0, help="Bouc-Wen alpha (default 0: off)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--no-compile", action="store_true", help="skip the compile-time section")
+    a = ap.parse_args(argv)
+    p = I.IDMParams(alpha=a.alpha)
+    print(f"# bench_simulate on {machine()}")
+    print(f"forward ellipse, alpha={a.alpha}, accuracy target {a.target_nm} nm on final x1; "
+          f"times are the min of {a.repeats} runs (seconds)\n")
+    cycles_list = [10, 100] + ([1000] if a.long else [])
+    target = a.target_nm * 1e-9
+    all_res, start, ratios = {}, {}, []
+    for cycles in cycles_list:
+        radau = cycles <= 10 or (a.long and cycles <= 100)
+        rows, res = bench_cycles(p, cycles, target, a.repeats, radau, start)
+        all_res[cycles] = res
+        print(f"## {cycles} cycles")
+        print(table(rows, ["method", "setting", "time [s]", "ms/cycle", "err [nm]", "note"]))
+        print()
+        t = res["jax"]["s"]
+        sp = {m: res[m]["s"] for m in ("LSODA", "Radau") if m in res}
+        best_sp = min(sp.values())
+        c = res.get("c_rk4", {}).get("s", np.nan)
+        ratios.append([cycles, f"{t / cycles * 1e3:.3f}",
+                       *(f"{sp[m] / t:.1f}x" if m in sp else "-" for m in ("LSODA", "Radau")),
+                       f"{best_sp / t:.1f}x (target >= 20x)",
+                       f"{t / c:.2f}x (target <= 2x)"])
+    print("## ratios (same run, same accuracy)")
+    print(table(ratios, ["cycles", "idm_jax ms/cycle", "LSODA / idm_jax", "Radau / idm_jax",
+                         "faster scipy / idm_jax", "idm_jax / C RK4"]))
+    out = {"simulate": all_res, "target_nm": a.target_nm, "alpha": a.alpha}
+    if not a.no_compile:
+        rows, ct = compile_times()
+        print("\n## compile time: first call (trace+compile+run) and warm call [s]")
+        print(table(rows, ["entry point", "first", "warm"]))
+        out["compile"] = ct
+    print(f"\nwrote {save_json('bench_simulate', out)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,374 @@
+r"""Fit a learned term jointly with the paper's parameters, and choose where it acts.
+
+**Why Levenberg-Marquardt and not Adam.** :func:`idm_jax.simulate`'s reverse-mode
+gradient is assembled from one forward-mode jvp per differentiated scalar (diffrax's
+reverse adjoints are wrong on this model, see docs/TEAM.md), so the gradient of a loss
+costs as much as the whole Jacobian of the residual, and a vmapped batch of ~150 jvps
+costs only ~3x one of them. With the Jacobian in hand, Gauss-Newton steps beat
+first-order ones by far: the fit is the regularised least-squares problem
+
+$$\min_{\theta, w}\ \sum_i \lVert \hat x_i(\theta, w) - x_i \rVert^2
+   + \lambda_w \lVert w \rVert^2 + \lambda_\theta \lVert \theta - \theta_0 \rVert^2 ,$$
+
+solved by Levenberg-Marquardt. The L2 penalty on the MLP's weights keeps the term near
+zero where the data do not ask for it; the weak prior on the physical parameters
+(log-relative, around the baseline refit $\theta_0$) stops the term and the friction
+law from trading a Coulomb level for a learned ``sign(v)`` force. Both weights are set
+relative to the noise energy $n\sigma^2$.
+
+**One compiled super-model.** The four placements are four terms of one model, each
+with its last layer at zero (so each is exactly zero until it is fitted). The baseline
+refit on the training recordings, the score test that ranks the placements (one
+Jacobian with respect to every last layer), and the fit of each placement (LM along
+that placement's weights and the physical parameters only, the direction matrix
+padded to one shape) all reuse the same two compiled functions, also across cases
+with the same sample counts.
+
+**Evidence.** :func:`close_gap` ranks the placements by the score test, fits the best
+ones and keeps the one with the lowest error on the held-out recording.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from .._model import IDM
+from .._simulate import _simulate_jit, simulate, step_budget
+from ..fit import FIT_SOLVER, RESIDUAL_SCALE
+from ..io import Recording
+from ._term import PLACEMENTS, AbstractNeuralTerm, input_stats, make_term
+
+SIGNED = ("alpha", "beta", "gamma")
+#: physical parameters refitted with the term (minus those the case fixes)
+JOINT_FREE = ("d33", "alpha", "beta", "gamma", "mu_s", "mu_k", "sigma0")
+FAILED = 1e-3
+
+
+class NeuralError(ValueError):
+    """A neural fit was set up wrongly (no stepping recording, bad placement, ...)."""
+
+
+class _Problem(eqx.Module):
+    model: IDM  # physical parameters at their start, then the base effects, then terms
+    waveforms: tuple
+    ts: tuple
+    xs: tuple
+    lam_w: jax.Array  # L2 weight on the MLP weights [um^2 per weight^2]
+    lam_p: jax.Array  # prior weight on the physical parameters
+    y_prior: jax.Array  # prior centre (transformed physical parameters)
+    free: tuple = eqx.field(static=True)
+    v0: tuple = eqx.field(static=True)
+    n_terms: int = eqx.field(static=True)
+    cycles: tuple = eqx.field(static=True)
+    max_steps: tuple = eqx.field(static=True)
+
+    def to_model(self, y) -> IDM:
+        k = len(self.free)
+        m = self.model
+        if k:
+            vals = [v0 + max(abs(v0), 0.05) * y[i] if f in SIGNED else v0 * jnp.exp(y[i])
+                    for i, (f, v0) in enumerate(zip(self.free, self.v0))]
+            m = eqx.tree_at(lambda mm: tuple(getattr(mm.params, f) for f in self.free), m,
+                            tuple(jnp.asarray(v, dtype=float) for v in vals))
+        i0 = len(m.effects) - self.n_terms
+        _, unravel = ravel_pytree([e.weights for e in m.effects[i0:]])
+        ws = unravel(y[k:])
+        return eqx.tree_at(lambda mm: [e.weights for e in mm.effects[i0:]], m, ws)
+
+    def predict(self, y):
+        m = self.to_model(y)
+        return tuple(_simulate_jit(m, w, c, ts, FIT_SOLVER, ms).x for w, c, ts, ms in
+                     zip(self.waveforms, self.cycles, self.ts, self.max_steps))
+
+    def residuals(self, y):
+        out = [jnp.where(jnp.isfinite(p), p - x, FAILED) / RESIDUAL_SCALE
+               for p, x in zip(self.predict(y), self.xs)]
+        k = len(self.free)
+        out.append(jnp.sqrt(self.lam_w) * y[k:])
+        out.append(jnp.sqrt(self.lam_p) * (y[:k] - self.y_prior))
+        return jnp.concatenate(out)
+
+
+@eqx.filter_jit
+def _residuals(y, problem):
+    return problem.residuals(y)
+
+
+@eqx.filter_jit
+def _jacobian(y, E, problem):
+    """Columns of the Jacobian along the rows of E (one jvp each, vmapped)."""
+    f = problem.residuals
+    return jax.vmap(lambda e: jax.jvp(f, (y,), (e,))[1])(E).T
+
+
+def _lm(y, E, problem, max_steps, log=None, rtol=1e-4, label=""):
+    """Levenberg-Marquardt along the rows of E, from y. Returns (y, r, J, steps)."""
+    E_np = np.asarray(E)
+    live = np.any(E_np != 0, axis=1)
+    r = np.asarray(_residuals(y, problem))
+    cost = float(r @ r)
+    mu, J, k = 1e-3, None, 0
+    for k in range(max_steps):
+        J = np.asarray(_jacobian(y, E, problem))
+        Jl = J[:, live]
+        g, A = Jl.T @ r, Jl.T @ Jl
+        d = np.diag(A).copy()
+        d = np.where(d > 0, d, max(float(d.max()) if d.size else 1.0, 1e-12) * 1e-9)
+        improved, rel = False, 0.0
+        for _ in range(8):
+            try:
+                step = np.linalg.solve(A + mu * np.diag(d), -g)
+            except np.linalg.LinAlgError:
+                mu *= 10
+                continue
+            y_new = y + jnp.asarray(step @ E_np[live])
+            r_new = np.asarray(_residuals(y_new, problem))
+            c_new = float(r_new @ r_new) if np.all(np.isfinite(r_new)) else math.inf
+            if c_new < cost:
+                improved, rel = True, (cost - c_new) / cost
+                y, r, cost = y_new, r_new, c_new
+                mu = max(mu / 3, 1e-9)
+                break
+            mu *= 4
+        if log:
+            log(f"{label} LM step {k + 1}: cost {cost:.5g}")
+        if not improved or rel < rtol:
+            break
+    return y, r, J, k + 1
+
+
+@dataclasses.dataclass
+class NeuralFit:
+    """A fitted universal differential equation at one placement (errors in metres)."""
+
+    placement: str
+    model: IDM  # the paper's model (and base effects) with the learned term last
+    term: AbstractNeuralTerm
+    values: dict[str, float]  # refitted physical parameters
+    rmse_train: float
+    rmse_heldout: float
+    rmse: dict[str, float]  # per recording (train and held out)
+    residuals: dict[str, np.ndarray]
+    predictions: dict[str, np.ndarray]
+    n_data: int
+    df: float  # effective number of parameters, tr J (J^T J + Lambda)^-1 J^T
+    bic: float
+    lm_steps: int
+    time_s: float
+    score: float = math.nan  # the placement's score-test statistic (noise units)
+
+
+def _stepping(recs, what):
+    recs = [recs] if isinstance(recs, Recording) else list(recs)
+    bad = [r.name for r in recs if r.experiment != "stepping"]
+    if bad:
+        raise NeuralError(f"{what}: the learned term is fitted to stepping recordings "
+                          f"(the main body free on its track); {bad} are not")
+    return recs
+
+
+def _problem(model, recs, free, n_terms, lam_w, lam_p=0.0, y_prior=None):
+    ws, ts, xs, cyc, ms = [], [], [], [], []
+    for r in recs:
+        w, c = r.waveform(), r.cycles()
+        ws.append(w)
+        ts.append(jnp.asarray(r.t - r.t[0], dtype=float))
+        xs.append(jnp.asarray(r.x, dtype=float))
+        cyc.append(int(c))
+        ms.append(step_budget(w, int(c), FIT_SOLVER))
+    v0 = tuple(float(getattr(model.params, f)) for f in free)
+    yp = jnp.zeros(len(free)) if y_prior is None else jnp.asarray(y_prior)
+    return _Problem(model=model, waveforms=tuple(ws), ts=tuple(ts), xs=tuple(xs),
+                    lam_w=jnp.asarray(float(lam_w)), lam_p=jnp.asarray(float(lam_p)),
+                    y_prior=yp, free=tuple(free), v0=v0, n_terms=n_terms,
+                    cycles=tuple(cyc), max_steps=tuple(ms))
+
+
+def trajectories(model: IDM, recs):
+    """(trajectory, params) of `model` at every recording's samples."""
+    return [(simulate(model, r.waveform(), r.cycles(), ts=r.t - r.t[0]), model.params)
+            for r in recs]
+
+
+@dataclasses.dataclass
+class GapFit:
+    """Everything :func:`fit_gap` did: the baseline refit, the scores, the fits."""
+
+    baseline_rmse_train: float
+    baseline_rmse_heldout: float
+    baseline_values: dict[str, float]
+    scores: dict[str, float]  # placement -> score statistic (noise-variance units)
+    fits: dict[str, NeuralFit]
+    best: NeuralFit | None
+    train: list
+    heldout: list
+    noise: float
+    time_s: float
+
+
+def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FREE,
+            noise: float = 3e-9, lam_rel: float = 1e-3, prior_rel: float = 0.1,
+            width: int = 16, depth: int = 1, top: int = 2, baseline_steps: int = 10,
+            steps: int = 14, seed: int = 0, progress: bool = False) -> GapFit:
+    """Refit the baseline on `train`, rank the placements, fit the best, validate.
+
+    **Arguments:**
+
+    - `model`: the current model (e.g. the diagnosis' baseline fit), an :class:`IDM`.
+    - `train`, `heldout`: stepping recordings to fit / to validate on (never fitted).
+    - `placements`: candidates (:data:`PLACEMENTS`); `top`: how many are fitted (the
+      best by score test).
+    - `noise`: the noise floor [m]. The weight penalty is ``lam_rel * n * noise**2`` of
+      residual energy per unit squared weight; the physical prior costs ``n * noise**2``
+      for a log-relative change of `prior_rel`.
+    - `width`, `depth`: each MLP's size; `steps`: LM steps per placement.
+
+    **Returns:** a :class:`GapFit` (``.best`` the placement with the lowest held-out
+    error, or the lowest BIC without a held-out recording).
+    """
+    t0 = time.perf_counter()
+    train = _stepping(train, "train")
+    heldout = _stepping(heldout, "heldout") if heldout else []
+    if not train:
+        raise NeuralError("no training recording: pass at least one stepping recording")
+    bad = [p for p in placements if p not in PLACEMENTS]
+    if bad:
+        raise NeuralError(f"unknown placement(s) {bad}: use {PLACEMENTS}")
+    placements = tuple(p for p in PLACEMENTS if p in placements)
+
+    def log(m):
+        if progress:
+            sys.stderr.write(f"[neural {time.perf_counter() - t0:6.1f} s] {m}\n")
+            sys.stderr.flush()
+
+    base = IDM(model.params, tuple(model.effects))
+    span = max(float(r.t[-1] - r.t[0]) for r in train + heldout)
+    trajs = trajectories(base, train)
+    terms = []
+    for i, pl in enumerate(placements):
+        c, s = input_stats(pl, trajs, span)
+        terms.append(make_term(pl, c, s, width=width, depth=depth, seed=seed + i))
+    sup = IDM(base.params, tuple(base.effects) + tuple(terms))
+    n = sum(len(r) for r in train)
+    s2 = (noise / RESIDUAL_SCALE) ** 2
+    lam_w, lam_p = lam_rel * n * s2, n * s2 / prior_rel**2
+    free = tuple(free)
+    k = len(free)
+    sizes = [int(ravel_pytree(t.weights)[0].size) for t in terms]
+    offs = np.concatenate([[k], k + np.cumsum(sizes)])
+    lasts = [int(t.mlp.layers[-1].weight.size + t.mlp.layers[-1].bias.size) for t in terms]
+    N = k + sum(sizes)
+    y0 = jnp.concatenate([jnp.zeros(k)] + [ravel_pytree(t.weights)[0] for t in terms])
+    eye = np.eye(N)
+    # the score test's directions: the physical parameters and every last layer
+    score_rows = list(range(k)) + [j for i in range(len(terms))
+                                   for j in range(offs[i + 1] - lasts[i], offs[i + 1])]
+    E_score = jnp.asarray(eye[score_rows])
+    E_phys = jnp.asarray(np.vstack([eye[:k], np.zeros((len(score_rows) - k, N))]))
+    n_fit = k + max(sizes)
+
+    def E_place(i):
+        rows = [eye[j] for j in range(k)] + [eye[j] for j in range(offs[i], offs[i + 1])]
+        rows += [np.zeros(N)] * (n_fit - len(rows))
+        return jnp.asarray(np.vstack(rows))
+
+    # 1. the baseline refitted on the training recordings only
+    prob = _problem(sup, train, free, len(terms), lam_w)
+    log(f"baseline refit on {len(train)} training recording(s), {n} samples")
+    y, r, J, _ = _lm(y0, E_phys, prob, baseline_steps, log, label="baseline")
+    base_fit = prob.to_model(y)
+    hprob = _problem(sup, heldout, free, len(terms), 0.0) if heldout else None
+
+    def rmse_of(res_vec, recs):
+        out, i = {}, 0
+        for rec in recs:
+            e = res_vec[i:i + len(rec)] * RESIDUAL_SCALE
+            out[rec.name] = e
+            i += len(rec)
+        return out
+
+    def held(y_):
+        if hprob is None:
+            return {}
+        rr = np.asarray(_residuals(jnp.asarray(y_), hprob))
+        return rmse_of(rr, heldout)
+
+    rt = r[:n] * RESIDUAL_SCALE
+    b_train = float(np.sqrt(np.mean(rt**2)))
+    hb = held(y)
+    b_held = (float(np.sqrt(np.mean(np.concatenate(list(hb.values())) ** 2)))
+              if hb else math.nan)
+    log(f"baseline: rmse train {b_train:.3g} m, held out {b_held:.3g} m")
+    # 2. score test per placement at the refitted baseline
+    Js = np.asarray(_jacobian(y, E_score, prob))[:n]
+    Q = _orth(Js[:, :k])
+    rd = r[:n]
+    scores, j = {}, k
+    for i, pl in enumerate(placements):
+        Jp = Js[:, j:j + lasts[i]]
+        j += lasts[i]
+        Jt = Jp - Q @ (Q.T @ Jp)
+        U = _orth(Jt)
+        scores[pl] = float(np.sum((U.T @ rd) ** 2) / s2) if U.size else 0.0
+    log("score tests: " + ", ".join(f"{p} {v:.3g}" for p, v in scores.items()))
+    order = sorted(placements, key=lambda p: -scores[p])[:max(int(top), 1)]
+    # 3. fit the best placements jointly with the physical parameters
+    y_prior = y[:k]
+    prob = _problem(sup, train, free, len(terms), lam_w, lam_p, y_prior)
+    fits = {}
+    for pl in order:
+        tp = time.perf_counter()
+        i = placements.index(pl)
+        yf, rf, Jf, nsteps = _lm(y, E_place(i), prob, steps, log, label=pl)
+        fm = prob.to_model(yf)
+        # keep only this placement's term
+        i0 = len(fm.effects) - len(terms)
+        model_p = IDM(fm.params, tuple(fm.effects[:i0]) + (fm.effects[i0 + i],))
+        res = rmse_of(rf[:n], train)
+        res.update(held(yf))
+        rmse = {nm: float(np.sqrt(np.mean(e**2))) for nm, e in res.items()}
+        rtr = np.concatenate([res[rec.name] for rec in train])
+        rmse_tr = float(np.sqrt(np.mean(rtr**2)))
+        rmse_h = (float(np.sqrt(np.mean(np.concatenate([res[rec.name] for rec in heldout])
+                                        ** 2))) if heldout else math.nan)
+        live = np.any(np.asarray(E_place(i)) != 0, axis=1)
+        Jd = Jf[:n, live]
+        pen = np.array([lam_p] * k + [lam_w] * (int(live.sum()) - k))
+        A = Jd.T @ Jd
+        df = float(np.trace(np.linalg.pinv(A + np.diag(pen)) @ A))
+        ssr = float(rtr @ rtr)
+        bic = n * math.log(max(ssr, 1e-300) / n) + df * math.log(n)
+        preds = {rec.name: res[rec.name] + rec.x for rec in train + heldout}
+        fits[pl] = NeuralFit(
+            placement=pl, model=model_p, term=model_p.effects[-1],
+            values={f: float(getattr(fm.params, f)) for f in free}, rmse_train=rmse_tr,
+            rmse_heldout=rmse_h, rmse=rmse, residuals=res, predictions=preds, n_data=n,
+            df=df, bic=bic, lm_steps=nsteps, time_s=time.perf_counter() - tp,
+            score=scores[pl])
+        log(f"{pl}: rmse train {rmse_tr:.3g} m, held out {rmse_h:.3g} m, df {df:.1f}")
+    key = (lambda f: (f.rmse_heldout, f.bic)) if heldout else (lambda f: (f.bic,))
+    best = min(fits.values(), key=key) if fits else None
+    return GapFit(baseline_rmse_train=b_train, baseline_rmse_heldout=b_held,
+                  baseline_values={f: float(getattr(base_fit.params, f)) for f in free},
+                  scores=scores, fits=fits, best=best, train=train, heldout=heldout,
+                  noise=noise, time_s=time.perf_counter() - t0)
+
+
+def _orth(J, rcond=1e-9):
+    if J.size == 0:
+        return np.zeros((J.shape[0], 0))
+    nrm = np.linalg.norm(J, axis=0)
+    keep = nrm > 0
+    if not keep.any():
+        return np.zeros((J.shape[0], 0))
+    U, s, _ = np.linalg.svd(J[:, keep] / nrm[keep], full_matrices=False)
+    return U[:, s > rcond * s[0]]

@@ -1,0 +1,121 @@
+"""Close the gap the library leaves: what :func:`idm_jax.diagnose.diagnose` calls when it
+finds ``unmodelled: true``."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .._model import IDM
+from .._params import IDMParams
+from ..io import Case
+from ._describe import describe
+from ._fit import JOINT_FREE, NeuralError, fit_gap
+from ._term import PLACEMENTS
+
+
+def split_heldout(recordings, heldout=None):
+    """(train, heldout) stepping recordings: the named one, else a recording whose name
+    contains ``heldout``, else the last stepping recording (with two or more)."""
+    step = [r for r in recordings if r.experiment == "stepping"]
+    if not step:
+        raise NeuralError("the case holds no stepping recording: the learned term of the "
+                          "stepping model needs one (fixed-body cases: "
+                          "idm_jax.neural.close_gap_rig)")
+    if heldout is not None:
+        names = [heldout] if isinstance(heldout, str) else list(heldout)
+        missing = [n for n in names if n not in {r.name for r in step}]
+        if missing:
+            raise NeuralError(f"held-out recording(s) {missing} are not stepping recordings "
+                              f"of the case ({[r.name for r in step]})")
+        held = [r for r in step if r.name in names]
+    else:
+        held = [r for r in step if "heldout" in r.name.lower()] or (step[-1:] if len(step) > 1
+                                                                    else [])
+    train = [r for r in step if r not in held]
+    if not train:
+        raise NeuralError("no recording left to train on: hold out fewer recordings")
+    return train, held
+
+
+def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
+              placements=PLACEMENTS, top: int = 2, steps: int = 14, plot_path=None,
+              progress: bool = False, **kw) -> dict:
+    """Fit a learned term where the library cannot explain the data, and describe it.
+
+    **Arguments:**
+
+    - `case`: the :class:`idm_jax.io.Case`.
+    - `baseline`: the current model (:class:`IDM` or :class:`IDMParams`, e.g. the
+      diagnosis' fit); default MODEL.md's values with the case's known parameters.
+    - `noise`: the noise floor [m] (default: estimated from the baseline's residual).
+    - `heldout`: the recording(s) to validate on (default: see :func:`split_heldout`).
+    - `placements`, `top`, `steps`: candidates, how many are fitted, LM steps each.
+    - `plot_path`: where to write the plot of the term against its main argument.
+
+    **Returns:** the report's ``learned`` section (a dict; see docs/sections/unmodelled.md),
+    with the baseline's and the learned model's errors on the training and the held-out
+    recordings and the candidates compared.
+    """
+    t0 = time.perf_counter()
+    if baseline is None:
+        model = IDM(IDMParams(**case.parameters))
+    elif isinstance(baseline, IDMParams):
+        model = IDM(baseline)
+    else:
+        model = IDM(baseline.params, tuple(baseline.effects))
+    train, held = split_heldout(case.recordings, heldout)
+    free = tuple(f for f in JOINT_FREE if f not in case.parameters)
+    if noise is None:
+        from ..diagnose import noise_floor, predict
+
+        pred = predict(model, train)
+        noise = noise_floor([p - r.x for p, r in zip(pred, train)]) if pred else 3e-9
+    g = fit_gap(model, train, held, placements=placements, free=free, noise=float(noise),
+                top=top, steps=steps, progress=progress, **kw)
+    best = g.best
+    learned = describe(best, train + held, plot_path=plot_path)
+    learned.update({
+        "noise_floor": float(noise),
+        "baseline_rmse_train": g.baseline_rmse_train,
+        "baseline_rmse_heldout": g.baseline_rmse_heldout,
+        "train": [r.name for r in train],
+        "heldout": [r.name for r in held],
+        "scores": {p: float(s) for p, s in g.scores.items()},
+        "candidates": {p: {"rmse_train": f.rmse_train, "rmse_heldout": f.rmse_heldout,
+                           "bic": f.bic, "df": f.df} for p, f in g.fits.items()},
+        "params": best.values,
+        "time_s": time.perf_counter() - t0,
+    })
+    for k in ("rmse_heldout", "baseline_rmse_heldout"):
+        if not math.isfinite(learned[k]):
+            learned[k] = None
+    learned["_fit"] = best  # not JSON: dropped by the report (see report_section)
+    return learned
+
+
+def report_section(learned: dict) -> dict:
+    """The JSON-ready part of :func:`close_gap`'s result (drops private keys)."""
+    out = {}
+    for k, v in learned.items():
+        if k.startswith("_"):
+            continue
+        out[k] = _json(v)
+    return out
+
+
+def _json(v):
+    if isinstance(v, dict):
+        return {str(k): _json(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_json(x) for x in v]
+    if isinstance(v, (np.floating, float)):
+        v = float(v)
+        return v if math.isfinite(v) else None
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
