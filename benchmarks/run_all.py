@@ -32,7 +32,7 @@ def main(argv=None):
         ("bench_grad", ["--counts", "1", "5"] if a.quick else []),
     ]
     if (HERE / "bench_fit.py").exists():
-        plan.append(("bench_fit", ["--quick"] if a.quick else []))
+        plan.append(("bench_fit", ["--n", "16"] if a.quick else []))
     out = HERE / "results"
     out.mkdir(exist_ok=True)
     env = dict(os.environ)

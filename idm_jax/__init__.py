@@ -80,6 +80,11 @@ from .compensator import (
     CompensatorClipWarning as CompensatorClipWarning,
     compensate as compensate,
 )
+from . import reproduce as reproduce  # the paper's Section 6: `idm reproduce`
+from .reproduce import (
+    run_reproduction as run_reproduction,
+    write_reproduction as write_reproduction,
+)
 
 from . import effects as effects  # the missing-physics library (DATA.md's vocabulary)
 from . import diagnose as diagnose  # idm_jax.diagnose.diagnose(case): name missing physics

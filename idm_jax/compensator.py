@@ -310,7 +310,7 @@ def reproduction_entry(params: IDMParams, out_dir, cycles: int = 10, skip: int |
         "compensator_voltage_range_V": [ci["V_raw_min"], ci["V_raw_max"]],
         "compensator_clipped_fraction": ci["clipped_fraction"],
         "compensator_non_invertible_fraction": ci["non_invertible_fraction"],
-        "compensator_stroke_error_percent": round(100 * stroke_err, 6),
+        "compensator_stroke_error_percent": 100 * stroke_err,
         "compensator_bouc_wen": {k: float(getattr(params, k)) for k in ("alpha", "beta", "gamma")},
         "compensator_warnings": [str(w.message) for w in caught],
         "compensator_step_definition": f"mean x1 advance per period over cycles {skip}..{cycles}",

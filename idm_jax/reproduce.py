@@ -217,7 +217,7 @@ def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
         },
         {
             "claim": "the ellipse drive beats the triangle in forward motion (Fig. 9b)",
-            "confirmed": bool(ell_f > tri_f > -np.inf and ell_f > 0),
+            "confirmed": bool(ell_f > tri_f and ell_f > 0),
             "evidence": f"ellipse {ell_f * 1e6:.4f} um/cycle vs triangle {tri_f * 1e6:.4f} "
                         f"um/cycle (ratio {ell_f / tri_f:.2f})",
         },

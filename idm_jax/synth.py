@@ -55,6 +55,15 @@ def _check_measure_args(cycles, fs, noise, quantum, da_bits, experiment):
         raise ValueError(f"experiment {experiment!r} is unknown: use one of {EXPERIMENTS}")
 
 
+def sensor(x, *, noise: float = 2e-9, quantum: float = SENSOR_QUANTUM, seed: int = 0):
+    """The sensor's view of a clean displacement `x` [m]: white noise of std `noise`,
+    the `quantum` resolution and the +-25 um range (seeded, reproducible). Lets many
+    noise draws share one simulation."""
+    rng = np.random.default_rng(seed)
+    x = np.asarray(x, dtype=float) + noise * rng.standard_normal(np.shape(x))
+    return np.clip(quantize_sensor(x, quantum), -SENSOR_RANGE, SENSOR_RANGE)
+
+
 def drive_dict(waveform: W.Superellipse, cycles: int) -> dict:
     """The DATA.md ``drive`` object of a superellipse waveform."""
     p = float(waveform.p)

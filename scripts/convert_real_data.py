@@ -17,7 +17,8 @@ sense: x is the actuator's own displacement, there is no sliding body.
   whole. V is the amplifier *input* (0..3.6 V; the gain to the piezo is not
   documented), so a fitted d33 is in metres per input volt. x: the capacitive sensor
   (um) minus the mid-range of the identification record (-98.35 um; the sensor reads an
-  absolute gap), in metres, so that the record sits inside +-25 um.
+  absolute gap), in metres, so that the record sits inside +-25 um. The record starts
+  mid-sine with an unknown hysteresis state, so the fit part begins at 2 s.
 """
 
 from __future__ import annotations
@@ -76,7 +77,7 @@ def convert_dbo(src: Path, out: Path, force: bool):
                            "amplifier input, so d33 is per input volt.",
                extra_meta={"source": "../shared/data/real/piezo_micromanipulator_dbo",
                            "x_offset_removed_m": offset * 1e-6,
-                           "fit_split": {"fit": [0.0, 20.0], "validate": [20.0, 40.2]}})
+                           "fit_split": {"fit": [2.0, 20.0], "validate": [20.0, 40.2]}})
     return recs
 
 

@@ -33,8 +33,8 @@ def _starts(V, x):
     span_V = float(np.ptp(V))
     d33 = float(np.ptp(x)) / span_V
     out = []
-    for a in (0.05, 0.2, 0.5):
-        for b in (0.5, 2.0, 5.0):
+    for a in (0.1, 0.5, 0.9):
+        for b in (2.0,):
             out.append({"d33": d33, "alpha": a, "beta": b / span_V, "gamma": 0.1 * b / span_V,
                         "x0": float(np.mean(x))})
     return out
@@ -45,7 +45,7 @@ def fit_record(V, x, t, split):
     best = None
     for s in _starts(V, x):
         try:
-            r = fit_quasi_static(V, x, s, mask=fit_mask)
+            r = fit_quasi_static(V, x, s, mask=fit_mask, max_steps=60)
         except Exception:  # a start that diverges is simply not the best one
             continue
         if np.isfinite(r.cost) and (best is None or r.cost < best.cost):
@@ -104,7 +104,7 @@ def main(argv=None):
             entry[f"validate_{other.name}"] = {"rmse": r_o[0], "pct": r_o[1]}
         out[name] = entry
         if args.plots is not None:
-            _plot(args.plots, name, rec, t, pred, fit_mask, extra)
+            _plot(args.plots, name, rec, t, pred, fit_mask, val_mask, extra)
     print("| record | file | part | RMSE [um] | RMSE [% of stroke] | stroke [um] | "
           "straight line [% of stroke] |")
     print("|---|---|---|---|---|---|---|")
@@ -123,7 +123,7 @@ def main(argv=None):
         args.json.write_text(json.dumps(out, indent=2) + "\n")
 
 
-def _plot(folder: Path, name, rec, t, pred, fit_mask, extra):
+def _plot(folder: Path, name, rec, t, pred, fit_mask, val, extra):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -132,7 +132,6 @@ def _plot(folder: Path, name, rec, t, pred, fit_mask, extra):
     folder.mkdir(parents=True, exist_ok=True)
     n = 2 + len(extra)
     fig, ax = plt.subplots(1, n, figsize=(4.6 * n, 3.8))
-    val = ~fit_mask
     ax[0].plot(t, rec.x * 1e6, color="0.6", lw=0.8, label="data")
     ax[0].plot(t, pred * 1e6, color="C0", lw=0.8, label="Bouc-Wen")
     ax[0].axvspan(t[fit_mask][0], t[fit_mask][-1], color="C2", alpha=0.1, label="fit part")

@@ -14,17 +14,26 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import least_squares
 
-from .. import waveforms as W
 
 LSB = 400.0 / 4096  # 12-bit over +-200 V
+
+
+def superellipse_voltage(t, V_max, T, t_r, p, direction="forward"):
+    """MODEL.md's superellipse drive at physical times t (NumPy, for fitting)."""
+    t = np.asarray(t, dtype=float)
+    if direction == "backward":
+        return V_max - superellipse_voltage(t + t_r, V_max, T, t_r, p, "forward")
+    phi = np.mod(t, T)
+    s = np.clip((phi - t_r) / (T - t_r), 0.0, 1.0)
+    fall = V_max * np.maximum(1.0 - s**p, 0.0) ** (1.0 / p)
+    return np.where(phi < t_r, V_max * phi / t_r, fall)
 
 
 def _voltage(theta, direction, t):
     V_max, T, t_r, p = theta
     if not (T > 0 and 0 < t_r < T and p > 0 and abs(V_max) <= 200):
         return np.full_like(t, 1e3)
-    w = W.superellipse(p=p, direction=direction, V_max=V_max, T=T, t_r=t_r)
-    return np.asarray(w.voltage(t))
+    return superellipse_voltage(t, V_max, T, t_r, p, direction)
 
 
 def infer_drive(rec, tol: float = 0.75 * LSB) -> dict | None:
@@ -59,7 +68,7 @@ def infer_drive(rec, tol: float = 0.75 * LSB) -> dict | None:
     if best is None or best[0] > tol:
         return None
     err, direction, (V_max, T, t_r, p) = best
-    cycles = max(int(np.ceil(t[-1] / T - 1e-6)), 1)
+    cycles = max(int(round(t[-1] / T)), 1)
     shape = "ellipse" if abs(p - 2) < 1e-3 else "triangle" if abs(p - 1) < 1e-3 else "superellipse"
     d = {"shape": shape, "direction": direction, "V_max": float(V_max), "T": float(T),
          "t_r": float(t_r), "cycles": cycles}

@@ -34,7 +34,8 @@ def split_heldout(recordings, heldout=None):
     else:
         held = [r for r in step if "heldout" in r.name.lower()] or (step[-1:] if len(step) > 1
                                                                     else [])
-    train = [r for r in step if r not in held]
+    held_names = {r.name for r in held}
+    train = [r for r in step if r.name not in held_names]
     if not train:
         raise NeuralError("no recording left to train on: hold out fewer recordings")
     return train, held
