@@ -7,7 +7,7 @@ Each lane has its own sigma0 and amplitude (spread +-20 %), final state only. Th
 loop runs until its slowest lane is done, so the table also gives the lanes' spread
 of step counts.
 
-    python benchmarks/bench_batch.py [--cycles 2] [--sizes 1 16 256 1024 4096] [--fast]
+    python benchmarks/bench_batch.py [--cycles 2] [--sizes 1 16 256 1024] [--long] [--fast]
 """
 
 from __future__ import annotations
@@ -32,11 +32,14 @@ def batch(n, seed=0):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cycles", type=int, default=2)
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 256, 1024, 4096])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 256, 1024])
+    ap.add_argument("--long", action="store_true", help="add the 4096-lane batch")
     ap.add_argument("--fast", action="store_true", help="FAST_SOLVER instead of DEFAULT_SOLVER")
     ap.add_argument("--repeats", type=int, default=2)
     a = ap.parse_args(argv)
     cfg = I.FAST_SOLVER if a.fast else I.DEFAULT_SOLVER
+    if a.long and 4096 not in a.sizes:
+        a.sizes.append(4096)
     import jax
 
     print(f"# bench_batch on {machine()}, {jax.device_count()} device(s)")

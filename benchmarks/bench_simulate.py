@@ -7,7 +7,8 @@ accuracy: every method walks a ladder of settings from loose to tight and is tim
 the first one whose final-x1 error against the reference is within --target-nm. Also:
 idm_jax at its default tolerances, `simulate` with 100 samples per cycle, compile time
 of each entry point (first call and warm) and of the CLI with a cold and a warm
-persistent compilation cache.
+persistent compilation cache. (The vmapped batch of 1024 parameter sets of issue 2
+item 11 is in bench_batch.py.)
 
     python benchmarks/bench_simulate.py [--long] [--target-nm 1.0] [--alpha 0]
 """

@@ -28,7 +28,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     plan = [
         ("bench_simulate", ["--long"] if a.long else []),
-        ("bench_batch", ["--sizes", "1", "16", "256"] if a.quick else []),
+        ("bench_batch", ["--sizes", "1", "16", "256"] if a.quick else
+         (["--long"] if a.long else [])),
         ("bench_grad", ["--counts", "1", "5"] if a.quick else []),
     ]
     if (HERE / "bench_fit.py").exists():

@@ -109,8 +109,10 @@ class SolverConfig(eqx.Module):
 
 
 DEFAULT_SOLVER = SolverConfig()
-# About 2x fewer steps than DEFAULT_SOLVER, x1 within ~0.4 nm of the reference after 10
-# cycles (benchmarks/RESULTS.md): for sweeps and batches where 1 nm is enough.
+# About 2.5x fewer steps than DEFAULT_SOLVER. x1 after 10 cycles within 0.5 nm of the
+# scipy references for alpha = 0 and 0.1 (ellipse/triangle, forward/backward), but 1.3-2.2
+# nm on the literal alpha = 10 runs (94-141 um of travel): for sweeps and batches where
+# ~1 nm is enough (benchmarks/RESULTS.md). DEFAULT_SOLVER: within 0.06 nm on all twelve.
 FAST_SOLVER = SolverConfig(rtol=1e-6, atol=1e-6, pcoeff=0.4, icoeff=0.3)
 
 

@@ -64,7 +64,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -288,7 +287,8 @@ def adaptive_identify(rec_or_h, params: IDMParams | None = None, *, theta0=None,
         try:
             t, V, h = (np.asarray(a, dtype=float) for a in rec_or_h)
         except (TypeError, ValueError):
-            raise AdaptiveError("pass a fixed_body Recording or a tuple (t, V, h) of arrays") from None
+            raise AdaptiveError(
+                "pass a fixed_body Recording or a tuple (t, V, h) of arrays") from None
         if not (t.shape == V.shape == h.shape and t.ndim == 1 and t.size >= 2):
             raise AdaptiveError(f"t, V, h must be 1-D arrays of one length >= 2, got "
                                 f"{t.shape}, {V.shape}, {h.shape}")

@@ -50,7 +50,6 @@ import optimistix as optx
 from ._model import IDM, FixedBody
 from ._params import PARAMETER_TABLE, IDMParams
 from ._simulate import (
-    DEFAULT_SOLVER,
     SolverConfig,
     _simulate_fixed_jit,
     _simulate_jit,
@@ -800,7 +799,8 @@ def fit_quasi_static(V, x, start: dict, free=("d33", "alpha", "beta", "gamma", "
         raise FitError(f"start needs values for {sorted(missing)}")
     unknown = set(free) - set(QS_PARAMS)
     if unknown:
-        raise FitError(f"unknown quasi-static parameter(s) {sorted(unknown)}; use {list(QS_PARAMS)}")
+        raise FitError(f"unknown quasi-static parameter(s) {sorted(unknown)}; "
+                       f"use {list(QS_PARAMS)}")
     specs = []
     for n in free:
         tr, typ = QS_PARAMS[n]

@@ -47,7 +47,7 @@ def test_literal_parameters_invert_through_the_reversed_branch():
 def test_compensator_clips_to_the_amplifier_with_a_warning():
     desired = W.ellipse(V_max=195.0)
     with pytest.warns(C.CompensatorClipWarning, match="clipped"):
-        comp = C.compensate(REAL, desired, 1, n_per_cycle=300)
+        comp = C.compensate(REAL, desired, 2, n_per_cycle=300)
     V = np.asarray(comp.voltage(np.linspace(0, 3e-3, 3001)))
     assert V.max() <= 200.0 + 1e-12 and V.min() >= -200.0 - 1e-12
     assert C.info(comp)["clipped_fraction"] > 0
@@ -57,7 +57,7 @@ def test_no_hysteresis_means_no_compensation():
     p = I.IDMParams(alpha=0.0, beta=0.0, gamma=0.0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        comp = C.compensate(p, W.ellipse(), 1, n_per_cycle=200)
+        comp = C.compensate(p, W.ellipse(), 2, n_per_cycle=300)
     t = np.linspace(0, 3e-3, 1001)
     assert np.allclose(np.asarray(comp.voltage(t)), np.asarray(W.ellipse().voltage(t)), atol=1e-9)
 

@@ -109,3 +109,28 @@ def test_stepping_fit_recovers_friction_and_hysteresis_jointly():
         t = float(getattr(true, n))
         assert abs(res.values[n] - t) < max(4 * res.stderr[n], 1e-12), (n, res.values[n], t)
         assert abs(res.values[n] - t) < 0.05 * abs(t)
+
+
+class _Gain(I.AbstractEffect):
+    """A sensor gain error (a stand-in effect to check the 'EFFECTNAME.FIELD' names)."""
+
+    name = "sensor_gain"
+    param_info = {"gain": ("log", 1.0)}
+    gain: float = 1.02
+
+    def measure(self, t, x, y, ye, params):
+        return self.gain * x
+
+
+def test_effect_parameters_are_addressed_by_effect_name_and_field():
+    model = I.IDM(START, effects=(_Gain(),))
+    rec = synth.measure(TRUE, I.waveforms.ellipse(), 1, fs=20e3, name="s.csv")
+    fn, y0, info = residual_function(model, [rec], ("alpha", "sensor_gain.gain"))
+    assert info.names == ("alpha", "sensor_gain.gain")
+    np.testing.assert_allclose(np.asarray(y0), [1.0, np.log(1.02)])  # linear / log
+    m = info.to_model(np.asarray([2.0, np.log(1.1)]))
+    assert isinstance(m, I.IDM)
+    assert float(m.params.alpha) == pytest.approx(0.8)
+    assert float(m.effects[0].gain) == pytest.approx(1.1)
+    with pytest.raises(FitError, match="has no field"):
+        residual_function(model, [rec], ("sensor_gain.offset",))

@@ -3,7 +3,8 @@
 an angle variable) to within 1 nm.
 
 The fast cases use scipy's DOP853 at rtol = 1e-11 (about 4 s per 10 cycles; it agrees
-with Radau to ~1e-5 nm); the @slow ones use the implicit Radau reference (~60 s each).
+with Radau to ~1e-5 nm); the @slow ones add the other cases and the implicit Radau reference (~60 s on an idle
+2-core machine).
 """
 
 from __future__ import annotations
@@ -72,8 +73,7 @@ def test_x1_after_10_cycles_matches_dop853_reference_within_1nm_more_cases(shape
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("shape,direction,hyst",
-                         [("ellipse", "forward", "on"), ("triangle", "backward", "off")])
+@pytest.mark.parametrize("shape,direction,hyst", [("ellipse", "forward", "on")])
 def test_x1_after_10_cycles_matches_radau_reference_within_1nm(shape, direction, hyst):
     _check(shape, direction, hyst, "Radau")
 

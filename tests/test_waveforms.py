@@ -76,8 +76,12 @@ def test_phase_time_maps_back_and_its_rates_match_the_voltage_slope(direction, p
     dV_ad, dt_ad = eqx.filter_jit(lambda w, tau: (
         jax.vmap(jax.grad(lambda x: w.drive(x).V))(tau),
         jax.vmap(jax.grad(lambda x: w.drive(x).t))(tau)))(w, tau)
-    np.testing.assert_allclose(d.dV, dV_ad, rtol=1e-9, atol=1e-6)
-    np.testing.assert_allclose(d.dt, dt_ad, rtol=1e-9, atol=1e-12)
+    # (away from the corners, where the derivative is one-sided and either side is right)
+    corners = np.asarray(w.corners(2))
+    off = np.min(np.abs(np.asarray(tau)[:, None] - corners[None, :]), axis=1) > 1e-9
+    assert off.sum() > 990
+    np.testing.assert_allclose(np.asarray(d.dV)[off], np.asarray(dV_ad)[off], rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(d.dt)[off], np.asarray(dt_ad)[off], rtol=1e-9, atol=1e-12)
     # and finite dV/dtau everywhere, even where dV/dt is infinite (ellipse's end)
     assert float(np.max(np.abs(np.asarray(d.dV)))) < 1e8
 

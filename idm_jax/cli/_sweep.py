@@ -25,10 +25,8 @@ def add_parser(sub):
 def run_sweep_cmd(args):
     import jax
 
-    from ..sweep import grid_points, load_grid, run_sweep, write_rows
+    from ..sweep import GridError, grid_points, load_grid, run_sweep, write_rows
     from . import CLIError
-
-    from ..sweep import GridError
 
     try:
         grid = load_grid(args.grid)

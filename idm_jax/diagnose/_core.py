@@ -14,6 +14,7 @@ from .._model import IDM
 from .._params import IDMParams
 from ..fit import FitError, fit
 from ..io import Case
+from ._drive import infer_drive
 from ._locate import Location, locate, noise_floor
 from ._name import (
     BASELINE_FREE,
@@ -134,7 +135,15 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
     """
     t0 = time.perf_counter()
     timings = {}
-    recs = list(case.recordings)
+    recs = []
+    for r in case.recordings:
+        d = None if r.drive else infer_drive(r)
+        if d is not None:  # the analytic drive reproduces the V column (see _drive)
+            _log(progress, f"{r.name}: no drive object; the V column is a {d['shape']} "
+                 f"{d['direction']} drive, {d['V_max']:.4g} V, T = {d['T']:.6g} s", t0)
+            r = dataclasses.replace(r, drive=d)
+        recs.append(r)
+    case = dataclasses.replace(case, recordings=recs)
     candidates = tuple(E.VOCABULARY if candidates is None else candidates)
     params = IDMParams(**case.parameters)
     if free is None:

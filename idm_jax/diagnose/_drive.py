@@ -68,6 +68,13 @@ def infer_drive(rec, tol: float = 0.75 * LSB) -> dict | None:
     if best is None or best[0] > tol:
         return None
     err, direction, (V_max, T, t_r, p) = best
+    if abs(p - 1.0) < 1e-3 and t_r > T / 2:  # a triangle read backwards: same voltage
+        direction = "forward" if direction == "backward" else "backward"
+        t_r = T - t_r
+    # snap to round values when they reproduce the samples as well (a lab's settings)
+    snapped = np.array([round(V_max, 2), round(T, 7), round(t_r, 7), round(p, 3)])
+    if np.max(np.abs(_voltage(snapped, direction, t) - V)) <= tol:
+        V_max, T, t_r, p = snapped
     cycles = max(int(round(t[-1] / T)), 1)
     shape = "ellipse" if abs(p - 2) < 1e-3 else "triangle" if abs(p - 1) < 1e-3 else "superellipse"
     d = {"shape": shape, "direction": direction, "V_max": float(V_max), "T": float(T),

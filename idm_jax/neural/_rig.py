@@ -20,6 +20,7 @@ on the validation window separately.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import equinox as eqx
@@ -82,15 +83,16 @@ def _h_path(V, p):
     return jnp.concatenate([jnp.zeros(1), hs])
 
 
-class RigFit(eqx.Module):
-    """A fitted rig model (see the module docstring)."""
+@dataclasses.dataclass
+class RigFit:
+    """A fitted rig model (see the module docstring); errors in metres."""
 
-    phys: dict = eqx.field(static=True)
-    rmse_fit: float = eqx.field(static=True)
-    rmse_validate: float = eqx.field(static=True)
-    n_params: int = eqx.field(static=True)
+    phys: dict
+    rmse_fit: float
+    rmse_validate: float
+    n_params: int
     term: RigTerm | None
-    prediction: np.ndarray = eqx.field(static=True)
+    prediction: np.ndarray
 
 
 def _prepare(rec):
