@@ -11,7 +11,6 @@ the free-form design family of :mod:`idm_jax.design` starts.
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float

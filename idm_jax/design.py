@@ -49,7 +49,7 @@ from ._model import IDM
 from ._params import IDMParams
 from . import _simulate
 from ._simulate import DEFAULT_SOLVER, SimulationError, SolverConfig
-from .waveforms import V_AMPLIFIER, AbstractWaveform, Superellipse, WaveformError
+from .waveforms import V_AMPLIFIER, AbstractWaveform, Superellipse
 
 _run = getattr(_simulate, "_run", None)
 _tree_norm = getattr(getattr(optax, "tree", None), "norm", None) or optax.global_norm

@@ -111,7 +111,8 @@ def _secant_search(f, lo: float, hi: float, target: float, tol: float = 1e-3,
     """Solve f(x) = target for a monotone f on [lo, hi] (Illinois regula falsi)."""
     flo, fhi = f(lo) - target, f(hi) - target
     if flo * fhi > 0:
-        raise RuntimeError(f"target {target} not bracketed on [{lo}, {hi}]: f - target = {flo}, {fhi}")
+        raise RuntimeError(
+            f"target {target} not bracketed on [{lo}, {hi}]: f - target = {flo}, {fhi}")
     side = 0
     x = lo
     for _ in range(max_iter):
@@ -152,7 +153,8 @@ def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
     ``literal`` / ``chosen`` Bouc-Wen values with what they give, the claims and ``parameters``.
     """
     if cycles < 4:
-        raise ValueError(f"cycles must be >= 4 (two start-up cycles, then a steady state), got {cycles}")
+        raise ValueError(
+            f"cycles must be >= 4 (two start-up cycles, then a steady state), got {cycles}")
     base = IDMParams() if base is None else base
     run = _Runner(cycles, n_per_cycle)
     p_none = base.replace(alpha=0.0, beta=0.0, gamma=0.0)

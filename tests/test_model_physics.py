@@ -11,7 +11,6 @@ import pytest
 
 import idm_jax as I
 from idm_jax import waveforms as W
-from idm_jax._friction import leuven_bristle_rate, leuven_force
 
 # Bouc-Wen values used below: the paper's literal ones (a fat, quickly saturating loop)
 # and the scaled ones that `idm reproduce` chooses (a thin loop).
@@ -40,8 +39,8 @@ class EnergyLedger(I.AbstractEffect):
         u = p.d33 * V - h  # free stroke of the PE
         du = p.d33 * dV - dh
         F_pe = p.k_p * (u - (x1 - x2))  # the PE's spring force, pushing the masses apart
-        zdot = leuven_bristle_rate(z, v1, p.sigma0, p.F_s, p.F_c, p.v_s, p.n)
-        F_f = leuven_force(z, zdot, v1, p.sigma0, p.sigma1, p.sigma2)
+        zdot = I.leuven_bristle_rate(z, v1, p.sigma0, p.F_s, p.F_c, p.v_s, p.n)
+        F_f = I.leuven_force(z, zdot, v1, p.sigma0, p.sigma1, p.sigma2)
         return jnp.stack([
             F_pe * du,
             p.c_p * (v1 - v2) ** 2 * dt,

@@ -3,8 +3,9 @@
 an angle variable) to within 1 nm.
 
 The fast cases use scipy's DOP853 at rtol = 1e-11 (about 4 s per 10 cycles; it agrees
-with Radau to ~1e-5 nm); the @slow ones add the other cases and the implicit Radau reference (~60 s on an idle
-2-core machine).
+with Radau to ~1e-5 nm); the @slow ones add the other cases and the implicit Radau
+reference (~60 s on an idle 2-core machine). Measured: |x1 - x1_ref| <= 0.006 nm with
+the chosen Bouc-Wen values, 0.06 nm with the literal ones (114 um of travel).
 """
 
 from __future__ import annotations

@@ -31,8 +31,11 @@ def test_simulate_final_compiles_once_per_cycle_count():
     n0 = _simulate_final_jit._cache_size()
     I.simulate_final(I.IDMParams(alpha=0.0, sigma0=2e6), W.triangle(V_max=50.0), 1)
     assert _simulate_final_jit._cache_size() == n0
-    I.simulate_final(I.IDMParams(alpha=0.0), W.triangle(), 2)  # a new static cycle count
-    assert _simulate_final_jit._cache_size() == n0 + 1
+    I.simulate_final(I.IDMParams(alpha=0.0), W.triangle(), 3)  # a static cycle count
+    n3 = _simulate_final_jit._cache_size()
+    assert n3 <= n0 + 1  # at most one new compile (none if another test compiled it)
+    I.simulate_final(I.IDMParams(alpha=0.1), W.triangle(V_max=120.0), 3)
+    assert _simulate_final_jit._cache_size() == n3
 
 
 def test_batched_simulation_compiles_once_per_batch_shape():

@@ -25,6 +25,8 @@ def add_parser(sub):
                    help="add at most K effects (default 2)")
     p.add_argument("--effects", default=None, metavar="NAMES",
                    help="comma-separated candidate effects (default: the whole vocabulary)")
+    p.add_argument("--no-learn", action="store_true",
+                   help="when the residual is unmodelled, do not fit a learned (neural) term")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--force", action="store_true", help="overwrite --report if it exists")
     p.set_defaults(run=run_diagnose)
@@ -66,8 +68,10 @@ def run_diagnose(args):
             E.get_effect(c)  # a clear error for an unknown name
     if args.max_effects < 0:
         raise CLIError("--max-effects must be >= 0")
+    learn_opts = ({"plot_path": Path(args.plots) / "learned_term.png"}
+                  if args.plots is not None else {})
     d = diagnose(case, candidates=cands, max_effects=args.max_effects,
-                 progress=not args.quiet)
+                 progress=not args.quiet, learn=not args.no_learn, learn_options=learn_opts)
     report.parent.mkdir(parents=True, exist_ok=True)
     report.write_text(json.dumps(d.report(), indent=2) + "\n")
     print(d.verdict())

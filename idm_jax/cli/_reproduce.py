@@ -34,7 +34,8 @@ def run_reproduce(args):
     from . import CLIError
 
     if args.cycles < 4:
-        raise CLIError(f"--cycles must be >= 4 (two start-up cycles, then a steady state), got {args.cycles}")
+        raise CLIError(f"--cycles must be >= 4 (two start-up cycles, then a steady state), "
+                       f"got {args.cycles}")
     if not 0 < args.target_loss < 100:
         raise CLIError(f"--target-loss must be between 0 and 100 percent, got {args.target_loss}")
     if args.out.exists() and not args.out.is_dir():

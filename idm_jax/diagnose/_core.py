@@ -73,6 +73,8 @@ class Diagnosis:
     free: tuple[str, ...]
     time_s: float
     timings: dict
+    # the learned term's description when unmodelled (idm_jax.neural.close_gap)
+    learned: dict | None = None
 
     def report(self) -> dict:
         """The report of DATA.md, exactly its keys."""
@@ -115,7 +117,8 @@ def baseline_start(params: IDMParams, recordings, free) -> IDMParams:
 
 def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
              free=None, max_steps: int = 40, refit_steps: int = 25, rtol: float = 1e-7,
-             progress: bool = False) -> Diagnosis:
+             progress: bool = False, learn: bool = False,
+             learn_options: dict | None = None) -> Diagnosis:
     """Diagnose a case: fit the paper's model, locate the residual, name the missing
     effect(s) of the library, refit, decide.
 
@@ -129,6 +132,9 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
       the case's ``parameters`` fix).
     - `max_steps`, `refit_steps`, `rtol`: Levenberg-Marquardt limits.
     - `progress`: print what it is doing (and the fits' progress) on stderr.
+    - `learn`: when the verdict is ``unmodelled``, fit a learned term
+      (:func:`idm_jax.neural.close_gap`, options `learn_options`) and describe it in
+      the report's ``learned`` section.
 
     **Returns:** a :class:`Diagnosis`; ``.report()`` is DATA.md's report and
     ``.verdict()`` a short text for a person.
@@ -253,9 +259,18 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
                 st.accepted = False
                 st.reason = "withdrawn: explains only part of a residual the library cannot"
             accepted, current = [], base
+    learned = None
+    if unmodelled and learn:  # physics outside the library: learn the missing term
+        from ..neural import close_gap_any
+
+        tl = time.perf_counter()
+        _log(progress, "unmodelled: fitting a learned term (idm_jax.neural)", t0)
+        learned = close_gap_any(case, current.model, noise=sigma, progress=progress,
+                                **(learn_options or {}))
+        timings["learned"] = time.perf_counter() - tl
     timings["total"] = time.perf_counter() - t0
     _log(progress, f"done in {timings['total']:.0f} s", t0)
     return Diagnosis(case=case, baseline=base, final=current, location=loc, noise=sigma,
                      scores=scores_all, steps=steps, detected=accepted,
                      unmodelled=bool(unmodelled), free=free, time_s=timings["total"],
-                     timings=timings)
+                     timings=timings, learned=learned)

@@ -36,7 +36,17 @@ def make_report(d) -> dict:
                      for st in d.detected],
         "unmodelled": bool(d.unmodelled),
         "final": {"rmse": float(d.final.rmse_total)},
+        **_learned(d),
     }
+
+
+def _learned(d) -> dict:
+    """The ``learned`` section (idm_jax.neural) when the diagnosis fitted one."""
+    if getattr(d, "learned", None) is None:
+        return {}
+    from ..neural import report_section
+
+    return {"learned": report_section(d.learned)}
 
 
 def _fmt_param(fitres, name, field, value):
@@ -84,6 +94,10 @@ def verdict(d) -> str:
                      f"({f.rmse_total / d.noise:.1f}x the noise)"
                      + (f"; tried and rejected: {rej}" if rej else "")
                      + ". Physics outside the library is missing (see `unmodelled`).")
+        if getattr(d, "learned", None):
+            from ..neural import verdict_line
+
+            lines.append(verdict_line(d.learned))
     del rho
     return "\n".join(lines)
 

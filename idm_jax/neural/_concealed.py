@@ -86,7 +86,8 @@ def unmodelled_plan(size: str = "short"):
     """[(name, waveform, cycles)] of a case's stepping recordings; the last is held out."""
     if size == "short":
         return [("fwd_ellipse_100V.csv", W.ellipse("forward", 100.0), 3),
-                ("fwd_ellipse_80V_heldout.csv", W.ellipse("forward", 80.0), 3)]
+                ("fwd_ellipse_70V.csv", W.ellipse("forward", 70.0), 3),
+                ("fwd_ellipse_85V_heldout.csv", W.ellipse("forward", 85.0), 3)]
     if size == "full":
         return [("fwd_ellipse_100V.csv", W.ellipse("forward", 100.0), 8),
                 ("bwd_ellipse_100V.csv", W.ellipse("backward", 100.0), 8),
@@ -100,7 +101,7 @@ def make_unmodelled_case(out, effect: str | AbstractEffect, *, size: str = "shor
     """Write a DATA.md case with an out-of-library `effect` concealed in it.
 
     **Arguments:** `out` case folder; `effect` a name of :data:`UNMODELLED` (drawn at a
-    random strength) or an effect instance; `size` ``"short"`` (2 recordings, 3 cycles,
+    random strength) or an effect instance; `size` ``"short"`` (3 recordings, 3 cycles,
     25 kHz: the blind tests) or ``"full"`` (4 recordings, 8 cycles, 50 kHz: the script);
     `device` parameter overrides (default drawn at random, as the library's cases);
     `noise` sensor noise std [m] (default 2-3 nm at random).

@@ -60,7 +60,7 @@ def term_along(fit_model, term, recordings):
             delta = (float(fit_model.params.d33) * np.asarray(tr.V) - np.asarray(tr.h)
                      - (np.asarray(tr.x1) - np.asarray(tr.x2)))
             U = np.stack([np.asarray(tr.t), np.asarray(tr.x1), np.asarray(tr.v1), delta,
-                          np.asarray(tr.V), rate, np.asarray(tr.h)])
+                          np.asarray(tr.V), rate])
         Us.append(U)
         fs.append(np.asarray(jax.vmap(term.value)(jnp.asarray(U.T))))
         ts.append(np.asarray(t))
@@ -108,13 +108,13 @@ def _library(placement, U, t_all, spread, f_extra):
                 "sign(v)": np.tanh(v / (0.05 * sv)), "|v|": np.abs(v), "h": h, "t": tc,
                 "t*x": tc * (x - np.mean(x))}
     else:
-        x1, v, delta, V, rate, h = U[1], U[2], U[3], U[4], U[5], U[6]
+        x1, v, delta, V, rate = U[1], U[2], U[3], U[4], U[5]
         sv = max(float(spread[2]), 1e-12)
         sd = max(float(spread[3]), 1e-15)
         cols = {"1": np.ones_like(x1), "v": v, "v|v|": v * np.abs(v),
                 "sign(v)": np.tanh(v / (0.05 * sv)), "|v|": np.abs(v), "x1": x1,
                 "delta": delta, "sign(delta)": np.tanh(delta / (0.1 * sd)), "V": V,
-                "dV/dt": rate, "h": h, "t": tc, "t*V": tc * V}
+                "dV/dt": rate, "t": tc, "t*V": tc * V}
     if f_extra:
         cols["sin"] = np.sin(2 * np.pi * f_extra * U[0])
         cols["cos"] = np.cos(2 * np.pi * f_extra * U[0])

@@ -217,7 +217,7 @@ class GapFit:
 
 def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FREE,
             noise: float = 3e-9, lam_rel: float = 1e-3, prior_rel: float = 0.1,
-            width: int = 16, depth: int = 1, top: int = 2, baseline_steps: int = 10,
+            width: int = 8, depth: int = 1, top: int = 2, baseline_steps: int = 10,
             steps: int = 14, seed: int = 0, progress: bool = False) -> GapFit:
     """Refit the baseline on `train`, rank the placements, fit the best, validate.
 

@@ -120,3 +120,38 @@ def _json(v):
     if isinstance(v, np.bool_):
         return bool(v)
     return v
+
+
+def close_gap_any(case: Case, baseline=None, *, noise=None, fit_fraction: float = 0.5,
+                  **kw) -> dict:
+    """:func:`close_gap` for a case with stepping recordings; for a fixed-body-only case,
+    :func:`idm_jax.neural.close_gap_rig` on each record (fit on the first
+    `fit_fraction` of its duration, validate on the rest). Never raises for a case it
+    cannot handle: returns ``{"error": message}`` instead (the diagnosis goes on)."""
+    try:
+        if any(r.experiment == "stepping" for r in case.recordings):
+            return close_gap(case, baseline, noise=noise, **kw)
+        from ._rig import close_gap_rig
+
+        out = {"placement": "stroke", "records": {}}
+        for rec in case.recordings:
+            t = rec.t - rec.t[0]
+            res = close_gap_rig(rec, (0.0, fit_fraction * float(t[-1])))
+            out["records"][rec.name] = res["learned"]
+        first = next(iter(out["records"].values()))
+        out.update({k: first[k] for k in ("dependence", "inputs", "rmse_train",
+                                          "rmse_heldout", "expression")})
+        return out
+    except (NeuralError, ValueError) as exc:
+        return {"error": str(exc)}
+
+
+def verdict_line(learned: dict) -> str:
+    """One sentence on what the learned term found (for the diagnosis' verdict)."""
+    if "error" in learned:
+        return f"No learned term: {learned['error']}"
+    nm = lambda x: "n/a" if x is None else f"{x * 1e9:.3g} nm"  # noqa: E731
+    v = learned.get("verdict") or f"a learned term depending on {learned.get('dependence')}"
+    b = learned.get("baseline_rmse_heldout")
+    return (f"Learned {v[0].lower() + v[1:]} Held-out RMS error {nm(b)} -> "
+            f"{nm(learned.get('rmse_heldout'))} (noise floor {nm(learned.get('noise_floor'))}).")

@@ -5,7 +5,7 @@ few normalised inputs $u$, acting at one of four places (DATA.md's "where"):
 
 | placement | class | acts as | inputs |
 |---|---|---|---|
-| ``main_force`` | :class:`NeuralMainForce` | a force [N] on the main body | t, x1, v1, delta, V, dV/dt, h |
+| ``main_force`` | :class:`NeuralMainForce` | a force [N] on the main body | t, x1, v1, delta, V, dV/dt |
 | ``weight_force`` | :class:`NeuralWeightForce` | a force [N] on the weight | same |
 | ``stroke`` | :class:`NeuralStroke` | an extra free stroke [m] of the PE (equal and opposite forces $k_p f$ on both ends) | same |
 | ``measurement`` | :class:`NeuralMeasurement` | an additive correction [m] of the sensor reading | t, x, v, h |
@@ -34,7 +34,7 @@ import numpy as np
 from .._model import AbstractEffect
 
 PLACEMENTS = ("main_force", "weight_force", "stroke", "measurement")
-FORCE_INPUTS = ("t", "x1", "v1", "delta", "V", "dVdt", "h")
+FORCE_INPUTS = ("t", "x1", "v1", "delta", "V", "dVdt")
 MEASUREMENT_INPUTS = ("t", "x", "v", "h")
 #: physical unit of each input (for the description)
 INPUT_UNITS = {"t": "s", "x1": "m", "v1": "m/s", "delta": "m", "V": "V", "dVdt": "V/s",
@@ -61,7 +61,7 @@ def raw_inputs(placement, t, y, V, dV, dt, params):
         return jnp.stack([t, y[0], y[1], y[-1 if y.shape[0] == 3 else 4]])
     x1, v1, x2, _, h = y[0], y[1], y[2], y[3], y[4]
     delta = params.d33 * V - h - (x1 - x2)
-    return jnp.stack([t, x1, v1, delta, V, bounded_rate(dV, dt), h])
+    return jnp.stack([t, x1, v1, delta, V, bounded_rate(dV, dt)])
 
 
 class AbstractNeuralTerm(AbstractEffect):
@@ -146,7 +146,7 @@ TERM_CLASSES = {c.placement: c for c in (NeuralMainForce, NeuralWeightForce, Neu
                                           NeuralMeasurement)}
 
 
-def make_term(placement: str, center, spread, *, width: int = 16, depth: int = 1,
+def make_term(placement: str, center, spread, *, width: int = 8, depth: int = 1,
               out_scale: float | None = None, seed: int = 0) -> AbstractNeuralTerm:
     """A term at `placement` whose last layer is zero (it starts as no correction).
 
@@ -196,7 +196,6 @@ def input_stats(placement: str, trajectories, t_span: float):
         cols["V"].append(V)
         dV = np.gradient(V, t)
         cols["dVdt"].append(dV / np.sqrt(DVDT_REF**2 + dV**2))
-        cols["h"].append(np.asarray(tr.h))
     center, spread = [], []
     for n, c in cols.items():
         c = np.concatenate(c)
