@@ -38,8 +38,11 @@ EXPLAIN_MIN = 0.25
 #: share of the baseline's excess energy the accepted effects must explain together when
 #: a significant residual remains; below it they are withdrawn (never name the least bad)
 EXPLAIN_TOTAL_MIN = 0.8
-#: score test: a candidate is refitted only if its p-value is below 10**this
-LOG10_P_MAX = -6.0
+#: score test: a candidate is refitted only if its normal score exceeds this (p < 3e-7)
+Z_MIN = 5.0
+#: a refit whose held-out error (leave one recording out) exceeds the current model's
+#: by more than this factor is rejected: it fits the recordings it saw, not the device
+LOO_MAX = 1.5
 #: Bouc-Wen alpha values tried (by simulation only) to start the baseline fit
 ALPHA_GRID = (0.0, 0.15, 0.3, 0.5, 1.0, 2.0, 5.0, 10.0)
 
@@ -116,7 +119,7 @@ def baseline_start(params: IDMParams, recordings, free) -> IDMParams:
 
 
 def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
-             free=None, max_steps: int = 40, refit_steps: int = 25, rtol: float = 1e-7,
+             free=None, max_steps: int = 40, refit_steps: int = 40, rtol: float = 1e-7,
              progress: bool = False, learn: bool = False,
              learn_options: dict | None = None) -> Diagnosis:
     """Diagnose a case: fit the paper's model, locate the residual, name the missing
@@ -196,7 +199,7 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
         timings[f"score_tests_{rnd + 1}"] = time.perf_counter() - ts
         _log(progress, "score tests: " + ", ".join(
             f"{s.effect} LM={s.lm:.3g} ({100 * s.explained:.0f} %)" for s in scores[:4]), t0)
-        todo = [s for s in scores if s.log10_p < LOG10_P_MAX][:top]
+        todo = [s for s in scores if s.z > Z_MIN][:top]
         if len(todo) > 1 and todo[0].lm > 4 * todo[1].lm:
             todo = todo[:1]  # a clear winner: no need to refit the runner-up
         fits = []
@@ -228,7 +231,7 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
             dbic = bic(res.cost, n, k1) - bic(ssr0, n, k0)
             explained = (ssr0 - res.cost) / excess0
             loo_ratio = loo_ssr(res, recs) / max(loo0, 1e-300)
-            ok = dbic < -DBIC_MIN and explained >= EXPLAIN_MIN and loo_ratio < 1.0
+            ok = dbic < -DBIC_MIN and explained >= EXPLAIN_MIN and loo_ratio < LOO_MAX
             reason = ("accepted" if ok else
                       "BIC does not improve enough" if dbic >= -DBIC_MIN else
                       "explains too little of the residual" if explained < EXPLAIN_MIN else

@@ -109,6 +109,7 @@ class Score:
     lm: float  # LM statistic (noise-variance units)
     df: int
     log10_p: float
+    z: float  # Wilson-Hilferty normal score of LM (finite where p underflows)
     explained: float  # share of the excess residual energy one GN step would remove
     step: dict  # Gauss-Newton estimate of the effect's parameters
 
@@ -130,12 +131,15 @@ def score_tests(fitres, recordings, cols: dict, sigma: float) -> list[Score]:
         lm = red / sigma**2
         df = U.shape[1]
         lp = float(stats.chi2.logsf(lm, df) / math.log(10))
+        c = 2.0 / (9.0 * df)
+        z = float(((lm / df) ** (1.0 / 3.0) - (1.0 - c)) / math.sqrt(c))
         delta = np.linalg.lstsq(Jt, -r, rcond=None)[0]
         cls = E.get_effect(c)
         null = cls()
         step = {f: float(getattr(null, f)) + float(d) for f, d in zip(fields, delta)}
-        out.append(Score(effect=c, lm=lm, df=df, log10_p=lp, explained=red / excess, step=step))
-    out.sort(key=lambda s: s.log10_p)
+        out.append(Score(effect=c, lm=lm, df=df, log10_p=lp, z=z, explained=red / excess,
+                         step=step))
+    out.sort(key=lambda s: -s.z)
     return out
 
 

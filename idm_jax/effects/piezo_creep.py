@@ -33,6 +33,7 @@ class PiezoCreep(AbstractEffect):
     acts_on_fixed_body: ClassVar[bool] = True
     param_info: ClassVar[dict] = {"k_c": ("linear", 0.02), "tau_c": ("log", 0.02)}
     probe: ClassVar[dict] = {"k_c": 0.02}
+    fit_fields: ClassVar[tuple] = ("k_c", "tau_c")
     units: ClassVar[dict] = {"k_c": "-", "tau_c": "s"}
 
     def __init__(self, k_c=0.0, tau_c=0.02):

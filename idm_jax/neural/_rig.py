@@ -105,8 +105,8 @@ def _prepare(rec):
     return t, V, rate / np.sqrt(rscale**2 + rate**2), slow, T
 
 
-def fit_rig(rec, fit_window, *, learned: bool = False, width: int = 16, lam_rel=1e-3,
-            noise=None, start=None, seed=0, max_nfev=200):
+def fit_rig(rec, fit_window, *, validate_window=None, learned: bool = False, width: int = 16,
+            lam_rel=1e-3, noise=None, start=None, seed=0, max_nfev=40):
     """Fit the rig model (with the learned stroke if `learned`) on `fit_window`
     (t0, t1) [s] of `rec`; the rest of the record is the validation window."""
     t, V, rate, slow, T = _prepare(rec)
@@ -170,7 +170,10 @@ def fit_rig(rec, fit_window, *, learned: bool = False, width: int = 16, lam_rel=
     xh, h = predict(q)
     xh = np.asarray(xh)
     e = xh - x
-    val_m = ~fit_m & (t >= fit_window[1])
+    if validate_window is None:
+        val_m = ~fit_m & (t >= fit_window[1])
+    else:
+        val_m = (t >= validate_window[0]) & (t < validate_window[1])
     p = physical(q)
     phys = {"x0": float(q[0]) * 1e-6, "d33": float(p[0]), "alpha": float(p[1]),
             "beta": float(p[2]), "gamma": float(p[3])}
@@ -218,18 +221,20 @@ def describe_rig(fit: RigFit, data) -> dict:
             "rmse_heldout": fit.rmse_validate}
 
 
-def close_gap_rig(rec, fit_window, *, noise=None, **kw) -> dict:
-    """Bouc-Wen rig fit, then with the learned stroke; both validated on the rest."""
+def close_gap_rig(rec, fit_window, *, validate_window=None, noise=None, **kw) -> dict:
+    """Bouc-Wen rig fit, then with the learned stroke; both validated on the rest of the
+    record (or on `validate_window`)."""
     from ..diagnose import noise_floor
 
-    base, data = fit_rig(rec, fit_window, learned=False)
+    base, data = fit_rig(rec, fit_window, validate_window=validate_window, learned=False)
     fit_m = (data[0] >= fit_window[0]) & (data[0] < fit_window[1])
     if noise is None:
         noise = noise_floor([(base.prediction - data[-1])[fit_m]])
     start = np.array([base.phys["x0"] * 1e6, math.log(abs(base.phys["d33"])),
                       base.phys["alpha"], base.phys["beta"] * float(np.ptp(data[1])),
                       base.phys["gamma"] * float(np.ptp(data[1]))])
-    nn, data = fit_rig(rec, fit_window, learned=True, noise=noise, start=start, **kw)
+    nn, data = fit_rig(rec, fit_window, validate_window=validate_window, learned=True,
+                       noise=noise, start=start, **kw)
     learned = describe_rig(nn, data)
     learned.update({"baseline_rmse_train": base.rmse_fit,
                     "baseline_rmse_heldout": base.rmse_validate, "noise_floor": float(noise),

@@ -1,0 +1,175 @@
+"""The learned term (idm_jax.neural): nested at zero, acts where it says, and the
+description tools read the physics back from known terms."""
+
+import json
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import idm_jax as I
+from idm_jax import IDM, IDMParams, effects as E, io, waveforms as W
+from idm_jax.neural import (
+    PLACEMENTS, make_term, make_unmodelled_case, split_heldout, stlsq, spectrum,
+)
+from idm_jax.neural._describe import describe
+from idm_jax.neural._rig import close_gap_rig
+from idm_jax.neural._term import FORCE_INPUTS, MEASUREMENT_INPUTS
+
+P = IDMParams(alpha=0.3)
+WAVE = W.ellipse("forward", 100.0)
+
+
+def _term(placement, seed=0):
+    k = len(MEASUREMENT_INPUTS if placement == "measurement" else FORCE_INPUTS)
+    return make_term(placement, [0.0] * k, [1.0] * k, seed=seed)
+
+
+def _constant(term, value):
+    """The term with zero weights and an output bias that gives `value`."""
+    b = jnp.full_like(term.weights.layers[-1].bias, value / term.out_scale)
+    return eqx.tree_at(lambda t: t.weights.layers[-1].bias, term, b)
+
+
+@pytest.fixture(scope="module")
+def base():
+    return I.simulate(IDM(P), WAVE, 1, n_per_cycle=60)
+
+
+@pytest.mark.parametrize("placement", PLACEMENTS)
+def test_zero_initialised_term_is_exactly_the_papers_model(base, placement):
+    tr = I.simulate(IDM(P, [_term(placement)]), WAVE, 1, n_per_cycle=60)
+    assert np.max(np.abs(np.asarray(tr.x - base.x))) == 0.0
+
+
+def test_constant_main_force_term_is_an_external_force():
+    F = 0.05
+    a = I.simulate(IDM(P, [_constant(_term("main_force"), F)]), WAVE, 1, n_per_cycle=60)
+    b = I.simulate(IDM(P, [E.ExternalForce(F)]), WAVE, 1, n_per_cycle=60)
+    assert np.max(np.abs(np.asarray(a.x1 - b.x1))) < 1e-12
+    assert abs(float(a.net_displacement)) > 0  # and the force did move the main body
+
+
+def test_constant_stroke_term_pushes_both_ends_apart_conserving_momentum():
+    # without friction the internal force pair conserves m1 v1 + m2 v2 (= 0 from rest)
+    p = P.replace(mu_s=0.0, mu_k=0.0, sigma0=1e-6, sigma1=0.0, sigma2=0.0)
+    tr = I.simulate(IDM(p, [_constant(_term("stroke"), 5e-8)]), WAVE, 1, n_per_cycle=60)
+    mom = float(p.m1) * np.asarray(tr.v1) + float(p.m2) * np.asarray(tr.v2)
+    assert np.max(np.abs(mom)) < 1e-9 * float(p.m2) * np.max(np.abs(np.asarray(tr.v2)))+1e-12
+    ref = I.simulate(IDM(p), WAVE, 1, n_per_cycle=60)
+    assert np.max(np.abs(np.asarray(tr.x2 - ref.x2))) > 1e-8  # it did act
+
+
+def test_constant_measurement_term_offsets_the_reading_only(base):
+    tr = I.simulate(IDM(P, [_constant(_term("measurement"), 2e-8)]), WAVE, 1, n_per_cycle=60)
+    np.testing.assert_allclose(np.asarray(tr.x - tr.x1), 2e-8, rtol=1e-12)
+    assert np.max(np.abs(np.asarray(tr.x1 - base.x1))) == 0.0
+
+
+def test_stlsq_recovers_a_quadratic_drag_among_distractors():
+    rng = np.random.default_rng(0)
+    v = rng.uniform(-0.03, 0.03, 4000)
+    x = rng.uniform(0, 2e-6, 4000)
+    f = -3e3 * v * np.abs(v) + 1e-3
+    cols = {"1": np.ones_like(v), "v": v, "v|v|": v * np.abs(v), "sign(v)": np.tanh(v / 1e-3),
+            "|v|": np.abs(v), "x1": x}
+    coefs, r2 = stlsq(cols, f)
+    assert set(coefs) == {"1", "v|v|"}
+    assert coefs["v|v|"] == pytest.approx(-3e3, rel=1e-6)
+    assert r2 > 0.999
+
+
+def test_spectrum_tells_a_drive_periodic_term_from_a_drift():
+    t = np.arange(0, 9e-3, 4e-5)
+    _, _, share, f = spectrum(t, np.sin(2 * np.pi * 333.3333 * t) ** 3, 333.3333)
+    assert share > 0.9 and f == pytest.approx(333.3, rel=0.15)
+    _, _, share2, _ = spectrum(t, t**2, 333.3333)
+    assert share2 < 0.3
+
+
+def _regress_term(term, U, target, steps=400):
+    """Fit the term's MLP to a target function of its inputs (no ODE: a quick check)."""
+    import optax
+
+    opt = optax.adam(3e-2)
+    w = term.weights
+    st = opt.init(w)
+
+    def loss(w):
+        t = eqx.tree_at(lambda q: q.weights, term, w)
+        f = jax.vmap(t.value)(U) / term.out_scale
+        return jnp.mean((f - target / term.out_scale) ** 2)
+
+    @jax.jit
+    def step(w, st):
+        g = jax.grad(loss)(w)
+        up, st = opt.update(g, st)
+        return optax.apply_updates(w, up), st
+
+    for _ in range(steps):
+        w, st = step(w, st)
+    return eqx.tree_at(lambda q: q.weights, term, w)
+
+
+def test_describe_names_a_velocity_squared_force_and_its_size(tmp_path):
+    rec = I.synth.measure(IDM(P), WAVE, 2, fs=25e3, noise=0.0, quantum=0.0, name="r.csv")
+    tr = I.simulate(IDM(P), WAVE, 2, ts=rec.t)
+    from idm_jax.neural._describe import term_along
+    from idm_jax.neural._term import input_stats
+
+    c, s = input_stats("main_force", [(tr, P)], float(rec.t[-1]))
+    term = make_term("main_force", c, s)
+    U, _, _, _ = term_along(IDM(P, [term]), term, [rec])
+    v = U[2]
+    term = _regress_term(term, jnp.asarray(U.T), jnp.asarray(-2e3 * v * np.abs(v)))
+
+    class Fit:  # what describe() reads of a NeuralFit
+        pass
+
+    fit = Fit()
+    fit.model, fit.term, fit.rmse_train, fit.rmse_heldout = IDM(P, [term]), term, 1e-9, 1e-9
+    d = describe(fit, [rec], plot_path=tmp_path / "term.png")
+    assert d["dependence"] == "velocity"
+    assert max(d["inputs"], key=d["inputs"].get) == "v1"
+    assert "v|v|" in d["terms"] and "square of its velocity" in d["verdict"]
+    assert (tmp_path / "term.png").stat().st_size > 1000
+    json.dumps(d)  # the learned section is JSON
+
+
+def test_concealed_case_is_blind_and_holds_out_the_last_recording(tmp_path):
+    truth = make_unmodelled_case(tmp_path / "c", "d33_drift", seed=3)
+    text = (tmp_path / "c" / "case.json").read_text()
+    assert "d33_drift" not in text and "kappa" not in text
+    case = io.read_case(tmp_path / "c")
+    train, held = split_heldout(case.recordings)
+    assert [r.name for r in held] == [truth["heldout"]]
+    assert len(train) == 2 and truth["dependence"] == "time_drift"
+
+
+def test_unknown_placement_and_missing_stepping_data_are_clear_errors(tmp_path):
+    with pytest.raises(ValueError, match="placement"):
+        make_term("on_the_moon", [0.0], [1.0])
+    rec = I.synth.measure(IDM(P), WAVE, 1, fs=25e3, experiment="fixed_body", name="f.csv")
+    with pytest.raises(I.neural.NeuralError, match="stepping"):
+        split_heldout([rec])
+
+
+def test_rig_learned_stroke_closes_an_asymmetry_bouc_wen_cannot():
+    # a quasi-static rig (1 Hz) whose stroke has a quadratic (asymmetric) part
+    t = np.arange(0, 6.0, 2e-3)
+    V = 100 * np.sin(2 * np.pi * t)
+    h = np.zeros_like(V)
+    d33, a, b, g = 1.2e-7, 0.2, 0.02, 0.01
+    for i in range(1, V.size):
+        dV = V[i] - V[i - 1]
+        h[i] = h[i - 1] + a * d33 * dV - b * abs(dV) * h[i - 1] - g * dV * abs(h[i - 1])
+    rng = np.random.default_rng(1)
+    x = d33 * V - h + 4e-7 * (V / 100) ** 2 + 5e-9 * rng.standard_normal(V.size)
+    rec = io.Recording(t=t, V=V, x=x, name="rig.csv", experiment="fixed_body")
+    out = close_gap_rig(rec, (0.0, 3.0))
+    L = out["learned"]
+    assert L["baseline_rmse_heldout"] > 5 * 5e-9
+    assert L["rmse_heldout"] < 1.5 * 5e-9 * 1.5
+    assert L["dependence"] == "asymmetry" and L["asymmetry_share"] > 0.5
