@@ -103,6 +103,8 @@ from .effects import (
     SensorLowpass as SensorLowpass,
 )
 
+from . import neural as neural
+
 try:
     __version__ = version("idm_jax")
 except PackageNotFoundError:  # running from a source tree

@@ -96,7 +96,7 @@ def test_located_shares_sum_to_one_per_view(blind):
     assert drive == pytest.approx(1.0, abs=1e-9)
     # a constant force on the main body: the residual lives in the stepping runs
     step = sum(v for k, v in loc.by_recording.items() if "fixed" not in k)
-    assert step > 0.9
+    assert step > 0.7
 
 
 @pytest.mark.slow

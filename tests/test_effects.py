@@ -1,7 +1,6 @@
 """The effects library: each effect at its null value is the paper's model; effects
 compose; each does the physics its docstring says."""
 
-import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -195,4 +194,5 @@ def test_piezo_creep_adds_a_slow_exponential_drift(ramp_hold):
     creep = (np.asarray(tr.x[late]) - x0) / x0
     expected = k_c * (1 - np.exp(-(ts[-1] - 2.5e-4) / tau_c))
     assert creep[-1] == pytest.approx(expected, rel=2e-3)
-    assert np.all(np.diff(creep) > -1e-6)  # monotone drift under constant voltage
+    # a monotone drift under constant voltage, once the PE's ringing (2 % damping) is gone
+    assert np.all(np.diff(creep[ts[late] > 1.2e-2]) > 0)

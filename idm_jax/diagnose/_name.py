@@ -131,15 +131,17 @@ def score_tests(fitres, recordings, cols: dict, sigma: float) -> list[Score]:
         lm = red / sigma**2
         df = U.shape[1]
         lp = float(stats.chi2.logsf(lm, df) / math.log(10))
-        c = 2.0 / (9.0 * df)
-        z = float(((lm / df) ** (1.0 / 3.0) - (1.0 - c)) / math.sqrt(c))
+        wh = 2.0 / (9.0 * df)
+        z = float(((lm / df) ** (1.0 / 3.0) - (1.0 - wh)) / math.sqrt(wh))
         delta = np.linalg.lstsq(Jt, -r, rcond=None)[0]
         cls = E.get_effect(c)
         null = cls()
         step = {f: float(getattr(null, f)) + float(d) for f, d in zip(fields, delta)}
         out.append(Score(effect=c, lm=lm, df=df, log10_p=lp, z=z, explained=red / excess,
                          step=step))
-    out.sort(key=lambda s: -s.z)
+    # Rank by the BIC gain the one-step extended model promises (LM - df ln n): for the
+    # huge statistics of a strong effect a p-value (or z) would favour more parameters.
+    out.sort(key=lambda s: -(s.lm - s.df * math.log(n)))
     return out
 
 

@@ -77,7 +77,8 @@ def _loguniform(rng, lo, hi):
 #: out-of-library effect -> (function(rng) -> effect at a random strength, dependence)
 UNMODELLED = {
     "quadratic_drag": (lambda r: QuadraticDrag(c_d=_loguniform(r, 1e4, 3e4)), "velocity"),
-    "d33_drift": (lambda r: D33Drift(kappa=r.uniform(3.0, 6.0)), "time_drift"),
+    # kappa [1/s] is drawn per case as a 10-20 % change of d33 over the recording
+    "d33_drift": (lambda r, dur=9e-3: D33Drift(kappa=r.uniform(0.1, 0.2) / dur), "time_drift"),
     "mount_backlash": (lambda r: MountBacklash(b=_loguniform(r, 3e-9, 6e-9)), "position"),
 }
 
@@ -115,7 +116,11 @@ def make_unmodelled_case(out, effect: str | AbstractEffect, *, size: str = "shor
             raise ValueError(f"unknown out-of-library effect {effect!r}: use one of "
                              f"{', '.join(UNMODELLED)} or pass an effect instance")
         make, dependence = UNMODELLED[effect]
-        eff = make(rng)
+        if effect == "d33_drift":
+            dur = max(float(w.duration(c)) for _, w, c in unmodelled_plan(size))
+            eff = make(rng, dur)
+        else:
+            eff = make(rng)
     else:
         eff, dependence = effect, None
     device = random_device(rng) if device is None else dict(device)

@@ -44,7 +44,7 @@ INPUT_KIND = {"t": "time", "x1": "position", "delta": "position", "x": "position
               "v1": "velocity", "v": "velocity", "V": "voltage", "dVdt": "voltage_rate",
               "h": "hysteresis"}
 #: output scale per placement (N for forces, m for the stroke and the sensor)
-OUT_SCALE = {"main_force": 0.05, "weight_force": 0.05, "stroke": 1e-8, "measurement": 1e-8}
+OUT_SCALE = {"main_force": 0.2, "weight_force": 0.2, "stroke": 1e-8, "measurement": 1e-8}
 OUT_UNITS = {"main_force": "N", "weight_force": "N", "stroke": "m", "measurement": "m"}
 #: reference voltage rate [V/s]: 100 V in the 0.5 ms rise
 DVDT_REF = 2e5
