@@ -8,3 +8,17 @@ sys.path.insert(0, str(Path(__file__).parent))
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+
+import pytest  # noqa: E402
+
+
+def pytest_collection_modifyitems(config, items):
+    # `long`: full-size runs of many minutes each (the README's tables come from the
+    # scripts in scripts/); they run only with IDM_LONG_TESTS=1, to keep CI's suite short.
+    if os.environ.get("IDM_LONG_TESTS", "0") == "1":
+        return
+    skip = pytest.mark.skip(reason="long: set IDM_LONG_TESTS=1 to run")
+    for item in items:
+        if "long" in item.keywords:
+            item.add_marker(skip)

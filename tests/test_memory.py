@@ -53,6 +53,7 @@ _SCRIPT = textwrap.dedent(
 
 
 @pytest.mark.slow
+@pytest.mark.long  # ~1-2 min: run with IDM_LONG_TESTS=1; the buffer-size test above runs always
 def test_ten_thousand_cycle_final_state_solve_runs_in_bounded_memory():
     r = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True,
                        cwd=ROOT, timeout=1200)

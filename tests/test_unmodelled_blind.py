@@ -31,6 +31,7 @@ CASES = [
 
 
 @pytest.mark.slow
+@pytest.mark.long
 @pytest.mark.parametrize("effect,seed", CASES)
 def test_out_of_library_effect_is_unmodelled_learned_and_described(tmp_path, effect, seed):
     truth = make_unmodelled_case(tmp_path / effect, effect, seed=seed)

@@ -10,7 +10,9 @@ Every sample of a recording gets two labels:
   has no motion label).
 
 :func:`locate` returns the residual energy per (recording, label) as the report's
-`located` list — two views, each of whose shares sums to one over the case — plus
+`located` list — two views of the case's residual energy: the drive-phase entries sum
+to one over the case; the stick/slip entries cover only the stepping runs and sum to
+their share (a fixed-body run has no motion label) — plus
 trends (growth with time and position, dependence on amplitude and frequency) and the
 residual's spectrum, for the verdict and the plots.
 """
