@@ -74,6 +74,20 @@ class AbstractEffect(eqx.Module):
         return dh
 
 
+def _initial_state(n_core: int, effects, params) -> Float[Array, " n"]:
+    """Zero core state (rest at V = 0) followed by each effect's initial states."""
+    return jnp.concatenate([jnp.zeros(n_core)] + [e.initial_state(params) for e in effects])
+
+
+def _split_state(y, n_core: int, effects):
+    """(core state, [each effect's states]) from the full state vector."""
+    core, out, i = y[:n_core], [], n_core
+    for e in effects:
+        out.append(y[i : i + e.n_states])
+        i += e.n_states
+    return core, out
+
+
 class IDM(eqx.Module):
     """The stepping IDM: parameters plus composed effects (none = the paper's model)."""
 
@@ -96,15 +110,10 @@ class IDM(eqx.Module):
         return jnp.asarray(scales, dtype=float)
 
     def initial_state(self) -> Float[Array, " n"]:
-        parts = [jnp.zeros(6)] + [e.initial_state(self.params) for e in self.effects]
-        return jnp.concatenate(parts)
+        return _initial_state(6, self.effects, self.params)
 
     def split(self, y):
-        core, out, i = y[:6], [], 6
-        for e in self.effects:
-            out.append(y[i : i + e.n_states])
-            i += e.n_states
-        return core, out
+        return _split_state(y, 6, self.effects)
 
     def rates(self, tau, y, d: Drive) -> Float[Array, " n"]:
         """Increment of the full state for the drive step ``d`` (phase time)."""
@@ -179,15 +188,10 @@ class FixedBody(eqx.Module):
         return jnp.asarray(scales, dtype=float)
 
     def initial_state(self):
-        parts = [jnp.zeros(3)] + [e.initial_state(self.params) for e in self.effects]
-        return jnp.concatenate(parts)
+        return _initial_state(3, self.effects, self.params)
 
     def split(self, y):
-        core, out, i = y[:3], [], 3
-        for e in self.effects:
-            out.append(y[i : i + e.n_states])
-            i += e.n_states
-        return core, out
+        return _split_state(y, 3, self.effects)
 
     def rates(self, tau, y, d: Drive):
         if not self.effects:
