@@ -33,7 +33,9 @@ def main(argv=None):
         ("bench_grad", ["--counts", "1", "5"] if a.quick else []),
     ]
     if (HERE / "bench_fit.py").exists():
-        plan.append(("bench_fit", ["--n", "16"] if a.quick else []))
+        plan.append(("bench_fit", ["--n", "16", "--no-loop"] if a.quick else
+                     ["--n", "64", "--devices", str(os.cpu_count() or 1)]))
+    plan.append(("profile_step", ["--repeats", "3"]))
     out = HERE / "results"
     out.mkdir(exist_ok=True)
     env = dict(os.environ)

@@ -84,7 +84,7 @@ def shard_batch(tree, mesh: Mesh):
 
 
 def sharded_vmap(fn: Callable, batched: tuple, broadcast: tuple = (), static: tuple = (), *,
-                 mesh: Mesh | None = None):
+                 mesh: Mesh | None = None, manual: bool = True):
     """``vmap(fn)(*batched, *broadcast, *static)`` with the batch split over `mesh`.
 
     `batched` is a tuple of pytrees whose array leaves share a leading batch axis;
@@ -93,8 +93,19 @@ def sharded_vmap(fn: Callable, batched: tuple, broadcast: tuple = (), static: tu
     counts). ``fn(*lane_args, *broadcast, *static)`` is called per lane. The result
     has the input's batch size. Compiled once per `fn`, mesh, shapes and static values
     (pass the same `fn` object to reuse the compilation). This is the helper behind
-    :func:`simulate_batch`, and what a batched fit uses to spread independent fits
-    over devices.
+    :func:`simulate_batch` and :func:`idm_jax.fit_batch`.
+
+    `manual` picks how the batch is split when the mesh has several devices:
+
+    - ``True`` (simulations): :func:`jax.shard_map`; each device runs its own slice as
+      a vmapped program with its own loops (no cross-device synchronisation per step).
+    - ``False`` (fits): ``jit`` of the whole vmapped batch with the batch axis sharded
+      over the mesh (XLA's SPMD partitioner splits it; a loop's stopping test becomes
+      an all-reduce, so the devices iterate in lockstep). Needed where the lane
+      function uses lineax (optimistix' Levenberg-Marquardt): lineax's linear solves
+      fail to trace inside ``shard_map``/``pmap`` with jax 0.10 ("pytree does not match
+      out_structure", lineax issue #185: an operator's structure carries the manual
+      mesh's sharding, the vector's does not).
     """
     mesh = batch_mesh() if mesh is None else mesh
     static_args = static
@@ -107,7 +118,7 @@ def sharded_vmap(fn: Callable, batched: tuple, broadcast: tuple = (), static: tu
         arrays = shard_batch(arrays, mesh)
     b_arrays, b_static = eqx.partition(tuple(broadcast), eqx.is_array)
     out = _run_sharded(fn, mesh if n_dev > 1 else None, arrays, static, b_arrays, b_static,
-                       _Static(tuple(static_args)))
+                       _Static(tuple(static_args)), bool(manual))
     return jax.tree.map(lambda x: x[:n], out)
 
 
@@ -125,13 +136,18 @@ class _Static:
 
 
 @eqx.filter_jit
-def _run_sharded(fn, mesh, arrays, static, b_arrays, b_static, st):
+def _run_sharded(fn, mesh, arrays, static, b_arrays, b_static, st, manual=True):
     def local(arr, barr):
         bcast = eqx.combine(barr, b_static)
         return jax.vmap(lambda *lane: fn(*lane, *bcast, *st.value))(*eqx.combine(arr, static))
 
     if mesh is None:
         return local(arrays, b_arrays)
+    if not manual:
+        split = NamedSharding(mesh, P(BATCH_AXIS))
+        arrays = jax.lax.with_sharding_constraint(arrays, split)
+        out = local(arrays, b_arrays)
+        return jax.lax.with_sharding_constraint(out, split)
     return jax.shard_map(local, mesh=mesh, in_specs=(P(BATCH_AXIS), P()),
                          out_specs=P(BATCH_AXIS), check_vma=False)(arrays, b_arrays)
 

@@ -55,6 +55,7 @@ from ._simulate import (
     _simulate_jit,
     step_budget,
 )
+from ._sharding import sharded_vmap
 from .io import EXPERIMENTS, Recording
 
 #: Residuals are divided by this [m] inside the solver (they are O(1) in micrometres).
@@ -322,8 +323,8 @@ def _value_and_jacfwd(fn, y):
 
 
 @eqx.filter_jit
-def _run(y0, problem: _Problem, max_steps: int, rtol: float):
-    solver = optx.LevenbergMarquardt(rtol=rtol, atol=rtol)
+def _run(y0, problem: _Problem, max_steps: int, rtol: float, atol: float | None = None):
+    solver = optx.LevenbergMarquardt(rtol=rtol, atol=rtol if atol is None else atol)
     sol = optx.least_squares(_residual, solver, y0, problem, max_steps=max_steps, throw=False)
     r, J = _value_and_jacfwd(problem.residuals, sol.value)
     # predictions from the residuals (saves compiling another solve)
@@ -594,7 +595,8 @@ def _start_y(specs, y0, start):
 
 
 def fit(model, recordings, free, *, config=None, max_steps: int = 50, rtol: float = 1e-8,
-        progress: bool = False, throw: bool = True, start=None) -> FitResult:
+        progress: bool = False, throw: bool = True, start=None,
+        atol: float | None = None) -> FitResult:
     """Fit the free parameters of `model` to `recordings` by Levenberg-Marquardt.
 
     **Arguments:**
@@ -606,7 +608,11 @@ def fit(model, recordings, free, *, config=None, max_steps: int = 50, rtol: floa
     - `free`: names to fit: MODEL.md symbols or ``"EFFECTNAME.FIELD"``.
     - `config`: :class:`SolverConfig` for the ODE solves (default :data:`FIT_SOLVER`:
       Tsit5, rtol = atol = 1e-8, forward-mode adjoint).
-    - `max_steps`, `rtol`: LM step limit and tolerance (also used as atol).
+    - `max_steps`, `rtol`, `atol`: LM step limit and tolerances (`atol` defaults to
+      `rtol`). The LM stops when an accepted step changes every parameter by less than
+      ``atol + rtol |y|`` (y: the transformed parameters, O(1)) and every residual by
+      less than ``atol + rtol |r|`` (r in micrometres): ``atol=1e-4`` stops once no
+      sample moves by 0.1 nm.
     - `progress`: print a progress line per LM step on stderr.
     - `throw`: raise :class:`FitError` when the fit fails outright (the ODE solver fails
       at the optimum); a fit that only hits `max_steps` warns instead.
@@ -620,7 +626,8 @@ def fit(model, recordings, free, *, config=None, max_steps: int = 50, rtol: floa
     if progress:
         _BAR.start("fit", max_steps)
     try:
-        y, n_iter, code, r, J, preds = _run(y0, problem, int(max_steps), float(rtol))
+        y, n_iter, code, r, J, preds = _run(y0, problem, int(max_steps), float(rtol),
+                                            None if atol is None else float(atol))
         y = np.asarray(y)
     finally:
         _BAR.stop()
@@ -640,14 +647,21 @@ def _stack(trees):
 
 def fit_batch(model, recording_lists, free, *, starts=None, config=None,
               max_steps: int = 50, rtol: float = 1e-8, progress: bool = False,
-              throw: bool = False) -> list[FitResult]:
-    """Fit many independent data sets in ONE vmapped, jitted call.
+              throw: bool = False, mesh=None) -> list[FitResult]:
+    """Fit many independent data sets in ONE vmapped, jitted call, sharded over devices.
 
     `recording_lists` is a list of B recording lists (one per independent fit), each
     with the same structure: the same number of recordings, experiments, sample counts
     and drive type (their data, sample times and drive parameters may differ). `starts`
     optionally gives B start points (a list of dicts name -> value, or a (B, k) array of
     physical values); the default starts every fit at `model`'s values.
+
+    The B fits are split over `mesh` (default :func:`idm_jax.batch_mesh`: every device
+    JAX sees, axis ``"batch"``) with :func:`idm_jax.sharded_vmap`: each device runs the
+    vmapped Levenberg-Marquardt of its share of the fits, with its own iteration loop
+    (a device stops when its slowest fit has converged). B is padded to a multiple of
+    the device count by repeating the last fit, and the padding is dropped. On one
+    device this is the plain ``jit(vmap(fit))``.
 
     **Returns:** a list of B :class:`FitResult` (in order); `time_s` of each is the
     wall time of the whole batch.
@@ -689,7 +703,8 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
         # under vmap the progress callback fires once per fit of the batch and LM step
         _BAR.start(f"fit_batch ({len(built)} fits)", max_steps * len(built))
     try:
-        out = _run_batch(Y0, stacked, static0, int(max_steps), float(rtol))
+        out = sharded_vmap(_fit_lane, (Y0, stacked), (static0,),
+                           (int(max_steps), float(rtol)), mesh=mesh, manual=False)
         out = jax.tree.map(np.asarray, out)
     finally:
         _BAR.stop()
@@ -705,13 +720,9 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
     return results
 
 
-@eqx.filter_jit
-def _run_batch(Y0, stacked, static, max_steps, rtol):
-    def one(y0, arr):
-        problem = eqx.combine(arr, static)
-        return _run(y0, problem, max_steps, rtol)
-
-    return jax.vmap(one)(Y0, stacked)
+def _fit_lane(y0, arr, static, max_steps, rtol):
+    """One fit of a batch: the lane function that :func:`sharded_vmap` vmaps and shards."""
+    return _run(y0, eqx.combine(arr, static), max_steps, rtol)
 
 
 

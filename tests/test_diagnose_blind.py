@@ -17,7 +17,7 @@ from idm_jax import io
 from idm_jax.cli import main as idm_main
 from idm_jax.diagnose import REPORT_KEYS, diagnose
 from idm_jax.effects import VOCABULARY
-from idm_jax.synth_cases import make_case
+from idm_jax.synth_cases import PAIRS, make_case
 
 SEEDS = {"control": 101, "external_force": 202, "out_of_library": 303}
 
@@ -121,18 +121,14 @@ def test_out_of_library_drag_is_unmodelled_not_misnamed(blind):
 #: a 2-core machine, so the others are `long` (IDM_LONG_TESTS=1), to keep this file and
 #: test_effects.py under ~8 min together.
 DEFAULT_EFFECTS = ("piezo_creep", "rate_dependent_hysteresis", "sensor_lowpass")
-#: measured 2026-12-13 (seed 405, short case, kappa = -0.0704, noise floor 3.85 nm): named
-#: first (dBIC -2032, explains 97 % of the excess), but the refit stops in a local minimum
-#: at kappa = -0.0327, rmse 25.7 nm = 6.7x the floor (100 LM steps do not leave it; the
-#: true parameters give 3.82 nm); external_force is then added, final 17.7 nm = 4.6x.
-NFM_LOCAL_MIN = ("normal_force_modulation refit stops in a local minimum: kappa -0.033 vs "
-                 "true -0.070, rmse 25.7 nm vs noise floor 3.85 nm (true params: 3.82 nm)")
+#: normal_force_modulation (seed 405, kappa = -0.0704) used to stop in a local minimum
+#: (kappa -0.033, 6.7x the noise); the restart of a refit that stops above the noise
+#: (diagnose/_core.py) finds kappa = -0.0706, 3.8 nm = the noise floor (measured
+#: 2026-12-13, 245 s on the loaded 2-core machine).
 
 
 def _effect_case(e):
     marks = [] if e in DEFAULT_EFFECTS else [pytest.mark.long]
-    if e == "normal_force_modulation":
-        marks.append(pytest.mark.xfail(reason=NFM_LOCAL_MIN, strict=False))
     return pytest.param(e, marks=marks, id=e)
 
 
@@ -146,3 +142,18 @@ def test_every_concealed_effect_is_named_first(blind, effect):
     assert rep["detected"] and rep["detected"][0]["effect"] == effect, rep["detected"]
     assert _final_within_noise(d, truth)
     assert np.isfinite(rep["final"]["rmse"])
+
+
+@pytest.mark.slow
+@pytest.mark.long
+@pytest.mark.parametrize("pair", list(PAIRS))
+def test_two_concealed_effects_are_both_named(blind, pair):
+    """Two effects at once: both named (the greedy second round, then the backward
+    elimination keeps only what is needed), nothing else, and the fit reaches the noise."""
+    seed = 500 + list(PAIRS).index(pair)
+    truth, d, _ = blind(pair, PAIRS[pair], seed)
+    rep = d.report()
+    named = [e["effect"] for e in rep["detected"]]
+    assert sorted(named) == sorted(PAIRS[pair]), named
+    assert rep["unmodelled"] is False
+    assert _final_within_noise(d, truth)

@@ -16,14 +16,14 @@ from idm_jax.neural import (
 )
 from idm_jax.neural._describe import describe
 from idm_jax.neural._rig import close_gap_rig
-from idm_jax.neural._term import FORCE_INPUTS, MEASUREMENT_INPUTS
+from idm_jax.neural._term import INPUTS
 
 P = IDMParams(alpha=0.3)
 WAVE = W.ellipse("forward", 100.0)
 
 
 def _term(placement, seed=0):
-    k = len(MEASUREMENT_INPUTS if placement == "measurement" else FORCE_INPUTS)
+    k = len(INPUTS[placement])
     return make_term(placement, [0.0] * k, [1.0] * k, seed=seed)
 
 
@@ -184,3 +184,21 @@ def test_rig_learned_stroke_closes_an_asymmetry_bouc_wen_cannot():
     assert L["baseline_rmse_heldout"] > 5 * 5e-9
     assert L["rmse_heldout"] < 1.5 * 5e-9 * 1.5
     assert L["dependence"] == "asymmetry" and L["asymmetry_share"] > 0.5
+
+
+def test_held_out_error_chooses_the_placement_and_bic_breaks_near_ties():
+    from types import SimpleNamespace as F
+
+    from idm_jax.neural._fit import HELDOUT_TIE, choose
+
+    a = F(placement="weight_force", rmse_heldout=4.60e-9, bic=-100.0)
+    b = F(placement="measurement", rmse_heldout=4.56e-9, bic=-90.0)  # 0.9 % lower, worse BIC
+    c = F(placement="stroke", rmse_heldout=6.1e-9, bic=-200.0)  # best BIC, far worse held out
+    assert 4.60 / 4.56 - 1 < HELDOUT_TIE
+    assert choose([a, b, c]).placement == "weight_force"
+    # a clear held-out winner wins whatever its BIC
+    b.rmse_heldout = 4.0e-9
+    assert choose([a, b, c]).placement == "measurement"
+    # without held-out data: the lowest BIC
+    assert choose([a, b, c], heldout=False).placement == "stroke"
+    assert choose([]) is None

@@ -7,6 +7,8 @@ import math
 import sys
 import time
 
+import equinox as eqx
+import jax.numpy as jnp
 import numpy as np
 
 from .. import effects as E
@@ -24,8 +26,8 @@ from ._name import (
     loo_ssr,
     predict,
     probe_columns,
+    scan_start,
     score_tests,
-    start_effect,
 )
 
 # ---- the decision rule (calibrated on the concealed cases, see docs/sections/diagnose.md)
@@ -43,6 +45,13 @@ Z_MIN = 5.0
 #: a refit whose held-out error (leave one recording out) exceeds the current model's
 #: by more than this factor is rejected: it fits the recordings it saw, not the device
 LOO_MAX = 1.5
+#: a candidate whose LM statistic is within this factor of the best one's is refitted
+#: too (up to TOP_CLOSE_MAX candidates a round)
+TOP_CLOSE = 0.5
+TOP_CLOSE_MAX = 3
+#: a refit within this factor of the noise floor that removes 98 % of the excess ends the
+#: round's refits (the remaining candidates cannot do measurably better)
+RHO_DONE = 1.02
 #: Bouc-Wen alpha values tried (by simulation only) to start the baseline fit
 ALPHA_GRID = (0.0, 0.15, 0.3, 0.5, 1.0, 2.0, 5.0, 10.0)
 
@@ -118,8 +127,91 @@ def baseline_start(params: IDMParams, recordings, free) -> IDMParams:
     return best
 
 
+#: factors applied to an effect's fitted parameters to restart a refit that stopped in a
+#: local minimum (linear parameters; log parameters get RESTART_LOG)
+RESTART_LINEAR = (2.0, 0.5)
+RESTART_LOG = (3.0, 1.0 / 3.0)
+
+
+def _restart(name, res, recs, rtol, atol, max_steps, progress, t0, sigma):
+    """Refit from the effect's fitted values scaled by :data:`RESTART_LINEAR` (the
+    baseline parameters at the refit's values); keep the best. A nonlinear effect
+    confounded with friction (``normal_force_modulation``) can stop at about half its
+    strength with the friction parameters compensating."""
+    cls = E.get_effect(name)
+    eff = next(e for e in res.model.effects if e.name == name)
+    best = res
+    for k in range(len(RESTART_LINEAR)):
+        kw = {}
+        for f in fit_fields(cls):
+            transform = cls.param_info.get(f, ("linear", 1.0))[0]
+            fac = (RESTART_LOG if transform == "log" else RESTART_LINEAR)[k]
+            kw[f] = jnp.asarray(float(getattr(eff, f)) * fac, dtype=float)
+        new = eqx.tree_at(lambda e: tuple(getattr(e, f) for f in kw), eff, tuple(kw.values()))
+        effs = tuple(new if e.name == name else e for e in res.model.effects)
+        model = IDM(res.model.params, effs)
+        _log(progress, f"restart {name} from " + ", ".join(
+            f"{f}={float(v):.3g}" for f, v in kw.items()), t0)
+        try:
+            r2 = fit(model, recs, list(res.names), max_steps=max_steps, rtol=rtol, atol=atol,
+                     progress=progress, throw=False)
+        except FitError:
+            continue
+        _log(progress, f"  rmse {r2.rmse_total:.3g} m (was {best.rmse_total:.3g} m)", t0)
+        if np.isfinite(r2.cost) and r2.cost < best.cost:
+            best = r2
+        if _rho(best, sigma) <= RHO_OK:
+            break
+    return best
+
+
+def _eliminate(base, current, accepted, recs, n, rtol, atol, max_steps, progress, t0):
+    """Refit the selected model without each accepted effect in turn (from the selected
+    fit's values); drop the one whose removal costs least if that costs less than
+    :data:`DBIC_MIN` in BIC. The survivors are ordered by what removing them costs
+    (most needed first)."""
+    k_full = len(current.names)
+    b_full = bic(current.cost, n, k_full)
+    cost_of = {}
+    reduced = {}
+    for st in accepted:
+        effs = tuple(e for e in current.model.effects if e.name != st.effect)
+        model = IDM(current.model.params, effs)
+        free = [f for f in current.names if not f.startswith(st.effect + ".")]
+        try:
+            res = fit(model, recs, free, max_steps=max_steps, rtol=rtol, atol=atol,
+                      progress=progress, throw=False)
+        except FitError:
+            continue
+        if not np.isfinite(res.cost):
+            continue
+        cost_of[st.effect] = bic(res.cost, n, len(res.names)) - b_full
+        reduced[st.effect] = res
+        _log(progress, f"without {st.effect}: rmse {res.rmse_total:.3g} m, "
+             f"BIC +{cost_of[st.effect]:.1f}", t0)
+    if cost_of:
+        weakest = min(cost_of, key=cost_of.get)
+        if cost_of[weakest] < DBIC_MIN:
+            _log(progress, f"{weakest} is not needed once the others are in: dropped", t0)
+            for st in accepted:
+                if st.effect == weakest:
+                    st.accepted = False
+                    st.reason = "dropped: redundant once the other effect(s) are in"
+            accepted = [st for st in accepted if st.effect != weakest]
+            current = reduced[weakest]
+            if len(accepted) == 1:  # its fit is now the selected one, against the baseline
+                st = accepted[0]
+                st.fit = current
+                st.delta_bic = bic(current.cost, n, len(current.names)) - bic(
+                    base.cost, n, len(base.names))
+            cost_of.pop(weakest)
+    accepted.sort(key=lambda st: -cost_of.get(st.effect, math.inf))
+    return current, accepted
+
+
 def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
              free=None, max_steps: int = 40, refit_steps: int = 40, rtol: float = 1e-7,
+             atol: float = 3e-5,
              progress: bool = False, learn: bool = False,
              learn_options: dict | None = None) -> Diagnosis:
     """Diagnose a case: fit the paper's model, locate the residual, name the missing
@@ -133,7 +225,9 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
     - `top`: candidates refitted per round (the best by score test).
     - `free`: baseline parameters to fit (default :data:`BASELINE_FREE` minus those
       the case's ``parameters`` fix).
-    - `max_steps`, `refit_steps`, `rtol`: Levenberg-Marquardt limits.
+    - `max_steps`, `refit_steps`, `rtol`, `atol`: Levenberg-Marquardt limits (a fit
+      stops once an accepted step moves no sample by more than ``atol`` um, 0.03 nm:
+      far below any sensor's noise; see :func:`idm_jax.fit`).
     - `progress`: print what it is doing (and the fits' progress) on stderr.
     - `learn`: when the verdict is ``unmodelled``, fit a learned term
       (:func:`idm_jax.neural.close_gap`, options `learn_options`) and describe it in
@@ -171,8 +265,8 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
          f"({', '.join(free)})", t0)
     start = baseline_start(params, recs, free)
     _log(progress, f"start alpha = {float(start.alpha):g}", t0)
-    base = fit(IDM(start), recs, free, max_steps=max_steps, rtol=rtol, progress=progress,
-               throw=False)
+    base = fit(IDM(start), recs, free, max_steps=max_steps, rtol=rtol, atol=atol,
+               progress=progress, throw=False)
     timings["baseline_fit"] = time.perf_counter() - t0
     sigma = noise_floor(list(base.residuals.values()))
     _log(progress, f"baseline rmse {base.rmse_total:.3g} m, noise floor {sigma:.3g} m "
@@ -199,15 +293,24 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
         timings[f"score_tests_{rnd + 1}"] = time.perf_counter() - ts
         _log(progress, "score tests: " + ", ".join(
             f"{s.effect} LM={s.lm:.3g} ({100 * s.explained:.0f} %)" for s in scores[:4]), t0)
-        todo = [s for s in scores if s.z > Z_MIN][:top]
+        sig = [s for s in scores if s.z > Z_MIN]
+        todo = sig[:top]
         if len(todo) > 1 and todo[0].lm > 4 * todo[1].lm:
             todo = todo[:1]  # a clear winner: no need to refit the runner-up
+        # confounded candidates (close statistics) are all refitted, up to TOP_CLOSE_MAX:
+        # the linearisation at a poor fit can rank the right one third
+        todo += [s for s in sig[len(todo):TOP_CLOSE_MAX] if s.lm >= TOP_CLOSE * todo[0].lm]
         fits = []
         ssr0 = current.cost
         loo0 = loo_ssr(current, recs)
         for s in todo:
+            if fits and _rho(fits[-1][1], sigma) <= RHO_DONE and (
+                    ssr0 - fits[-1][1].cost) >= 0.98 * (ssr0 - n * sigma**2):
+                _log(progress, f"{fits[-1][0]} explains the case to the noise: the other "
+                     f"candidates are not refitted", t0)
+                break
             tr = time.perf_counter()
-            eff = start_effect(s.effect, s.step)
+            eff, _ = scan_start(current.model, remaining, s.effect, s.step, recs)
             model = IDM(current.model.params, tuple(current.model.effects) + (eff,))
             efree = [f"{s.effect}.{f}" for f in fit_fields(type(eff))]
             _log(progress, f"refit with {s.effect} (start "
@@ -215,6 +318,7 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
                  + ")", t0)
             try:
                 res = fit(model, recs, cur_free + efree, max_steps=refit_steps, rtol=rtol,
+                          atol=atol,
                           progress=progress, throw=False)
             except FitError as exc:
                 _log(progress, f"refit with {s.effect} failed: {exc}", t0)
@@ -224,6 +328,13 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
                 fits.append((s.effect, res))
                 # a better fit gives a less biased noise estimate
                 sigma = min(sigma, noise_floor(list(res.residuals.values())))
+        if fits:  # the best refit stopped short of the noise: a local minimum? restart it
+            i_best = min(range(len(fits)), key=lambda i: fits[i][1].cost)
+            name, res = fits[i_best]
+            if _rho(res, sigma) > RHO_OK:
+                res = _restart(name, res, recs, rtol, atol, refit_steps, progress, t0, sigma)
+                fits[i_best] = (name, res)
+                sigma = min(sigma, noise_floor(list(res.residuals.values())))
         excess0 = max(ssr0 - n * sigma**2, 1e-300)
         tried = []
         for name, res in fits:
@@ -231,7 +342,13 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
             dbic = bic(res.cost, n, k1) - bic(ssr0, n, k0)
             explained = (ssr0 - res.cost) / excess0
             loo_ratio = loo_ssr(res, recs) / max(loo0, 1e-300)
-            ok = dbic < -DBIC_MIN and explained >= EXPLAIN_MIN and loo_ratio < LOO_MAX
+            # the held-out veto guards against a fit that explains the recordings it saw
+            # but not the device; a refit that reaches the noise with strong evidence is
+            # not vetoed (the linearised leave-one-out overstates the held-out error of
+            # parameters that only the left-out recording separates, e.g. a sensor gain
+            # and d33 without the fixed-body run)
+            loo_ok = loo_ratio < LOO_MAX or _rho(res, sigma) <= RHO_OK
+            ok = dbic < -DBIC_MIN and explained >= EXPLAIN_MIN and loo_ok
             reason = ("accepted" if ok else
                       "BIC does not improve enough" if dbic >= -DBIC_MIN else
                       "explains too little of the residual" if explained < EXPLAIN_MIN else
@@ -250,7 +367,13 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
         cur_free = list(best.fit.names)
         remaining.remove(best.effect)
 
-    # 4. decide
+    # 4. backward elimination: with two effects in, is each still needed? (a confounded
+    # effect accepted first can be redundant once the right one is in)
+    if len(accepted) > 1:
+        current, accepted = _eliminate(base, current, accepted, recs, n, rtol, atol, refit_steps,
+                                       progress, t0)
+
+    # 5. decide
     unmodelled = _rho(current, sigma) > RHO_OK
     if unmodelled and accepted:
         excess_b = max(base.cost - n * sigma**2, 1e-300)

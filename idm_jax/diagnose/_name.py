@@ -58,26 +58,36 @@ def predict(model: IDM, recordings) -> list[np.ndarray] | None:
     return out
 
 
+def _super_model(model: IDM, candidates) -> IDM:
+    """`model` plus every candidate at its null value: one structure (one compilation)
+    for all the probes and scans of a round."""
+    return IDM(model.params, tuple(model.effects) + tuple(E.null_effect(c) for c in candidates))
+
+
+def _with_effect(sup: IDM, model: IDM, candidates, name: str, values: dict) -> IDM:
+    """The super-model with candidate `name`'s fields set to `values`."""
+    j = len(model.effects) + list(candidates).index(name)
+    eff = sup.effects[j]
+    for field, val in values.items():
+        # dtype given: a weakly typed leaf would make jit compile the model again
+        eff = eqx.tree_at(lambda e: getattr(e, field), eff, jnp.asarray(float(val), dtype=float))
+    return eqx.tree_at(lambda mm: mm.effects[j], sup, eff)
+
+
 def probe_columns(model: IDM, candidates, recordings, progress=None) -> dict:
     """d(prediction)/d(effect parameter) at the null value, by a finite difference to
     the effect's probe, for every candidate (one compiled super-model for all)."""
-    nulls = [E.null_effect(c) for c in candidates]
-    sup = IDM(model.params, tuple(model.effects) + tuple(nulls))
+    sup = _super_model(model, candidates)
     base = predict(sup, recordings)
     if base is None:
         raise SimulationError("the current model cannot be simulated for the score tests")
     base = np.concatenate(base)
-    off = len(model.effects)
     cols = {}
-    for j, c in enumerate(candidates):
+    for c in candidates:
         cls = E.get_effect(c)
         fields, J = [], []
         for field, val in cls.probe.items():
-            # dtype given: a weakly typed leaf would make jit compile the model again
-            eff = eqx.tree_at(lambda e: getattr(e, field), nulls[j],
-                              jnp.asarray(float(val), dtype=float))
-            m = eqx.tree_at(lambda mm: mm.effects[off + j], sup, eff)
-            p = predict(m, recordings)
+            p = predict(_with_effect(sup, model, candidates, c, {field: val}), recordings)
             if p is None:
                 continue
             fields.append(field)
@@ -162,6 +172,50 @@ def start_effect(name: str, step: dict):
                 v = 0.1 * probe  # a linear parameter at exactly 0 is fine, but nudge it
         kw[f] = v
     return cls(**kw)
+
+
+#: multiples of an effect parameter's typical scale scanned for a refit's start
+#: (linear parameters: both signs; log parameters: a factor 3 apart)
+SCAN_LINEAR = (-10.0, -3.0, -1.0, -0.3, 0.3, 1.0, 3.0, 10.0)
+SCAN_LOG = (0.1, 0.3, 1.0, 3.0, 10.0)
+
+
+def scan_start(model: IDM, candidates, name: str, step: dict, recordings):
+    """A start for the refit with effect `name` that does not trust the score test's
+    Gauss-Newton step alone: far from the null value the linearisation can miss badly
+    (even in sign, when effects are confounded). The effect's main parameter (its
+    first fit field) is scanned over :data:`SCAN_LINEAR` / :data:`SCAN_LOG` times
+    its typical scale, the other parameters held (the baseline at the current fit,
+    the effect's other fields at the GN step), by simulation only with the round's
+    compiled super-model; the GN start is kept unless a scanned value fits better.
+
+    **Returns:** ``(effect, ssr)`` the start and its sum of squared residuals [m^2].
+    """
+    cls = E.get_effect(name)
+    gn = start_effect(name, step)
+    fields = fit_fields(cls)
+    sup = _super_model(model, candidates)
+    x = np.concatenate([r.x for r in recordings])
+
+    def ssr(values):
+        p = predict(_with_effect(sup, model, candidates, name, values), recordings)
+        if p is None:
+            return math.inf
+        v = float(np.sum((np.concatenate(p) - x) ** 2))
+        return v if np.isfinite(v) else math.inf
+
+    base = {f: float(getattr(gn, f)) for f in fields}
+    best, best_ssr = base, ssr(base)
+    main = fields[0]
+    transform, typical = cls.param_info.get(main, ("linear", 1.0))
+    for m in (SCAN_LOG if transform == "log" else SCAN_LINEAR):
+        vals = dict(base, **{main: m * typical})
+        s = ssr(vals)
+        if s < best_ssr:
+            best, best_ssr = vals, s
+    kw = {f: float(getattr(gn, f)) for f in step}
+    kw.update(best)
+    return cls(**kw), best_ssr
 
 
 def bic(ssr: float, n: int, k: int) -> float:

@@ -29,7 +29,9 @@ def make_report(d) -> dict:
         "located": [{"recording": e["recording"], "phase": e["phase"],
                      "t_start": float(e["t_start"]), "t_end": float(e["t_end"]),
                      "share": float(e["share"])} for e in d.location.located],
-        "detected": [{"effect": st.effect, "params": effect_params(st.fit, st.effect),
+        # params at the selected (final) model: with two effects, the second refit
+        # also corrects the first one's values
+        "detected": [{"effect": st.effect, "params": effect_params(d.final, st.effect),
                       "delta_bic": float(st.delta_bic), "rmse": float(st.fit.rmse_total)}
                      for st in d.detected],
         "unmodelled": bool(d.unmodelled),
@@ -77,9 +79,9 @@ def verdict(d) -> str:
     tr = trend_phrases(d.location)
     lines.append(loc[0].upper() + loc[1:] + ("; " + "; ".join(tr[:3]) if tr else "") + ".")
     for st in d.detected:
-        ps = effect_params(st.fit, st.effect)
+        ps = effect_params(d.final, st.effect)
         shown = [k for k in ps if k not in ("tau", "k_t")] or list(ps)
-        pp = ", ".join(_fmt_param(st.fit, st.effect, k, ps[k]) for k in shown
+        pp = ", ".join(_fmt_param(d.final, st.effect, k, ps[k]) for k in shown
                        if ps[k] is not None)
         lines.append(f"Explained by {st.effect.replace('_', ' ')} ({pp}; delta BIC "
                      f"{st.delta_bic:.0f}).")

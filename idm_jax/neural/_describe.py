@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._simulate import simulate
-from ._term import INPUT_KIND, OUT_UNITS, bounded_rate
+from ._term import INPUT_KIND, OUT_UNITS, bounded_rate, input_columns
 
 PLACEMENT_PHRASE = {"main_force": "a force on the main body",
                     "weight_force": "a force on the weight",
@@ -38,6 +38,7 @@ TERM_KIND = {"1": "constant", "v": "velocity", "v|v|": "velocity", "sign(v)": "v
              "|v|": "velocity", "x1": "position", "x": "position", "delta": "position",
              "sign(delta)": "position", "V": "voltage", "dV/dt": "voltage_rate",
              "h": "hysteresis", "t": "time_drift", "t*V": "time_drift", "t*x": "time_drift",
+             "t*x1": "time_drift",
              "sin": "periodic_time", "cos": "periodic_time"}
 PERIODIC_SHARE = 0.6
 V_REF = 0.01  # [m/s]: "at 10 mm/s"
@@ -50,17 +51,14 @@ def term_along(fit_model, term, recordings):
         w = rec.waveform()
         t = rec.t - rec.t[0]
         tr = simulate(fit_model, w, rec.cycles(), ts=t)
-        if term.placement == "measurement":
-            # x: the reading before the correction (x1, for a model without sensor effects)
-            U = np.stack([np.asarray(tr.t), np.asarray(tr.x1), np.asarray(tr.v1),
-                          np.asarray(tr.h)])
-        else:
-            d = jax.vmap(w.drive)(w.tau_of_t(jnp.asarray(t)))
-            rate = np.asarray(bounded_rate(d.dV, d.dt))
-            delta = (float(fit_model.params.d33) * np.asarray(tr.V) - np.asarray(tr.h)
-                     - (np.asarray(tr.x1) - np.asarray(tr.x2)))
-            U = np.stack([np.asarray(tr.t), np.asarray(tr.x1), np.asarray(tr.v1), delta,
-                          np.asarray(tr.V), rate])
+        d = jax.vmap(w.drive)(w.tau_of_t(jnp.asarray(t)))
+        rate = np.asarray(bounded_rate(d.dV, d.dt))
+        # x (sensor placement): the reading before the correction (x1, for a model
+        # without sensor effects)
+        U = input_columns(term.input_names, t=np.asarray(tr.t), x1=np.asarray(tr.x1),
+                          v1=np.asarray(tr.v1), x2=np.asarray(tr.x2), h=np.asarray(tr.h),
+                          V=np.asarray(tr.V), rate=rate, d33=float(fit_model.params.d33),
+                          xp=np)
         Us.append(U)
         fs.append(np.asarray(jax.vmap(term.value)(jnp.asarray(U.T))))
         ts.append(np.asarray(t))
@@ -98,26 +96,41 @@ def spectrum(t, f, f_drive):
     return fr, P, float(P[harm].sum() / tot), float(fr[int(np.argmax(P))])
 
 
-def _library(placement, U, t_all, spread, f_extra):
-    """Columns (name -> values) of the symbolic library for a placement."""
-    tc = U[0] - np.mean(U[0])
-    if placement == "measurement":
-        x, v, h = U[1], U[2], U[3]
-        sv = max(float(spread[2]), 1e-12)
-        cols = {"1": np.ones_like(x), "x": x, "v": v, "v|v|": v * np.abs(v),
-                "sign(v)": np.tanh(v / (0.05 * sv)), "|v|": np.abs(v), "h": h, "t": tc,
-                "t*x": tc * (x - np.mean(x))}
-    else:
-        x1, v, delta, V, rate = U[1], U[2], U[3], U[4], U[5]
-        sv = max(float(spread[2]), 1e-12)
-        sd = max(float(spread[3]), 1e-15)
-        cols = {"1": np.ones_like(x1), "v": v, "v|v|": v * np.abs(v),
-                "sign(v)": np.tanh(v / (0.05 * sv)), "|v|": np.abs(v), "x1": x1,
-                "delta": delta, "sign(delta)": np.tanh(delta / (0.1 * sd)), "V": V,
-                "dV/dt": rate, "t": tc, "t*V": tc * V}
+def _library(placement, U, t_all, spread, f_extra, names=None):
+    """Columns (name -> values) of the symbolic library for a term with inputs `names`
+    (rows of U)."""
+    from ._term import TERM_CLASSES
+
+    names = tuple(TERM_CLASSES[placement].input_names if names is None else names)
+    u = dict(zip(names, U))
+    sp = dict(zip(names, spread))
+    tc = u["t"] - np.mean(u["t"])
+    cols = {"1": np.ones_like(tc)}
+    vel = "v1" if "v1" in u else "v" if "v" in u else None
+    if vel:
+        v = u[vel]
+        sv = max(float(sp[vel]), 1e-12)
+        cols.update({"v": v, "v|v|": v * np.abs(v), "sign(v)": np.tanh(v / (0.05 * sv)),
+                     "|v|": np.abs(v)})
+    for n in ("x1", "x"):
+        if n in u:
+            cols[n] = u[n]
+            cols[f"t*{n}"] = tc * (u[n] - np.mean(u[n]))
+    if "delta" in u:
+        sd = max(float(sp["delta"]), 1e-15)
+        cols.update({"delta": u["delta"], "sign(delta)": np.tanh(u["delta"] / (0.1 * sd))})
+    if "V" in u:
+        cols["V"] = u["V"]
+    if "dVdt" in u:
+        cols["dV/dt"] = u["dVdt"]
+    if "h" in u:
+        cols["h"] = u["h"]
+    cols["t"] = tc
+    if "V" in u:
+        cols["t*V"] = tc * u["V"]
     if f_extra:
-        cols["sin"] = np.sin(2 * np.pi * f_extra * U[0])
-        cols["cos"] = np.cos(2 * np.pi * f_extra * U[0])
+        cols["sin"] = np.sin(2 * np.pi * f_extra * u["t"])
+        cols["cos"] = np.cos(2 * np.pi * f_extra * u["t"])
     return cols
 
 
@@ -225,7 +238,7 @@ def describe(fit, recordings=None, *, plot_path=None) -> dict:
     k = round(f_peak / f0) if f0 and np.isfinite(f_peak) else 0
     harmonic = k >= 1 and abs(f_peak - k * f0) <= 0.05 * f0
     f_extra = None if (harmonic or not np.isfinite(f_peak) or f_peak <= 0) else f_peak
-    cols = _library(term.placement, U, t, term.spread, f_extra)
+    cols = _library(term.placement, U, t, term.spread, f_extra, term.input_names)
     coefs, r2 = stlsq(cols, f)
     contrib = {}
     for n, c in coefs.items():

@@ -25,7 +25,8 @@ padded to one shape) all reuse the same two compiled functions, also across case
 with the same sample counts.
 
 **Evidence.** :func:`close_gap` ranks the placements by the score test, fits the best
-ones and keeps the one with the lowest error on the held-out recording.
+ones and keeps the one with the lowest error on the held-out recording (near-ties,
+within 3 %, go to the lowest BIC: :func:`choose`).
 """
 
 from __future__ import annotations
@@ -216,9 +217,10 @@ class GapFit:
 
 
 def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FREE,
-            noise: float = 3e-9, lam_rel: float = 1e-3, prior_rel: float = 0.1,
-            width: int = 8, depth: int = 1, top: int = 2, baseline_steps: int = 10,
-            steps: int = 14, seed: int = 0, progress: bool = False) -> GapFit:
+            noise: float = 3e-9, lam_rel: float = 1e-3, prior_rel: float = 1.0,
+            width: int | None = None, depth: int = 1, top: int = 2, baseline_steps: int = 10,
+            steps: int = 24, seed: int = 0, init: str = "axis",
+            progress: bool = False) -> GapFit:
     """Refit the baseline on `train`, rank the placements, fit the best, validate.
 
     **Arguments:**
@@ -233,7 +235,8 @@ def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FRE
     - `width`, `depth`: each MLP's size; `steps`: LM steps per placement.
 
     **Returns:** a :class:`GapFit` (``.best`` the placement with the lowest held-out
-    error, or the lowest BIC without a held-out recording).
+    error, ties within :data:`HELDOUT_TIE` broken by BIC; the lowest BIC without a
+    held-out recording; see :func:`choose`).
     """
     t0 = time.perf_counter()
     train = _stepping(train, "train")
@@ -256,7 +259,7 @@ def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FRE
     terms = []
     for i, pl in enumerate(placements):
         c, s = input_stats(pl, trajs, span)
-        terms.append(make_term(pl, c, s, width=width, depth=depth, seed=seed + i))
+        terms.append(make_term(pl, c, s, width=width, depth=depth, seed=seed + i, init=init))
     sup = IDM(base.params, tuple(base.effects) + tuple(terms))
     n = sum(len(r) for r in train)
     s2 = (noise / RESIDUAL_SCALE) ** 2
@@ -272,14 +275,19 @@ def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FRE
     # the score test's directions: the physical parameters and every last layer
     score_rows = list(range(k)) + [j for i in range(len(terms))
                                    for j in range(offs[i + 1] - lasts[i], offs[i + 1])]
-    E_score = jnp.asarray(eye[score_rows])
-    E_phys = jnp.asarray(np.vstack([eye[:k], np.zeros((len(score_rows) - k, N))]))
-    n_fit = k + max(sizes)
+    # every Jacobian (baseline refit, score test, each placement's fit) has the same
+    # number of directions (zero rows pad), so one compiled Jacobian serves them all
+    n_fit = max(k + max(sizes), len(score_rows))
+
+    def pad(rows):
+        rows = [np.asarray(r) for r in rows]
+        return jnp.asarray(np.vstack(rows + [np.zeros(N)] * (n_fit - len(rows))))
+
+    E_score = pad(eye[score_rows])
+    E_phys = pad(eye[:k])
 
     def E_place(i):
-        rows = [eye[j] for j in range(k)] + [eye[j] for j in range(offs[i], offs[i + 1])]
-        rows += [np.zeros(N)] * (n_fit - len(rows))
-        return jnp.asarray(np.vstack(rows))
+        return pad([eye[j] for j in range(k)] + [eye[j] for j in range(offs[i], offs[i + 1])])
 
     # 1. the baseline refitted on the training recordings only
     prob = _problem(sup, train, free, len(terms), lam_w)
@@ -355,12 +363,34 @@ def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FRE
             df=df, bic=bic, lm_steps=nsteps, time_s=time.perf_counter() - tp,
             score=scores[pl])
         log(f"{pl}: rmse train {rmse_tr:.3g} m, held out {rmse_h:.3g} m, df {df:.1f}")
-    key = (lambda f: (f.rmse_heldout, f.bic)) if heldout else (lambda f: (f.bic,))
-    best = min(fits.values(), key=key) if fits else None
+    best = choose(fits.values(), bool(heldout))
     return GapFit(baseline_rmse_train=b_train, baseline_rmse_heldout=b_held,
                   baseline_values={f: float(getattr(base_fit.params, f)) for f in free},
                   scores=scores, fits=fits, best=best, train=train, heldout=heldout,
                   noise=noise, time_s=time.perf_counter() - t0)
+
+
+#: candidates whose held-out RMSE is within this fraction of the lowest count as tied;
+#: among them the lowest BIC (the better fit of the training data per effective
+#: parameter) wins. (Backlash, seed 1: the weight force, 4.56 nm held out, df 20, and a
+#: sensor correction, 4.60 nm, df 39: the held-out error alone cannot tell them apart.)
+HELDOUT_TIE = 0.03
+
+
+def choose(fits, heldout: bool = True):
+    """The chosen fit: the lowest held-out RMSE, ties (within :data:`HELDOUT_TIE`)
+    broken by BIC; without held-out data, the lowest BIC."""
+    fits = [f for f in fits]
+    if not fits:
+        return None
+    if not heldout:
+        return min(fits, key=lambda f: f.bic)
+    ok = [f for f in fits if math.isfinite(f.rmse_heldout)]
+    if not ok:
+        return min(fits, key=lambda f: f.bic)
+    lo = min(f.rmse_heldout for f in ok)
+    return min((f for f in ok if f.rmse_heldout <= (1 + HELDOUT_TIE) * lo),
+               key=lambda f: (f.bic, f.rmse_heldout))
 
 
 def _orth(J, rcond=1e-9):

@@ -42,7 +42,7 @@ def split_heldout(recordings, heldout=None):
 
 
 def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
-              placements=PLACEMENTS, top: int = 2, steps: int = 14, plot_path=None,
+              placements=PLACEMENTS, top: int = 4, steps: int = 24, plot_path=None,
               progress: bool = False, **kw) -> dict:
     """Fit a learned term where the library cannot explain the data, and describe it.
 

@@ -1,0 +1,63 @@
+#!/usr/bin/env python
+"""close_gap on short out-of-library cases at chosen seeds (docs/sections/unmodelled.md).
+
+Each EFFECT:SEED writes the short case `make_unmodelled_case(..., seed=SEED)` (the
+strength and the device are drawn from the seed), runs `close_gap` from MODEL.md's
+values (alpha = 0.3) and prints one JSON line: the truth, the placement chosen, the
+dependence named, the held-out RMSE against the noise floor, the score test and every
+candidate fitted. Usage:
+
+    python scripts/unmodelled_seeds.py OUT_DIR mount_backlash:2 d33_drift:3
+        [--top 4] [--steps 24] [--progress]
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out", type=Path)
+    ap.add_argument("cases", nargs="+", help="EFFECT:SEED")
+    ap.add_argument("--top", type=int, default=None)
+    ap.add_argument("--steps", type=int, default=None)
+    ap.add_argument("--progress", action="store_true")
+    args = ap.parse_args(argv)
+    from idm_jax import IDM, IDMParams, io, neural
+
+    kw = {k: v for k, v in (("top", args.top), ("steps", args.steps)) if v is not None}
+    for spec in args.cases:
+        eff, seed = spec.split(":")
+        folder = args.out / f"{eff}_{seed}"
+        truth = neural.make_unmodelled_case(folder, eff, seed=int(seed), overwrite=True)
+        t0 = time.perf_counter()
+        L = neural.report_section(neural.close_gap(io.read_case(folder),
+                                                   IDM(IDMParams(alpha=0.3)),
+                                                   progress=args.progress, **kw))
+        nf = truth["noise_floor"]
+        nm = lambda x: None if x is None else round(1e9 * x, 3)  # noqa: E731
+        row = {"effect": eff, "seed": int(seed), "truth": truth["params"],
+               "dependence_true": truth["dependence"], "dependence": L["dependence"],
+               "placement": L["placement"], "inputs": L["inputs"],
+               "expression": L["expression"],
+               "baseline_heldout_nm": nm(L["baseline_rmse_heldout"]),
+               "learned_train_nm": nm(L["rmse_train"]),
+               "learned_heldout_nm": nm(L["rmse_heldout"]),
+               "noise_floor_nm": nm(nf),
+               "ratio": None if L["rmse_heldout"] is None else round(L["rmse_heldout"] / nf, 3),
+               "pass": (L["dependence"] == truth["dependence"] and L["rmse_heldout"] is not None
+                        and L["rmse_heldout"] <= 1.5 * nf),
+               "scores": {k: round(v, 1) for k, v in L["scores"].items()},
+               "candidates": {p: {"train_nm": nm(c["rmse_train"]),
+                                  "heldout_nm": nm(c["rmse_heldout"])}
+                              for p, c in L["candidates"].items()},
+               "time_s": round(time.perf_counter() - t0, 1), **kw}
+        print(json.dumps(row), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
