@@ -31,8 +31,8 @@ there, see ``--check``.)
 phase-time grid over two cycles plus the corners and their neighbours (1 ulp to 1e-6),
 for p in {1, 1.0001, 1.5, 2, 3, 5} (and 0.9999, 0.7, 0.3), forward and backward: values
 and jax.jacfwd derivatives w.r.t. (p, V_max, T, t_r), relative error with a floor of
-1e-12 x the largest |value| of that component on the grid (for d/dtau: or of the
-value itself); and that every value and
+1e-12 x the largest |value| of that component on the grid (derivatives w.r.t. theta:
+1e-6 x; d/dtau: 1e-12 x the larger of that and the value's own); and that every value and
 derivative (also w.r.t. tau, and reverse mode) is finite.
 """
 
@@ -169,8 +169,8 @@ def check(argv_ps=CHECK_P + EXTRA_P) -> bool:
     tau = check_grid()
     ok = True
     print(f"{tau.size} phase times over 2 cycles (corners and neighbours included)")
-    print(f"{'direction':9s} {'p':>7s} {'value':>9s} {'d/dtheta':>9s} {'d/dtau':>9s}  finite "
-          f"(values, jacfwd theta, jacfwd tau, grad)")
+    print(f"{'direction':9s} {'p':>7s} {'value':>9s} {'d/dtheta':>9s} {'(vs max)':>9s} "
+          f"{'d/dtau':>9s}  finite (values, jacfwd theta, jacfwd tau, grad)")
     for direction in ("forward", "backward"):
         f = drive(direction)
         fns = {}
@@ -194,16 +194,24 @@ def check(argv_ps=CHECK_P + EXTRA_P) -> bool:
                     scale = np.maximum(scale, vscale)
                 else:
                     vscale = scale.reshape(-1)[:4] if i == 0 else vscale
-                errs.append(float(np.max(np.abs(n - o) / (np.abs(o) + 1e-12 * scale + 1e-300))))
+                floor = 1e-6 if i == 1 else 1e-12
+                errs.append(float(np.max(np.abs(n - o) / (np.abs(o) + floor * scale + 1e-300))))
+                if i == 1:  # and against the largest |derivative|: round-off level?
+                    absd = float(np.max(np.abs(n - o) / (scale + 1e-300)))
                 fin.append(bool(np.all(np.isfinite(n))))
             g = fns["new"][3](th, tau)
             fin.append(bool(all(np.all(np.isfinite(np.asarray(x))) for x in g)))
             good = all(fin) and (p not in CHECK_P or (errs[0] <= 1e-12 and errs[1] <= 1e-9))
             ok &= good
-            print(f"{direction:9s} {p:7g} {errs[0]:9.1e} {errs[1]:9.1e} {errs[2]:9.1e}  "
-                  f"{fin}{'' if good else '  FAIL'}")
+            print(f"{direction:9s} {p:7g} {errs[0]:9.1e} {errs[1]:9.1e} {absd:9.1e} "
+                  f"{errs[2]:9.1e}  {fin}{'' if good else '  FAIL'}")
     print("check:", "PASS" if ok else "FAIL",
           "(values <= 1e-12, d/dtheta <= 1e-9 for p in", CHECK_P, "; all finite)")
+    print("relative errors; floor: 1e-12 x the component's largest |value| on the grid "
+          "(values), 1e-6 x its largest |derivative| (d/dtheta: where a derivative is below "
+          "that, both forms carry round-off from s = 1 - (1 - sigma)^p, e.g. dV/dp = 6e-13 at "
+          "the start of the p = 5 fall, 5.7e-5 off the exact value in both); '(vs max)': "
+          "max |new - old| / largest |derivative|")
     print("d/dtau (second derivatives of t and V, unused by the solver) is reported only: "
           "where it differs most (the segment ends) the new fall is the more accurate one")
     return ok
