@@ -116,11 +116,11 @@ def test_out_of_library_drag_is_unmodelled_not_misnamed(blind):
     assert rep["detected"] == []
 
 
-#: the concealed-effect cases run by default (PE creep, rate-dependent hysteresis, a
-#: sensor lag; the external force is in the fast tests above): each takes 0.7-2.5 min on
+#: the concealed-effect cases run by default (PE creep, a sensor lag; the external
+#: force is in the fast tests above): each takes 0.7-2.5 min on
 #: a 2-core machine, so the others are `long` (IDM_LONG_TESTS=1), to keep this file and
 #: test_effects.py under ~8 min together.
-DEFAULT_EFFECTS = ("piezo_creep", "rate_dependent_hysteresis", "sensor_lowpass")
+DEFAULT_EFFECTS = ("piezo_creep", "sensor_lowpass")
 #: normal_force_modulation (seed 405, kappa = -0.0704) used to stop in a local minimum
 #: (kappa -0.033, 6.7x the noise); the restart of a refit that stops above the noise
 #: (diagnose/_core.py) finds kappa = -0.0706, 3.8 nm = the noise floor (measured

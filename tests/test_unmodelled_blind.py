@@ -48,7 +48,10 @@ def _close_gap_blind(tmp_path, effect, seed, **kw):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("effect,seed", [("mount_backlash", 1), ("d33_drift", 1)])
+@pytest.mark.parametrize("effect,seed", [
+    # CI runs one case (the suite must stay well under 20 min on 2 cores); the backlash
+    # runs with IDM_LONG_TESTS=1 and, at three strengths, in the long test below
+    pytest.param("mount_backlash", 1, marks=pytest.mark.long), ("d33_drift", 1)])
 def test_learned_term_names_the_dependence_and_reaches_the_noise(tmp_path, effect, seed):
     # CI size: the two placements the score test ranks first are fitted (24 LM steps
     # each) and the held-out error picks between them -- close_gap's code path and
