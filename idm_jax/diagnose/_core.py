@@ -24,7 +24,7 @@ from ._name import (
     bic,
     fit_fields,
     loo_ssr,
-    predict,
+    prediction_ssr,
     probe_columns,
     scan_start,
     score_tests,
@@ -118,11 +118,8 @@ def baseline_start(params: IDMParams, recordings, free) -> IDMParams:
     best, best_ssr = params, math.inf
     for a in ALPHA_GRID:
         p = params.replace(alpha=a)
-        pred = predict(IDM(p), recordings)
-        if pred is None:
-            continue
-        ssr = sum(float(np.sum((pp - r.x) ** 2)) for pp, r in zip(pred, recordings))
-        if np.isfinite(ssr) and ssr < best_ssr:
+        ssr = prediction_ssr(IDM(p), recordings)
+        if ssr < best_ssr:
             best, best_ssr = p, ssr
     return best
 
@@ -310,7 +307,7 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
                      f"candidates are not refitted", t0)
                 break
             tr = time.perf_counter()
-            eff, _ = scan_start(current.model, remaining, s.effect, s.step, recs)
+            eff = scan_start(current.model, remaining, s.effect, s.step, recs)
             model = IDM(current.model.params, tuple(current.model.effects) + (eff,))
             efree = [f"{s.effect}.{f}" for f in fit_fields(type(eff))]
             _log(progress, f"refit with {s.effect} (start "
@@ -370,8 +367,8 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
     # 4. backward elimination: with two effects in, is each still needed? (a confounded
     # effect accepted first can be redundant once the right one is in)
     if len(accepted) > 1:
-        current, accepted = _eliminate(base, current, accepted, recs, n, rtol, atol, refit_steps,
-                                       progress, t0)
+        current, accepted = _eliminate(base, current, accepted, recs, n, rtol, atol,
+                                       refit_steps, progress, t0)
 
     # 5. decide
     unmodelled = _rho(current, sigma) > RHO_OK

@@ -74,6 +74,15 @@ def _with_effect(sup: IDM, model: IDM, candidates, name: str, values: dict) -> I
     return eqx.tree_at(lambda mm: mm.effects[j], sup, eff)
 
 
+def prediction_ssr(model: IDM, recordings) -> float:
+    """Sum of squared residuals [m^2] of the model's predictions (inf if a solve fails)."""
+    pred = predict(model, recordings)
+    if pred is None:
+        return math.inf
+    v = sum(float(np.sum((p - r.x) ** 2)) for p, r in zip(pred, recordings))
+    return v if np.isfinite(v) else math.inf
+
+
 def probe_columns(model: IDM, candidates, recordings, progress=None) -> dict:
     """d(prediction)/d(effect parameter) at the null value, by a finite difference to
     the effect's probe, for every candidate (one compiled super-model for all)."""
@@ -189,20 +198,15 @@ def scan_start(model: IDM, candidates, name: str, step: dict, recordings):
     the effect's other fields at the GN step), by simulation only with the round's
     compiled super-model; the GN start is kept unless a scanned value fits better.
 
-    **Returns:** ``(effect, ssr)`` the start and its sum of squared residuals [m^2].
+    **Returns:** the effect at its start values.
     """
     cls = E.get_effect(name)
     gn = start_effect(name, step)
     fields = fit_fields(cls)
     sup = _super_model(model, candidates)
-    x = np.concatenate([r.x for r in recordings])
 
     def ssr(values):
-        p = predict(_with_effect(sup, model, candidates, name, values), recordings)
-        if p is None:
-            return math.inf
-        v = float(np.sum((np.concatenate(p) - x) ** 2))
-        return v if np.isfinite(v) else math.inf
+        return prediction_ssr(_with_effect(sup, model, candidates, name, values), recordings)
 
     base = {f: float(getattr(gn, f)) for f in fields}
     best, best_ssr = base, ssr(base)
@@ -215,7 +219,7 @@ def scan_start(model: IDM, candidates, name: str, step: dict, recordings):
             best, best_ssr = vals, s
     kw = {f: float(getattr(gn, f)) for f in step}
     kw.update(best)
-    return cls(**kw), best_ssr
+    return cls(**kw)
 
 
 def bic(ssr: float, n: int, k: int) -> float:
