@@ -41,7 +41,7 @@ def main(argv=None):
         nm = lambda x: None if x is None else round(1e9 * x, 3)  # noqa: E731
         row = {"effect": eff, "seed": int(seed), "truth": truth["params"],
                "dependence_true": truth["dependence"], "dependence": L["dependence"],
-               "placement": L["placement"], "inputs": L["inputs"],
+               "placement": L["placement"], "model": L["model"], "inputs": L["inputs"],
                "expression": L["expression"],
                "baseline_heldout_nm": nm(L["baseline_rmse_heldout"]),
                "learned_train_nm": nm(L["rmse_train"]),
@@ -54,6 +54,9 @@ def main(argv=None):
                "candidates": {p: {"train_nm": nm(c["rmse_train"]),
                                   "heldout_nm": nm(c["rmse_heldout"])}
                               for p, c in L["candidates"].items()},
+               "symbolic": {p: {"expression": c["expression"], "train_nm": nm(c["rmse_train"]),
+                                "heldout_nm": nm(c["rmse_heldout"])}
+                            for p, c in L["symbolic"].items()},
                "time_s": round(time.perf_counter() - t0, 1), **kw}
         print(json.dumps(row), flush=True)
     return 0

@@ -5,12 +5,13 @@ not). The learned term's description must name the right kind of dependence and 
 learned model must reach 1.5x the noise floor on the held-out recording (which it never
 saw); through the diagnosis, the verdict must also be ``unmodelled: true``.
 
-- ``test_learned_term_names_*`` (slow, CI): :func:`idm_jax.neural.close_gap` alone (the
-  code path and decision rule the diagnosis calls when it finds ``unmodelled: true``)
-  on the short case, from MODEL.md's start, with the two placements the score test
-  ranks first; 176-188 s for both cases on 2 cores under a load of 3-5.
+- ``test_learned_term_names_*`` (slow, CI: the drift and the drag): :func:`idm_jax.neural.close_gap`
+  alone (the code path and decision rule the diagnosis calls when it finds
+  ``unmodelled: true``) on the short case, from MODEL.md's start, with the two
+  placements the score test ranks first and their refitted formulas.
 - ``test_learned_term_all_placements_*`` (long, ``IDM_LONG_TESTS=1``): close_gap's
-  default (all four placements) at three drawn strengths per effect, ~2.5-4 min each.
+  default (all four placements) at three drawn strengths per effect and two more drag
+  strengths, ~2.5-4 min each.
 - ``test_out_of_library_effect_*`` (long): the whole diagnosis
   (``diagnose(case, learn=True)``: library first, then the learned term), many minutes.
 """
@@ -24,16 +25,11 @@ from idm_jax.diagnose import diagnose
 from idm_jax.neural import make_unmodelled_case
 
 # Measured on this machine (docs/sections/unmodelled.md, scripts/unmodelled_seeds.py):
-# backlash (seeds 1, 2, 4: 1.13x, 1.09x, 1.09x the noise held out, position) and the d33
-# drift (seeds 1, 3, 4: 1.08x, 1.15x, 1.12x, drift in time) pass with all four placements; the
-# quadratic drag is described right (a main-body force ~ v|v|) but stays at ~2x the
-# noise held out: xfail, not hidden.
-DRAG_XFAIL = pytest.mark.xfail(
-    reason="quadratic drag: the friction law absorbs the drag at the baseline; the "
-           "learned main-body force ~ v|v| fits the training recordings to ~1.25x the "
-           "noise but generalises to ~2x on the held-out one", strict=False)
-CASES = [pytest.param("quadratic_drag", 2, marks=DRAG_XFAIL),
-         ("d33_drift", 1), ("mount_backlash", 1)]
+# every case below reaches <= 1.06x the noise held out with close_gap's defaults; the
+# quadratic drag through the refitted formula of the learned main-body force (0.98-1.04x
+# at seeds 1-4; the MLP alone generalised to 1.9-4x), backlash and drift through the MLP
+# or the formula, whichever generalises better.
+CASES = [("quadratic_drag", 2), ("d33_drift", 1), ("mount_backlash", 1)]
 
 
 def _close_gap_blind(tmp_path, effect, seed, **kw):
@@ -44,20 +40,40 @@ def _close_gap_blind(tmp_path, effect, seed, **kw):
     assert L["heldout"] == [truth["heldout"]]
     assert L["rmse_heldout"] <= 1.5 * truth["noise_floor"], L
     assert L["rmse_heldout"] < 0.85 * L["baseline_rmse_heldout"]
+    L["_truth"] = truth
     return L
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("effect,seed", [
-    # CI runs one case (the suite must stay well under 20 min on 2 cores); the backlash
-    # runs with IDM_LONG_TESTS=1 and, at three strengths, in the long test below
-    pytest.param("mount_backlash", 1, marks=pytest.mark.long), ("d33_drift", 1)])
+    # CI runs two cases (the suite must stay well under 20 min on 2 cores); the backlash
+    # runs with IDM_LONG_TESTS=1 and, at three strengths, in the long test below. Drag
+    # seed 1 is the drag seed whose score test ranks the main-body force in the first
+    # two (seeds 2-4 rank it third: they need close_gap's default top=4, long tests)
+    pytest.param("mount_backlash", 1, marks=pytest.mark.long), ("d33_drift", 1),
+    ("quadratic_drag", 1)])
 def test_learned_term_names_the_dependence_and_reaches_the_noise(tmp_path, effect, seed):
     # CI size: the two placements the score test ranks first are fitted (24 LM steps
-    # each) and the held-out error picks between them -- close_gap's code path and
-    # decision rule, at half the cost of fitting all four (70-120 s per case on 2 cores)
+    # each), their formulas refitted, and the held-out error picks among them --
+    # close_gap's code path and decision rule, at half the cost of fitting all four
     L = _close_gap_blind(tmp_path, effect, seed, top=2)
     assert len(L["candidates"]) == 2
+    if effect == "quadratic_drag":
+        # the drag is carried by the refitted formula, with the right coefficient
+        assert L["model"] == "symbolic" and L["placement"] == "main_force", L
+        truth = L["_truth"]
+        assert -L["terms"]["v|v|"] == pytest.approx(truth["params"]["c_d"], rel=0.1)
+
+
+@pytest.mark.slow
+@pytest.mark.long
+@pytest.mark.parametrize("effect,seed", [("quadratic_drag", 2), ("quadratic_drag", 4)])
+def test_learned_term_all_placements_drag(tmp_path, effect, seed):
+    # the drag seeds whose score test ranks the main-body force third (c_d = 1.3e4 and
+    # 2.8e4): close_gap's default fits all four placements and refits their formulas
+    L = _close_gap_blind(tmp_path, effect, seed)
+    assert L["model"] == "symbolic" and L["placement"] == "main_force", L
+    assert -L["terms"]["v|v|"] == pytest.approx(L["_truth"]["params"]["c_d"], rel=0.1)
 
 
 @pytest.mark.slow

@@ -19,6 +19,7 @@ from ._concealed import (
     unmodelled_plan as unmodelled_plan,
 )
 from ._describe import (
+    analyse as analyse,
     describe as describe,
     sensitivity as sensitivity,
     spectrum as spectrum,
@@ -39,6 +40,12 @@ from ._gap import (
     verdict_line as verdict_line,
 )
 from ._rig import close_gap_rig as close_gap_rig, fit_rig as fit_rig
+from ._symbolic import (
+    SYMBOLIC_CLASSES as SYMBOLIC_CLASSES,
+    library_columns as library_columns,
+    make_symbolic_term as make_symbolic_term,
+    refit_symbolic as refit_symbolic,
+)
 from ._term import (
     PLACEMENTS as PLACEMENTS,
     AbstractNeuralTerm as AbstractNeuralTerm,

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._simulate import simulate
+from ._symbolic import _fmt, expression, library_columns
 from ._term import INPUT_KIND, OUT_UNITS, bounded_rate, input_columns
 
 PLACEMENT_PHRASE = {"main_force": "a force on the main body",
@@ -96,44 +97,6 @@ def spectrum(t, f, f_drive):
     return fr, P, float(P[harm].sum() / tot), float(fr[int(np.argmax(P))])
 
 
-def _library(placement, U, t_all, spread, f_extra, names=None):
-    """Columns (name -> values) of the symbolic library for a term with inputs `names`
-    (rows of U)."""
-    from ._term import TERM_CLASSES
-
-    names = tuple(TERM_CLASSES[placement].input_names if names is None else names)
-    u = dict(zip(names, U))
-    sp = dict(zip(names, spread))
-    tc = u["t"] - np.mean(u["t"])
-    cols = {"1": np.ones_like(tc)}
-    vel = "v1" if "v1" in u else "v" if "v" in u else None
-    if vel:
-        v = u[vel]
-        sv = max(float(sp[vel]), 1e-12)
-        cols.update({"v": v, "v|v|": v * np.abs(v), "sign(v)": np.tanh(v / (0.05 * sv)),
-                     "|v|": np.abs(v)})
-    for n in ("x1", "x"):
-        if n in u:
-            cols[n] = u[n]
-            cols[f"t*{n}"] = tc * (u[n] - np.mean(u[n]))
-    if "delta" in u:
-        sd = max(float(sp["delta"]), 1e-15)
-        cols.update({"delta": u["delta"], "sign(delta)": np.tanh(u["delta"] / (0.1 * sd))})
-    if "V" in u:
-        cols["V"] = u["V"]
-    if "dVdt" in u:
-        cols["dV/dt"] = u["dVdt"]
-    if "h" in u:
-        cols["h"] = u["h"]
-    cols["t"] = tc
-    if "V" in u:
-        cols["t*V"] = tc * u["V"]
-    if f_extra:
-        cols["sin"] = np.sin(2 * np.pi * f_extra * u["t"])
-        cols["cos"] = np.cos(2 * np.pi * f_extra * u["t"])
-    return cols
-
-
 def stlsq(cols: dict, f, thresholds=(0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5), iters=10):
     """Sequentially thresholded least squares; returns (coefs dict, R^2) of the sparsest
     model within 5 % of the full library's R^2 (coefficients in the columns' units)."""
@@ -167,15 +130,6 @@ def stlsq(cols: dict, f, thresholds=(0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5), iters
     nz, r2, c = min(ok, key=lambda res: (res[0], -res[1]))
     coefs = {n: float(ci / s) for n, ci, s in zip(names, c, sc) if ci != 0.0}
     return coefs, r2
-
-
-def _fmt(x):
-    return f"{x:.3g}"
-
-
-def expression(coefs, out_unit) -> str:
-    parts = [f"{_fmt(c)}" + ("" if n == "1" else f"*{n}") for n, c in coefs.items()]
-    return (" + ".join(parts) if parts else "0").replace("+ -", "- ") + f"  [{out_unit}]"
 
 
 def _hint(placement, dependence, coefs, sens):
@@ -218,28 +172,53 @@ def drive_frequency(rec):
     return 1.0 / _period(rec)
 
 
-def describe(fit, recordings=None, *, plot_path=None) -> dict:
+def analyse(fit, recordings) -> dict:
+    """The learned term of `fit` along `recordings`: inputs, output, sensitivities,
+    spectrum, the symbolic library's columns and the sparse formula (STLSQ; for a
+    refitted symbolic term, its own coefficients)."""
+    term = fit.term
+    U, f, t, idx = term_along(fit.model, term, recordings)
+    sens = sensitivity(term, U)
+    first = idx == 0
+    f0 = drive_frequency(recordings[0])
+    _, _, per_share, f_peak = spectrum(t[first], f[first], f0)
+    periodic = per_share >= PERIODIC_SHARE
+    k = round(f_peak / f0) if f0 and np.isfinite(f_peak) else 0
+    harmonic = k >= 1 and abs(f_peak - k * f0) <= 0.05 * f0
+    symbolic = getattr(fit, "kind", "mlp") == "symbolic"
+    if symbolic:
+        center = np.asarray(term.center)
+        f_extra = float(term.freq) if "sin" in term.columns else None
+    else:
+        center = np.mean(U, axis=1)
+        f_extra = None if (harmonic or not np.isfinite(f_peak) or f_peak <= 0) else f_peak
+    cols = library_columns(term.input_names, U, center, np.asarray(term.spread), f_extra)
+    if symbolic:
+        coefs, r2 = term.coefficients(), 1.0
+    else:
+        coefs, r2 = stlsq(cols, f)
+    return {"U": U, "f": f, "t": t, "idx": idx, "sens": sens, "f0": f0,
+            "periodic": bool(periodic), "periodic_share": float(per_share),
+            "f_peak": f_peak, "f_extra": f_extra, "cols": cols, "terms": coefs,
+            "r2": float(r2), "center": center,
+            "col_std": {n: float(np.std(c)) for n, c in cols.items()}}
+
+
+def describe(fit, recordings=None, *, plot_path=None, analysis=None) -> dict:
     """The report's ``learned`` section for a :class:`~idm_jax.neural.NeuralFit`.
 
     `recordings` (default: the fit's training and held-out recordings) are the
     trajectories along which the term is evaluated; `plot_path`, if given, is where
-    the plot of the term against its main argument is written (PNG).
+    the plot of the term against its main argument is written (PNG); `analysis` a
+    precomputed :func:`analyse` of the same fit and recordings.
     """
     term = fit.term
     recs = list(recordings) if recordings is not None else None
     if recs is None:
         raise ValueError("describe needs the recordings the term was fitted/validated on")
-    U, f, t, idx = term_along(fit.model, term, recs)
-    sens = sensitivity(term, U)
-    first = idx == 0
-    f0 = drive_frequency(recs[0])
-    _, _, per_share, f_peak = spectrum(t[first], f[first], f0)
-    periodic = per_share >= PERIODIC_SHARE
-    k = round(f_peak / f0) if f0 and np.isfinite(f_peak) else 0
-    harmonic = k >= 1 and abs(f_peak - k * f0) <= 0.05 * f0
-    f_extra = None if (harmonic or not np.isfinite(f_peak) or f_peak <= 0) else f_peak
-    cols = _library(term.placement, U, t, term.spread, f_extra, term.input_names)
-    coefs, r2 = stlsq(cols, f)
+    a = analyse(fit, recs) if analysis is None else analysis
+    U, f, idx, sens, cols = a["U"], a["f"], a["idx"], a["sens"], a["cols"]
+    coefs, r2, periodic, f_peak = a["terms"], a["r2"], a["periodic"], a["f_peak"]
     contrib = {}
     for n, c in coefs.items():
         kind = TERM_KIND[n]
@@ -252,16 +231,17 @@ def describe(fit, recordings=None, *, plot_path=None) -> dict:
         top = max(sens, key=sens.get)
         dependence = INPUT_KIND[top]
         if dependence == "time":
-            dependence = "periodic_time" if periodic and f_extra else "time_drift"
+            dependence = "periodic_time" if periodic and a["f_extra"] else "time_drift"
     main = max((n for n in sens if n != "t"), key=sens.get) if dependence != "time_drift" \
         else "t"
     learned = {
         "placement": term.placement,
+        "model": getattr(fit, "kind", "mlp"),
         "inputs": {n: round(v, 4) for n, v in sens.items()},
         "periodic": bool(periodic),
         "frequency_hz": float(f_peak) if np.isfinite(f_peak) else None,
-        "drive_frequency_hz": float(f0),
-        "periodic_share": float(per_share),
+        "drive_frequency_hz": float(a["f0"]),
+        "periodic_share": a["periodic_share"],
         "amplitude": float(np.sqrt(np.mean(f**2))),
         "peak": float(np.max(np.abs(f))),
         "units": OUT_UNITS[term.placement],

@@ -166,6 +166,7 @@ class NeuralFit:
     lm_steps: int
     time_s: float
     score: float = math.nan  # the placement's score-test statistic (noise units)
+    kind: str = "mlp"  # "mlp": the MLP term; "symbolic": its formula refitted as a term
 
 
 def _stepping(recs, what):
@@ -198,6 +199,55 @@ def trajectories(model: IDM, recs):
     """(trajectory, params) of `model` at every recording's samples."""
     return [(simulate(model, r.waveform(), r.cycles(), ts=r.t - r.t[0]), model.params)
             for r in recs]
+
+
+def _split(res_vec, recs):
+    """recording name -> its residuals [m] from the stacked residual vector."""
+    out, i = {}, 0
+    for rec in recs:
+        out[rec.name] = np.asarray(res_vec[i:i + len(rec)]) * RESIDUAL_SCALE
+        i += len(rec)
+    return out
+
+
+def _heldout_residuals(hprob, y, heldout):
+    if hprob is None:
+        return {}
+    return _split(np.asarray(_residuals(jnp.asarray(y), hprob)), heldout)
+
+
+def evaluate_fit(prob, hprob, yf, rf, Jf, E, train, heldout, free, lam_p, lam_w, *,
+                 placement, term_index, nsteps, t0, score=math.nan, kind="mlp") -> NeuralFit:
+    """The :class:`NeuralFit` at the LM solution `yf` of `prob` (residuals `rf`,
+    Jacobian `Jf` along the rows of `E`): errors on the training and held-out
+    recordings, effective degrees of freedom, BIC. `term_index`: which of the
+    problem's terms to keep (``None``: the model as it is)."""
+    n = sum(len(r) for r in train)
+    k = len(free)
+    fm = prob.to_model(yf)
+    if term_index is not None:
+        i0 = len(fm.effects) - prob.n_terms
+        fm = IDM(fm.params, tuple(fm.effects[:i0]) + (fm.effects[i0 + term_index],))
+    res = _split(rf[:n], train)
+    res.update(_heldout_residuals(hprob, yf, heldout))
+    rmse = {nm: float(np.sqrt(np.mean(e**2))) for nm, e in res.items()}
+    rtr = np.concatenate([res[rec.name] for rec in train])
+    rmse_tr = float(np.sqrt(np.mean(rtr**2)))
+    rmse_h = (float(np.sqrt(np.mean(np.concatenate([res[rec.name] for rec in heldout]) ** 2)))
+              if heldout else math.nan)
+    live = np.any(np.asarray(E) != 0, axis=1)
+    Jd = Jf[:n, live]
+    pen = np.array([lam_p] * k + [lam_w] * (int(live.sum()) - k))
+    A = Jd.T @ Jd
+    df = float(np.trace(np.linalg.pinv(A + np.diag(pen)) @ A))
+    ssr = float(rtr @ rtr)
+    bic = n * math.log(max(ssr, 1e-300) / n) + df * math.log(n)
+    preds = {rec.name: res[rec.name] + rec.x for rec in train + heldout}
+    return NeuralFit(placement=placement, model=fm, term=fm.effects[-1],
+                     values={f: float(getattr(fm.params, f)) for f in free},
+                     rmse_train=rmse_tr, rmse_heldout=rmse_h, rmse=rmse, residuals=res,
+                     predictions=preds, n_data=n, df=df, bic=bic, lm_steps=nsteps,
+                     time_s=time.perf_counter() - t0, score=score, kind=kind)
 
 
 @dataclasses.dataclass
@@ -296,19 +346,8 @@ def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FRE
     base_fit = prob.to_model(y)
     hprob = _problem(sup, heldout, free, len(terms), 0.0) if heldout else None
 
-    def rmse_of(res_vec, recs):
-        out, i = {}, 0
-        for rec in recs:
-            e = res_vec[i:i + len(rec)] * RESIDUAL_SCALE
-            out[rec.name] = e
-            i += len(rec)
-        return out
-
     def held(y_):
-        if hprob is None:
-            return {}
-        rr = np.asarray(_residuals(jnp.asarray(y_), hprob))
-        return rmse_of(rr, heldout)
+        return _heldout_residuals(hprob, y_, heldout)
 
     rt = r[:n] * RESIDUAL_SCALE
     b_train = float(np.sqrt(np.mean(rt**2)))
@@ -337,31 +376,10 @@ def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FRE
         tp = time.perf_counter()
         i = placements.index(pl)
         yf, rf, Jf, nsteps = _lm(y, E_place(i), prob, steps, log, label=pl)
-        fm = prob.to_model(yf)
-        # keep only this placement's term
-        i0 = len(fm.effects) - len(terms)
-        model_p = IDM(fm.params, tuple(fm.effects[:i0]) + (fm.effects[i0 + i],))
-        res = rmse_of(rf[:n], train)
-        res.update(held(yf))
-        rmse = {nm: float(np.sqrt(np.mean(e**2))) for nm, e in res.items()}
-        rtr = np.concatenate([res[rec.name] for rec in train])
-        rmse_tr = float(np.sqrt(np.mean(rtr**2)))
-        rmse_h = (float(np.sqrt(np.mean(np.concatenate([res[rec.name] for rec in heldout])
-                                        ** 2))) if heldout else math.nan)
-        live = np.any(np.asarray(E_place(i)) != 0, axis=1)
-        Jd = Jf[:n, live]
-        pen = np.array([lam_p] * k + [lam_w] * (int(live.sum()) - k))
-        A = Jd.T @ Jd
-        df = float(np.trace(np.linalg.pinv(A + np.diag(pen)) @ A))
-        ssr = float(rtr @ rtr)
-        bic = n * math.log(max(ssr, 1e-300) / n) + df * math.log(n)
-        preds = {rec.name: res[rec.name] + rec.x for rec in train + heldout}
-        fits[pl] = NeuralFit(
-            placement=pl, model=model_p, term=model_p.effects[-1],
-            values={f: float(getattr(fm.params, f)) for f in free}, rmse_train=rmse_tr,
-            rmse_heldout=rmse_h, rmse=rmse, residuals=res, predictions=preds, n_data=n,
-            df=df, bic=bic, lm_steps=nsteps, time_s=time.perf_counter() - tp,
-            score=scores[pl])
+        fits[pl] = f = evaluate_fit(prob, hprob, yf, rf, Jf, E_place(i), train, heldout,
+                                    free, lam_p, lam_w, placement=pl, term_index=i,
+                                    nsteps=nsteps, t0=tp, score=scores[pl])
+        rmse_tr, rmse_h, df = f.rmse_train, f.rmse_heldout, f.df
         log(f"{pl}: rmse train {rmse_tr:.3g} m, held out {rmse_h:.3g} m, df {df:.1f}")
     best = choose(fits.values(), bool(heldout))
     return GapFit(baseline_rmse_train=b_train, baseline_rmse_heldout=b_held,

@@ -4,6 +4,7 @@ finds ``unmodelled: true``."""
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 import numpy as np
@@ -11,8 +12,10 @@ import numpy as np
 from .._model import IDM
 from .._params import IDMParams
 from ..io import Case
-from ._describe import describe
-from ._fit import JOINT_FREE, NeuralError, fit_gap
+from ._describe import analyse, describe
+from ._fit import JOINT_FREE, NeuralError, choose, fit_gap
+from ._symbolic import (SYMBOLIC_R2, SYMBOLIC_RHO, SYMBOLIC_TOP, formula_variants,
+                        refit_symbolic)
 from ._term import PLACEMENTS
 
 
@@ -43,7 +46,7 @@ def split_heldout(recordings, heldout=None):
 
 def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
               placements=PLACEMENTS, top: int = 4, steps: int = 24, plot_path=None,
-              progress: bool = False, **kw) -> dict:
+              symbolic: bool = True, progress: bool = False, **kw) -> dict:
     """Fit a learned term where the library cannot explain the data, and describe it.
 
     **Arguments:**
@@ -55,6 +58,10 @@ def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
     - `heldout`: the recording(s) to validate on (default: see :func:`split_heldout`).
     - `placements`, `top`, `steps`: candidates, how many are fitted, LM steps each.
     - `plot_path`: where to write the plot of the term against its main argument.
+    - `symbolic`: also refit the sparse formula of the best :data:`SYMBOLIC_TOP` MLP
+      fits (by held-out error) as a term of the vector field
+      (:func:`idm_jax.neural.refit_symbolic`); the chosen model is the one that
+      generalises best (``learned["model"]``: ``"mlp"`` or ``"symbolic"``).
 
     **Returns:** the report's ``learned`` section (a dict; see docs/sections/unmodelled.md),
     with the baseline's and the learned model's errors on the training and the held-out
@@ -76,8 +83,37 @@ def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
         noise = noise_floor([p - r.x for p, r in zip(pred, train)]) if pred else 3e-9
     g = fit_gap(model, train, held, placements=placements, free=free, noise=float(noise),
                 top=top, steps=steps, progress=progress, **kw)
-    best = g.best
-    learned = describe(best, train + held, plot_path=plot_path)
+    recs = train + held
+    analyses, sym = {}, {}
+    if symbolic:
+        from ..diagnose import noise_floor
+
+        def log(m):
+            if progress:
+                sys.stderr.write(f"[neural {time.perf_counter() - t0:6.1f} s] {m}\n")
+
+        tried = sorted(g.fits.values(), key=lambda f: (not math.isfinite(f.rmse_heldout),
+                                                       f.rmse_heldout, f.bic))
+        for f in tried[:SYMBOLIC_TOP]:
+            a = analyses[f.placement] = analyse(f, recs)
+            if a["r2"] < SYMBOLIC_R2:
+                continue
+            for j, terms in enumerate(formula_variants(a)):
+                # the one-column variant only when the whole formula stops short of the
+                # noise (read off the MLP fit's own residuals: `noise` may be an estimate
+                # from the unrefitted model's)
+                if j and s.rmse_train <= SYMBOLIC_RHO * noise_floor(
+                        [f.residuals[r.name] for r in train]):
+                    break
+                s = refit_symbolic(f, a, train, held, terms=terms, prior=g.baseline_values,
+                                   noise=float(noise), log=log if progress else None)
+                key = f.placement if j == 0 else f"{f.placement}:{'+'.join(terms)}"
+                sym[key] = s
+                log(f"{key} symbolic: rmse train {s.rmse_train:.3g} m, held out "
+                    f"{s.rmse_heldout:.3g} m, df {s.df:.1f}")
+    best = choose(list(g.fits.values()) + list(sym.values()), bool(held))
+    learned = describe(best, recs, plot_path=plot_path,
+                       analysis=analyses.get(best.placement) if best.kind == "mlp" else None)
     learned.update({
         "noise_floor": float(noise),
         "baseline_rmse_train": g.baseline_rmse_train,
@@ -87,6 +123,11 @@ def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
         "scores": {p: float(s) for p, s in g.scores.items()},
         "candidates": {p: {"rmse_train": f.rmse_train, "rmse_heldout": f.rmse_heldout,
                            "bic": f.bic, "df": f.df} for p, f in g.fits.items()},
+        "symbolic": {pl: {"expression": f.term.formula(),
+                          "terms": f.term.coefficients(), "rmse_train": f.rmse_train,
+                          "rmse_heldout": f.rmse_heldout, "bic": f.bic, "df": f.df,
+                          "params": f.values}
+                     for pl, f in sym.items()},
         "params": best.values,
         "time_s": time.perf_counter() - t0,
     })
