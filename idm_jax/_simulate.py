@@ -6,7 +6,8 @@ the same thing for nanometre positions and mm/s velocities. It steps onto every 
 of the waveform (``ClipStepSizeController(jump_ts=...)``). The defaults were chosen by
 measurement against an independent Radau integration (see ``benchmarks/`` and the
 README): Tsit5 with rtol = atol = 1e-8 on the scaled state keeps x1 within 1 nm of the
-reference after 10 cycles.
+reference after 10 cycles. The Tsit5 is :class:`idm_jax.UnrolledTsit5` (diffrax's
+Tsit5 with its stages as straight-line code: 1.4-2x less time per step on a CPU).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from ._config import require_x64
 from ._friction import leuven_bristle_rate
 from ._model import IDM, FixedBody
 from ._params import IDMParams
+from ._tsit5 import UnrolledTsit5
 from .waveforms import AbstractWaveform
 
 
@@ -79,7 +81,9 @@ class FixedBodyTrajectory(eqx.Module):
 class SolverConfig(eqx.Module):
     """Solver, tolerances (on the scaled state) and step budget for a simulation."""
 
-    solver: diffrax.AbstractSolver = diffrax.Tsit5()
+    # diffrax's Tsit5 tableau, stages unrolled (idm_jax._tsit5); diffrax.Tsit5() gives
+    # the same solution to rounding, at 1.4-2x the time per step here
+    solver: diffrax.AbstractSolver = UnrolledTsit5()
     rtol: float = 1e-8
     atol: float = 1e-8
     max_steps_per_ms: int = eqx.field(static=True, default=2000)
