@@ -29,6 +29,7 @@ from _common import (ROOT, I, W, block, c_floor, c_rk4_x1, machine, reference_x1
                      scipy_x1, table, time_min, timeit)
 
 JAX_LADDER = [
+    # Tsit5 = idm_jax.UnrolledTsit5 (the default solver: diffrax's Tsit5, stages unrolled)
     ("FAST_SOLVER (Tsit5, rtol=atol=1e-6, PI 0.4/0.3)", I.FAST_SOLVER),
     ("Tsit5, rtol=atol=3e-7, PI 0.4/0.3", I.SolverConfig(rtol=3e-7, atol=3e-7, pcoeff=0.4, icoeff=0.3)),
     ("Tsit5, rtol=atol=1e-7, PI 0.4/0.3", I.SolverConfig(rtol=1e-7, atol=1e-7, pcoeff=0.4, icoeff=0.3)),
@@ -68,6 +69,18 @@ def bench_cycles(p, cycles, target, repeats, radau, start):
                       tried=[(JAX_LADDER[i][0], e * 1e9) for i, e in tries])
     rows.append(["idm_jax simulate_final", name, f"{best:.4f}", f"{best / cycles * 1e3:.3f}",
                  f"{err * 1e9:.3f}", f"{steps / cycles:.0f} steps/cycle"])
+    # the same setting with diffrax's own Tsit5 (stages in an inner while loop), in
+    # this run: what UnrolledTsit5 (the default solver) saves per step
+    import diffrax
+    import equinox as eqx
+
+    cfg_dx = eqx.tree_at(lambda c: c.solver, cfg, diffrax.Tsit5())
+    _, bx, trx = timeit(lambda: I.simulate_final(p, w, cycles, config=cfg_dx), repeats)
+    errx = abs(float(trx.x1[-1]) - ref)
+    res["jax_diffrax_tsit5"] = dict(s=bx, err_nm=errx * 1e9, steps=int(trx.num_steps))
+    rows.append(["idm_jax simulate_final, diffrax.Tsit5", name, f"{bx:.4f}",
+                 f"{bx / cycles * 1e3:.3f}", f"{errx * 1e9:.3f}",
+                 f"{int(trx.num_steps) / cycles:.0f} steps/cycle"])
     # the default tolerances, and simulate() with 100 samples per cycle
     _, bd, trd = timeit(lambda: I.simulate_final(p, w, cycles), repeats)
     errd = abs(float(trd.x1[-1]) - ref)
