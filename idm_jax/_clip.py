@@ -73,3 +73,44 @@ class CornerClipController(diffrax.ClipStepSizeController):
         next_t1 = _clip_t(next_t1, i, ts, True)
         state = _ClipState(None, (i, None), None, inner)
         return keep, next_t0, next_t1, made_jump | jumped, state, result
+
+
+def _next_corner(t, period, offsets):
+    """The first corner ``k period + offsets[j]`` strictly after `t` (`offsets` sorted,
+    in [0, period)), computed as the corner tables are (``k * period + offset``)."""
+    k = jnp.floor(t / period)
+    cand = k * period + offsets
+    this = jnp.min(jnp.where(cand > t, cand, jnp.inf))
+    return jnp.minimum(this, (k + 1.0) * period + offsets[0])
+
+
+class PeriodicCornerClip(diffrax.ClipStepSizeController):
+    r"""Step onto the corners of a periodic drive, $k P + o_j$ ($P$ the period, $o_j$
+    the corners within one), without a table: the next corner is computed from the
+    time, and only it is carried in the controller's state. The same steps as
+    ``diffrax.ClipStepSizeController(jump_ts=corners)``, at a cost independent of the
+    number of cycles and of a table's size. Forward in time only."""
+
+    period: jnp.ndarray
+    offsets: jnp.ndarray
+
+    def __init__(self, controller, period, offsets):
+        super().__init__(controller)
+        self.period = jnp.asarray(period, dtype=float)
+        self.offsets = jnp.sort(jnp.asarray(offsets, dtype=float))
+
+    def init(self, terms, t0, t1, y0, dt0, args, func, error_order):
+        t1, inner = self.controller.init(terms, t0, t1, y0, dt0, args, func, error_order)
+        c = _next_corner(t0, self.period, self.offsets)
+        return jnp.minimum(t1, eqxi.prevbefore(c)), (c, inner)
+
+    def adapt_step_size(self, t0, t1, y0, y1_candidate, args, y_error, error_order,
+                        controller_state):
+        c, inner = controller_state
+        keep, next_t0, next_t1, made_jump, inner, result = self.controller.adapt_step_size(
+            t0, t1, y0, y1_candidate, args, y_error, error_order, inner)
+        next_t0, jumped = _bump_next_t0(next_t0, c[None])
+        next_t1 = jnp.maximum(eqxi.nextafter(next_t0), next_t1)
+        c = _next_corner(next_t0, self.period, self.offsets)
+        next_t1 = jnp.minimum(next_t1, eqxi.prevbefore(c))
+        return keep, next_t0, next_t1, made_jump | jumped, (c, inner), result

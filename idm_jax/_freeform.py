@@ -62,6 +62,9 @@ class Fourier(AbstractWaveform):
     def corners(self, cycles):
         return jnp.arange(cycles + 1, dtype=float) * self.T
 
+    def corner_pattern(self):
+        return self.T, jnp.zeros(1)
+
     def _omega(self):
         return 2.0 * jnp.pi * jnp.arange(1, self.K + 1, dtype=float) / self.T
 

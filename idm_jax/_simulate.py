@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._clip import CornerClipController
+from ._clip import CornerClipController, PeriodicCornerClip
 from ._config import require_x64
 from ._friction import leuven_bristle_rate
 from ._model import IDM, FixedBody
@@ -106,13 +106,14 @@ class SolverConfig(eqx.Module):
 
     def controller(self, waveform: AbstractWaveform, cycles: int):
         """The step-size controller: PID on the scaled state, stepping onto the corners."""
-        # diffrax.ClipStepSizeController(jump_ts=...) with an O(1) jump test per step
-        # (idm_jax._clip: diffrax's compares every corner after every step)
-        return CornerClipController(
-            diffrax.PIDController(rtol=self.rtol, atol=self.atol, pcoeff=self.pcoeff,
-                                  icoeff=self.icoeff, dtmax=self.dtmax),
-            jump_ts=waveform.corners(cycles),
-        )
+        # diffrax.ClipStepSizeController(jump_ts=...) takes the same steps, but compares
+        # every corner after every step (idm_jax._clip): O(cycles) per step
+        pid = diffrax.PIDController(rtol=self.rtol, atol=self.atol, pcoeff=self.pcoeff,
+                                    icoeff=self.icoeff, dtmax=self.dtmax)
+        pattern = waveform.corner_pattern()
+        if pattern is not None:
+            return PeriodicCornerClip(pid, *pattern)
+        return CornerClipController(pid, jump_ts=waveform.corners(cycles))
 
 
 DEFAULT_SOLVER = SolverConfig()

@@ -105,6 +105,9 @@ class Compensated(AbstractWaveform):
     def corners(self, cycles):
         return self.desired.corners(cycles)
 
+    def corner_pattern(self):
+        return self.desired.corner_pattern()
+
     def tau_of_t(self, t):
         return self.desired.tau_of_t(t)
 

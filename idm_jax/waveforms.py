@@ -211,6 +211,12 @@ class AbstractWaveform(eqx.Module):
     def corners(self, cycles: int) -> Float[Array, " k"]:
         """Phase times where dV/dtau jumps (the solver must step onto them)."""
 
+    def corner_pattern(self):
+        """(period, corners within one period) in phase time when the corners repeat
+        with the drive (the solver then computes the next one instead of searching a
+        table: :class:`idm_jax._clip.PeriodicCornerClip`); ``None`` otherwise."""
+        return None
+
     def voltage(self, t: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
         """Voltage [V] at physical times t."""
         tau = self.tau_of_t(jnp.asarray(t, dtype=float))
@@ -284,6 +290,10 @@ class Superellipse(AbstractWaveform):
         k = np.arange(cycles + 1, dtype=float)
         inner = k[:-1] + (FAST_PHASE if self.direction == "forward" else 1.0 - FAST_PHASE)
         return jnp.asarray(np.sort(np.concatenate([k, inner])))
+
+    def corner_pattern(self):
+        inner = FAST_PHASE if self.direction == "forward" else 1.0 - FAST_PHASE
+        return 1.0, np.array([0.0, inner])
 
     def drive(self, tau):
         T, t_r, a, rho = self.T, self.t_r, self._slow(), FAST_PHASE
@@ -387,6 +397,9 @@ class Sampled(AbstractWaveform):
 
     def duration(self, cycles):
         return cycles * self.period if self.periodic else self.t[-1] - self.t[0]
+
+    def corner_pattern(self):
+        return (self.period, self.t[:-1]) if self.periodic else None
 
     def corners(self, cycles):
         if not self.periodic:
