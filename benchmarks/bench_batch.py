@@ -36,14 +36,21 @@ def main(argv=None):
     ap.add_argument("--long", action="store_true", help="add the 4096-lane batch")
     ap.add_argument("--fast", action="store_true", help="FAST_SOLVER instead of DEFAULT_SOLVER")
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--diffrax", action="store_true",
+                    help="diffrax.Tsit5 (the package default) instead of idm_jax.UnrolledTsit5")
     a = ap.parse_args(argv)
     cfg = I.FAST_SOLVER if a.fast else I.DEFAULT_SOLVER
+    if not a.diffrax:  # the same tolerances, the unrolled Tsit5 (session 3's tables)
+        import equinox as eqx
+
+        cfg = eqx.tree_at(lambda c: c.solver, cfg, I.UnrolledTsit5())
     if a.long and 4096 not in a.sizes:
         a.sizes.append(4096)
     import jax
 
     print(f"# bench_batch on {machine()}, {jax.device_count()} device(s)")
-    print(f"{a.cycles} cycles per lane, {'FAST' if a.fast else 'DEFAULT'}_SOLVER, min of "
+    print(f"{a.cycles} cycles per lane, {'FAST' if a.fast else 'DEFAULT'}_SOLVER tolerances, "
+          f"{'diffrax.Tsit5' if a.diffrax else 'UnrolledTsit5'}, min of "
           f"{a.repeats} runs\n")
     rows, res, base = [], {}, None
     for n in a.sizes:

@@ -28,12 +28,17 @@ import numpy as np
 from _common import (ROOT, I, W, block, c_floor, c_rk4_x1, machine, reference_x1, save_json,
                      scipy_x1, table, time_min, timeit)
 
+_U = I.UnrolledTsit5()  # diffrax's Tsit5 with its stages unrolled (idm_jax._tsit5)
 JAX_LADDER = [
-    # Tsit5 = idm_jax.UnrolledTsit5 (the default solver: diffrax's Tsit5, stages unrolled)
-    ("FAST_SOLVER (Tsit5, rtol=atol=1e-6, PI 0.4/0.3)", I.FAST_SOLVER),
-    ("Tsit5, rtol=atol=3e-7, PI 0.4/0.3", I.SolverConfig(rtol=3e-7, atol=3e-7, pcoeff=0.4, icoeff=0.3)),
-    ("Tsit5, rtol=atol=1e-7, PI 0.4/0.3", I.SolverConfig(rtol=1e-7, atol=1e-7, pcoeff=0.4, icoeff=0.3)),
-    ("DEFAULT_SOLVER (Tsit5, rtol=atol=1e-8, I)", I.DEFAULT_SOLVER),
+    # "Tsit5" = idm_jax.UnrolledTsit5 here (the fastest setting; the package's default
+    # solver is diffrax.Tsit5, timed below as "default" and "diffrax.Tsit5")
+    ("FAST_SOLVER tolerances (Tsit5, rtol=atol=1e-6, PI 0.4/0.3)",
+     I.SolverConfig(solver=_U, rtol=1e-6, atol=1e-6, pcoeff=0.4, icoeff=0.3)),
+    ("Tsit5, rtol=atol=3e-7, PI 0.4/0.3",
+     I.SolverConfig(solver=_U, rtol=3e-7, atol=3e-7, pcoeff=0.4, icoeff=0.3)),
+    ("Tsit5, rtol=atol=1e-7, PI 0.4/0.3",
+     I.SolverConfig(solver=_U, rtol=1e-7, atol=1e-7, pcoeff=0.4, icoeff=0.3)),
+    ("DEFAULT_SOLVER tolerances (Tsit5, rtol=atol=1e-8, I)", I.SolverConfig(solver=_U)),
 ]
 SCIPY_LADDER = [1e-6, 3e-7, 1e-7, 3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e-10, 1e-11]
 C_LADDER = [500, 750, 1000, 1500, 2000, 3000, 4000, 6000, 8000, 12000, 16000, 24000, 32000,
@@ -85,7 +90,7 @@ def bench_cycles(p, cycles, target, repeats, radau, start):
     _, bd, trd = timeit(lambda: I.simulate_final(p, w, cycles), repeats)
     errd = abs(float(trd.x1[-1]) - ref)
     res["jax_default"] = dict(s=bd, err_nm=errd * 1e9, steps=int(trd.num_steps))
-    rows.append(["idm_jax simulate_final", JAX_LADDER[-1][0], f"{bd:.4f}",
+    rows.append(["idm_jax simulate_final", "defaults (DEFAULT_SOLVER, diffrax.Tsit5)", f"{bd:.4f}",
                  f"{bd / cycles * 1e3:.3f}", f"{errd * 1e9:.3f}",
                  f"{int(trd.num_steps) / cycles:.0f} steps/cycle"])
     _, bs, trs = timeit(lambda: I.simulate(p, w, cycles, n_per_cycle=100, config=cfg).x1, repeats)

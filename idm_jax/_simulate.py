@@ -6,8 +6,9 @@ the same thing for nanometre positions and mm/s velocities. It steps onto every 
 of the waveform (``ClipStepSizeController(jump_ts=...)``). The defaults were chosen by
 measurement against an independent Radau integration (see ``benchmarks/`` and the
 README): Tsit5 with rtol = atol = 1e-8 on the scaled state keeps x1 within 1 nm of the
-reference after 10 cycles. The Tsit5 is :class:`idm_jax.UnrolledTsit5` (diffrax's
-Tsit5 with its stages as straight-line code: 1.4-2x less time per step on a CPU).
+reference after 10 cycles. ``SolverConfig(solver=idm_jax.UnrolledTsit5())`` (diffrax's
+Tsit5 with its stages as straight-line code) takes 1.4-2x less time per step on a CPU,
+for ~40 % more compile time.
 """
 
 from __future__ import annotations
@@ -26,7 +27,6 @@ from ._config import require_x64
 from ._friction import leuven_bristle_rate
 from ._model import IDM, FixedBody
 from ._params import IDMParams
-from ._tsit5 import UnrolledTsit5
 from .waveforms import AbstractWaveform
 
 
@@ -82,9 +82,11 @@ class FixedBodyTrajectory(eqx.Module):
 class SolverConfig(eqx.Module):
     """Solver, tolerances (on the scaled state) and step budget for a simulation."""
 
-    # diffrax's Tsit5 tableau, stages unrolled (idm_jax._tsit5); diffrax.Tsit5() gives
-    # the same solution to rounding, at 1.4-2x the time per step here
-    solver: diffrax.AbstractSolver = UnrolledTsit5()
+    # diffrax.Tsit5 by default. UnrolledTsit5() (idm_jax._tsit5: the same tableau, stages
+    # unrolled) gives the same solution to rounding at 1.4-2x less time per step, but
+    # ~40 % more compile time (the field is inlined seven times): worth it for long
+    # simulations, large batches and sweeps, not for the many short compiles of a fit
+    solver: diffrax.AbstractSolver = diffrax.Tsit5()
     rtol: float = 1e-8
     atol: float = 1e-8
     max_steps_per_ms: int = eqx.field(static=True, default=2000)

@@ -91,3 +91,22 @@ def test_refit_symbolic_recovers_a_concealed_drag_and_the_hysteresis(tmp_path):
     assert c["v|v|"] == pytest.approx(-1.5e4, rel=0.05)
     assert s.values["alpha"] == pytest.approx(0.2, rel=0.02)
     assert s.rmse_heldout < 1.1 * floor  # the other amplitude, never fitted, at the noise
+
+
+def test_described_drift_reads_back_the_rate_of_d33(tmp_path):
+    # a refitted stroke formula `c t V` is read as d33(1 + kappa t) with kappa = c / d33
+    from idm_jax.neural import describe
+
+    kappa = 20.0
+    term = _sym("stroke", {"t*V": kappa * P.d33})
+    model = IDM(P, [term])
+    rec = measure(model, WAVE, 2, fs=25e3, noise=0.0, seed=0, name="r.csv")
+    io.write_case(tmp_path / "c", [rec], parameters={})
+    rec = io.read_case(tmp_path / "c").recordings[0]
+    fit = NeuralFit(placement="stroke", model=model, term=term, values={}, rmse_train=0.0,
+                    rmse_heldout=0.0, rmse={}, residuals={}, predictions={}, n_data=0,
+                    df=0.0, bic=0.0, lm_steps=0, time_s=0.0, kind="symbolic")
+    L = describe(fit, [rec])
+    assert L["model"] == "symbolic" and L["dependence"] == "time_drift"
+    assert L["d33_drift_per_s"] == pytest.approx(kappa, rel=1e-9)
+    assert "2 % per ms" in L["verdict"]

@@ -5,7 +5,6 @@ forms (5th order, FSAL refreshed after a jump of the right-hand side), and on th
 """
 
 import diffrax
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -58,17 +57,16 @@ def test_fsal_value_is_refreshed_after_a_jump():
 
 def test_idm_solution_matches_diffrax_tsit5_and_vmaps():
     m, w = I.IDM(I.IDMParams(alpha=0.1)), I.waveforms.ellipse("forward", 100.0)
-    a = I.simulate(m, w, 2, n_per_cycle=40)
-    b = I.simulate(m, w, 2, n_per_cycle=40, config=I.SolverConfig(solver=diffrax.Tsit5()))
+    fast = I.SolverConfig(solver=UnrolledTsit5())
+    a = I.simulate(m, w, 2, n_per_cycle=40, config=fast)
+    b = I.simulate(m, w, 2, n_per_cycle=40)  # the default: diffrax.Tsit5
     # the adaptive mesh follows the last bits of the sums: pm, far below the 1 nm budget
     assert np.max(np.abs(np.asarray(a.x1 - b.x1))) < 5e-11
     assert abs(int(a.num_steps) - int(b.num_steps)) < 0.02 * int(b.num_steps)
     # vmapped over two parameter sets = each alone (the FSAL refresh is per lane)
     ps = I.stack([I.IDM(I.IDMParams(alpha=0.1, sigma0=s)) for s in (0.8e6, 1.2e6)])
     ws = I.stack([w, w])
-    batch = I.simulate_batch(ps, ws, 2)
+    batch = I.simulate_batch(ps, ws, 2, config=fast)
     for i, s in enumerate((0.8e6, 1.2e6)):
-        one = I.simulate_final(I.IDM(I.IDMParams(alpha=0.1, sigma0=s)), w, 2)
+        one = I.simulate_final(I.IDM(I.IDMParams(alpha=0.1, sigma0=s)), w, 2, config=fast)
         assert float(jnp.abs(batch.x1[i, -1] - one.x1[-1])) < 1e-11
-    assert jax.tree_util.tree_structure(I.DEFAULT_SOLVER.solver) == \
-        jax.tree_util.tree_structure(UnrolledTsit5())

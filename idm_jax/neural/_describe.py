@@ -254,6 +254,13 @@ def describe(fit, recordings=None, *, plot_path=None, analysis=None) -> dict:
         "rmse_heldout": float(fit.rmse_heldout),
         "verdict": _hint(term.placement, dependence, coefs, sens),
     }
+    d33 = float(fit.model.params.d33)
+    if dependence == "time_drift" and term.placement == "stroke" and "t*V" in coefs and d33:
+        # a stroke c t V is d33(1 + kappa t) V with kappa = c / d33
+        kappa = coefs["t*V"] / d33
+        learned["d33_drift_per_s"] = float(kappa)
+        learned["verdict"] += (f" Its t V term is d33 changing by {100 * kappa * 1e-3:.3g} % "
+                               f"per ms.")
     if plot_path is not None:
         learned["plot"] = str(plot_term(U, f, idx, term, main, recs, plot_path))
     return learned
