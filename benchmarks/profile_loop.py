@@ -6,8 +6,8 @@
    us per step of diffrax.Tsit5 and idm_jax.UnrolledTsit5 with a constant step, a PID
    controller, and PID + corner clipping (diffrax.ClipStepSizeController and
    idm_jax._clip.CornerClipController) at 21, 201 and 2001 corners.
-2. The IDM (forward ellipse, alpha = 0, rtol = atol = 1e-7, PI 0.4/0.3) at each cycle
-   count: diffrax's clip, the table clip (CornerClipController), the default
+2. The IDM (forward ellipse, alpha = 0, UnrolledTsit5, rtol = atol = 1e-7, PI 0.4/0.3)
+   at each cycle count: diffrax's clip, the table clip (CornerClipController), the default
    (PeriodicCornerClip) and no clipping at all (wrong near the corners: a bound),
    interleaved, min of the repeats. Same steps are checked, not assumed.
 (benchmarks/RESULTS.md, "Session 3".)
@@ -87,15 +87,15 @@ def idm(cycles, repeats):
                 pid = diffrax.PIDController(rtol=self.rtol, atol=self.atol,
                                             pcoeff=self.pcoeff, icoeff=self.icoeff)
                 return make_ctrl(pid, waveform, cycles)
-        return C(rtol=1e-7, atol=1e-7, pcoeff=0.4, icoeff=0.3)
+        return C(solver=I.UnrolledTsit5(), rtol=1e-7, atol=1e-7, pcoeff=0.4, icoeff=0.3)
 
     cfgs = {
         "diffrax clip": ctrl_cfg(lambda p, w, c: diffrax.ClipStepSizeController(
             p, jump_ts=w.corners(c))),
         "CornerClipController": ctrl_cfg(lambda p, w, c: CornerClipController(
             p, jump_ts=w.corners(c))),
-        "PeriodicCornerClip (default)": I.SolverConfig(rtol=1e-7, atol=1e-7, pcoeff=0.4,
-                                                       icoeff=0.3),
+        "PeriodicCornerClip (default)": I.SolverConfig(solver=I.UnrolledTsit5(), rtol=1e-7,
+                                                       atol=1e-7, pcoeff=0.4, icoeff=0.3),
         "no clip (a bound)": ctrl_cfg(lambda p, w, c: p),
     }
     m, w = I.IDM(I.IDMParams(alpha=0.0)), I.waveforms.ellipse("forward", 100.0)
