@@ -10,6 +10,9 @@
    at each cycle count: diffrax's clip, the table clip (CornerClipController), the default
    (PeriodicCornerClip) and no clipping at all (wrong near the corners: a bound),
    interleaved, min of the repeats. Same steps are checked, not assumed.
+3. ``--solvers``: the IDM with diffrax.Tsit5 against UnrolledTsit5 (10 cycles,
+   DEFAULT_SOLVER's tolerances; one lane and a 64-lane batch), and the first-call
+   (compile) time of a 5-parameter ``fit`` with each solver.
 (benchmarks/RESULTS.md, "Session 3".)
 """
 
@@ -116,12 +119,49 @@ def idm(cycles, repeats):
               + f"  (default takes diffrax's steps exactly: {same})", flush=True)
 
 
+def solvers(repeats):
+    import diffrax
+    import numpy as np
+
+    from idm_jax import synth
+    from idm_jax.fit import FIT_SOLVER, fit
+
+    m, w = I.IDM(I.IDMParams(alpha=0.1)), I.waveforms.ellipse("forward", 100.0)
+    cfgs = {"diffrax.Tsit5": I.SolverConfig(solver=diffrax.Tsit5()),
+            "UnrolledTsit5": I.SolverConfig(solver=I.UnrolledTsit5())}
+    ps = I.stack([I.IDM(I.IDMParams(alpha=0.0, sigma0=s)) for s in np.linspace(8e5, 1.2e6, 64)])
+    ws = I.stack([w] * 64)
+    print("\n## solvers on the IDM (10 cycles / 2 cycles x 64 lanes; us per (lane-)step)")
+    for k, cfg in cfgs.items():
+        t1, tr = _best(lambda: I.simulate_final(m, w, 10, config=cfg), repeats)
+        tb, trb = _best(lambda: I.simulate_batch(ps, ws, 2, config=cfg), max(1, repeats // 2))
+        n1, nb = int(tr.num_steps), int(np.max(np.asarray(trb.num_steps)))
+        print(f"{k:15s} one lane {t1 / n1 * 1e6:.2f}  64 lanes {tb / nb / 64 * 1e6:.3f}",
+              flush=True)
+    rec = synth.measure(m, w, 2, fs=25e3, noise=3e-9, seed=0, name="r.csv")
+    free = ("alpha", "beta", "gamma", "mu_s", "sigma0")
+    for k, solver in (("diffrax.Tsit5", diffrax.Tsit5()), ("UnrolledTsit5", I.UnrolledTsit5())):
+        cfg = __import__("equinox").tree_at(lambda c: c.solver, FIT_SOLVER, solver)
+        t0 = time.perf_counter()
+        fit(I.IDM(I.IDMParams(alpha=0.25)), [rec], free, max_steps=5, throw=False, config=cfg)
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        fit(I.IDM(I.IDMParams(alpha=0.26)), [rec], free, max_steps=5, throw=False, config=cfg)
+        print(f"fit, 5 parameters, {k}: first call {first:.1f} s, second "
+              f"{time.perf_counter() - t0:.2f} s", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, nargs="+", default=[10, 100, 1000])
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--solvers", action="store_true",
+                    help="only the diffrax.Tsit5 / UnrolledTsit5 comparison (part 3)")
     a = ap.parse_args(argv)
     print(f"# profile_loop on {machine()}\n")
+    if a.solvers:
+        solvers(a.repeats)
+        return 0
     trivial(a.repeats)
     idm(a.cycles, a.repeats)
     return 0

@@ -288,7 +288,7 @@ class Superellipse(AbstractWaveform):
 
     def corners(self, cycles):
         k = np.arange(cycles + 1, dtype=float)
-        inner = k[:-1] + (FAST_PHASE if self.direction == "forward" else 1.0 - FAST_PHASE)
+        inner = k[:-1] + self.corner_pattern()[1][1]
         return jnp.asarray(np.sort(np.concatenate([k, inner])))
 
     def corner_pattern(self):

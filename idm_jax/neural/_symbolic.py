@@ -33,6 +33,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from .._model import IDM
+from ..fit import RESIDUAL_SCALE
 from ._fit import SIGNED, NeuralFit, _lm, _problem, evaluate_fit
 from ._term import OUT_SCALE, OUT_UNITS, TERM_CLASSES
 
@@ -229,8 +230,6 @@ def refit_symbolic(fit: NeuralFit, analysis: dict, train, heldout, *, prior: dic
     y_prior = np.array([(prior[f] - v) / max(abs(v), 0.05) if f in SIGNED
                         else math.log(prior[f] / v) for f, v in zip(free, v0)])
     n = sum(len(r) for r in train)
-    from ..fit import RESIDUAL_SCALE
-
     s2 = (noise / RESIDUAL_SCALE) ** 2
     lam_p = n * s2 / prior_rel**2 if math.isfinite(prior_rel) else 0.0
     prob = _problem(base, train, free, 1, 0.0, lam_p, y_prior)
