@@ -82,11 +82,13 @@ def test_second_cli_simulate_loads_compiled_code_from_the_persistent_cache(tmp_p
     cache = tmp_path / "cache"
     rc1, req1, hit1, t1, c1 = _cli(cache, tmp_path / "a.csv")
     assert rc1 == 0 and hit1 == 0 and req1 > 0
-    assert c1 > 1.0  # the first run compiles the solve (seconds)
+    # the first run compiles the solve; the cache keeps whatever took >= 0.1 s
     assert any(cache.iterdir())  # ... and writes it to the persistent cache
     rc2, req2, hit2, t2, c2 = _cli(cache, tmp_path / "b.csv")
     assert rc2 == 0 and hit2 >= 1
     # the second run loads the solve: what it still compiles are tiny helper kernels
-    # below the cache's 0.5 s threshold
-    assert c2 < 0.5, f"the second run still compiled for {c2:.2f} s"
+    # below the cache's 0.1 s threshold (no absolute bound on the first run's compile:
+    # a faster machine compiles faster, CI measured 0.96 s)
+    assert c2 < 0.5 * c1, f"the second run still compiled for {c2:.2f} s (first {c1:.2f} s)"
+    assert c2 < 0.25, f"the second run still compiled for {c2:.2f} s"
     assert t2 < t1

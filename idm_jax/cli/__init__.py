@@ -38,7 +38,7 @@ def _enable_compile_cache() -> None:
     try:
         Path(d).mkdir(parents=True, exist_ok=True)
         jax.config.update("jax_compilation_cache_dir", d)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     except Exception:  # a read-only home: run without the cache
         return
