@@ -114,3 +114,13 @@ class PeriodicCornerClip(diffrax.ClipStepSizeController):
         c = _next_corner(next_t0, self.period, self.offsets)
         next_t1 = jnp.minimum(next_t1, eqxi.prevbefore(c))
         return keep, next_t0, next_t1, made_jump | jumped, (c, inner), result
+
+
+def corner_clip(controller, waveform, cycles: int) -> diffrax.ClipStepSizeController:
+    """`controller` (e.g. a ``diffrax.PIDController``) stepping onto `waveform`'s corners
+    over `cycles`: :class:`PeriodicCornerClip` for a periodic drive (its
+    ``corner_pattern()``), else :class:`CornerClipController` on the corner table."""
+    pattern = waveform.corner_pattern() if hasattr(waveform, "corner_pattern") else None
+    if pattern is not None:
+        return PeriodicCornerClip(controller, *pattern)
+    return CornerClipController(controller, jump_ts=waveform.corners(cycles))

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._clip import CornerClipController, PeriodicCornerClip
+from ._clip import corner_clip
 from ._config import require_x64
 from ._friction import leuven_bristle_rate
 from ._model import IDM, FixedBody
@@ -112,10 +112,7 @@ class SolverConfig(eqx.Module):
         # every corner after every step (idm_jax._clip): O(cycles) per step
         pid = diffrax.PIDController(rtol=self.rtol, atol=self.atol, pcoeff=self.pcoeff,
                                     icoeff=self.icoeff, dtmax=self.dtmax)
-        pattern = waveform.corner_pattern()
-        if pattern is not None:
-            return PeriodicCornerClip(pid, *pattern)
-        return CornerClipController(pid, jump_ts=waveform.corners(cycles))
+        return corner_clip(pid, waveform, cycles)
 
 
 DEFAULT_SOLVER = SolverConfig()

@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._clip import corner_clip
 from ._config import require_x64
 from ._hysteresis import bouc_wen_rate
 from ._params import IDMParams
@@ -164,8 +165,8 @@ def _integrate(params, desired, knots, v_lo, v_hi, rtol, max_steps, cycles):
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(field), diffrax.Tsit5(), t0=knots[0], t1=knots[-1], dt0=None,
         y0=jnp.asarray(0.0), saveat=diffrax.SaveAt(ts=knots),
-        stepsize_controller=diffrax.ClipStepSizeController(
-            diffrax.PIDController(rtol=rtol, atol=rtol), jump_ts=desired.corners(cycles)),
+        stepsize_controller=corner_clip(diffrax.PIDController(rtol=rtol, atol=rtol), desired,
+                                        cycles),
         max_steps=max_steps, throw=False,
     )
     h = sol.ys * scale

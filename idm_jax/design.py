@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from ._clip import corner_clip
 from ._config import require_x64
 from ._freeform import Fourier, fourier_fit
 from ._model import IDM
@@ -111,10 +112,8 @@ def _boundary_x1(model: IDM, waveform, cycles: int, ts, config: SolverConfig, ma
     if hasattr(config, "controller"):
         controller = config.controller(waveform, cycles)
     else:
-        controller = diffrax.ClipStepSizeController(
-            diffrax.PIDController(rtol=config.rtol, atol=config.atol),
-            jump_ts=waveform.corners(cycles),
-        )
+        controller = corner_clip(diffrax.PIDController(rtol=config.rtol, atol=config.atol),
+                                 waveform, cycles)
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(field_),
         config.solver,

@@ -8,7 +8,10 @@ dependence named, the held-out RMSE against the noise floor, the score test and 
 candidate fitted. Usage:
 
     python scripts/unmodelled_seeds.py OUT_DIR mount_backlash:2 d33_drift:3
-        [--top 4] [--steps 24] [--progress]
+        [--top 4] [--steps 24] [--size short|full] [--no-library] [--progress]
+
+`--size full`: the full plan (training forward 100 V, backward 100 V, forward 70 V at
+500 Hz, 8 cycles at 50 kHz; held out forward 85 V), ~10 min per case on 2 cores.
 """
 
 import argparse
@@ -24,22 +27,28 @@ def main(argv=None):
     ap.add_argument("cases", nargs="+", help="EFFECT:SEED")
     ap.add_argument("--top", type=int, default=None)
     ap.add_argument("--steps", type=int, default=None)
+    ap.add_argument("--size", default="short", choices=("short", "full"))
+    ap.add_argument("--no-library", action="store_true",
+                    help="skip the physics-library scan (close_gap(library=False))")
     ap.add_argument("--progress", action="store_true")
     args = ap.parse_args(argv)
     from idm_jax import IDM, IDMParams, io, neural
 
     kw = {k: v for k, v in (("top", args.top), ("steps", args.steps)) if v is not None}
+    if args.no_library:
+        kw["library"] = False
     for spec in args.cases:
         eff, seed = spec.split(":")
         folder = args.out / f"{eff}_{seed}"
-        truth = neural.make_unmodelled_case(folder, eff, seed=int(seed), overwrite=True)
+        truth = neural.make_unmodelled_case(folder, eff, seed=int(seed), size=args.size,
+                                            overwrite=True)
         t0 = time.perf_counter()
         L = neural.report_section(neural.close_gap(io.read_case(folder),
                                                    IDM(IDMParams(alpha=0.3)),
                                                    progress=args.progress, **kw))
         nf = truth["noise_floor"]
         nm = lambda x: None if x is None else round(1e9 * x, 3)  # noqa: E731
-        row = {"effect": eff, "seed": int(seed), "truth": truth["params"],
+        row = {"effect": eff, "seed": int(seed), "size": args.size, "truth": truth["params"],
                "dependence_true": truth["dependence"], "dependence": L["dependence"],
                "placement": L["placement"], "model": L["model"], "inputs": L["inputs"],
                "expression": L["expression"],
@@ -57,6 +66,7 @@ def main(argv=None):
                "symbolic": {p: {"expression": c["expression"], "train_nm": nm(c["rmse_train"]),
                                 "heldout_nm": nm(c["rmse_heldout"])}
                             for p, c in L["symbolic"].items()},
+               "library_scores": {k: round(v, 1) for k, v in L["library_scores"].items()},
                "time_s": round(time.perf_counter() - t0, 1), **kw}
         print(json.dumps(row), flush=True)
     return 0

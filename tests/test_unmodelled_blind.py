@@ -29,16 +29,12 @@ from idm_jax.neural import make_unmodelled_case
 # quadratic drag through the refitted formula of the learned main-body force (0.98-1.04x
 # at seeds 1-4; the MLP alone generalised to 1.9-4x), backlash and drift through the MLP
 # or the formula, whichever generalises better.
-# The full diagnosis (library first) of backlash seed 1 (b = 4.3 nm) stops at "nothing
-# detected, unmodelled: false" with 6.27 nm left against a 4.04 nm noise floor (1.55x):
-# the diagnosis' significance rule does not call the weak play significant, so the
-# learned term is never asked for (close_gap alone reaches 1.06x on it). Measured in
-# session 3; xfail, not hidden.
-BACKLASH_DIAGNOSIS_XFAIL = pytest.mark.xfail(
-    reason="diagnose() calls the 1.55x residual of the weak backlash (seed 1) not "
-           "significant: unmodelled false, no learned term", strict=False)
-CASES = [("quadratic_drag", 2), ("d33_drift", 1),
-         pytest.param("mount_backlash", 1, marks=BACKLASH_DIAGNOSIS_XFAIL)]
+# The full diagnosis (library first) of backlash seed 1 (b = 4.3 nm) stopped at "nothing
+# detected, unmodelled: false" in session 3: the noise estimate (first differences) read
+# the weight's rattling in the play (~8 kHz) as noise, 5.77 nm against the true 4.04 nm.
+# The time-frequency estimate beside it (idm_jax.diagnose.noise_floor) gives 4.6 nm: the
+# 6.27 nm residual is significant, unmodelled: true, and the learned term follows.
+CASES = [("quadratic_drag", 2), ("d33_drift", 1), ("mount_backlash", 1)]
 
 
 def _close_gap_blind(tmp_path, effect, seed, **kw):

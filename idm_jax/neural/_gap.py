@@ -14,6 +14,7 @@ from .._params import IDMParams
 from ..io import Case
 from ._describe import analyse, describe
 from ._fit import JOINT_FREE, NeuralError, choose, fit_gap
+from ._library import library_scan, scan_key
 from ._symbolic import (SYMBOLIC_R2, SYMBOLIC_RHO, SYMBOLIC_TOP, formula_variants,
                         refit_symbolic)
 from ._term import PLACEMENTS
@@ -46,7 +47,8 @@ def split_heldout(recordings, heldout=None):
 
 def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
               placements=PLACEMENTS, top: int = 4, steps: int = 24, plot_path=None,
-              symbolic: bool = True, progress: bool = False, **kw) -> dict:
+              symbolic: bool = True, library: bool = True, progress: bool = False,
+              **kw) -> dict:
     """Fit a learned term where the library cannot explain the data, and describe it.
 
     **Arguments:**
@@ -62,6 +64,10 @@ def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
       fits (by held-out error) as a term of the vector field
       (:func:`idm_jax.neural.refit_symbolic`); the chosen model is the one that
       generalises best (``learned["model"]``: ``"mlp"`` or ``"symbolic"``).
+    - `library`: also score every column of the symbolic library alone at every
+      placement and refit the best :data:`LIBRARY_TOP` as one-column terms
+      (:func:`idm_jax.neural.library_scan`): the physics-library start, which does not
+      depend on what the MLPs found.
 
     **Returns:** the report's ``learned`` section (a dict; see docs/sections/unmodelled.md),
     with the baseline's and the learned model's errors on the training and the held-out
@@ -84,13 +90,21 @@ def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
     g = fit_gap(model, train, held, placements=placements, free=free, noise=float(noise),
                 top=top, steps=steps, progress=progress, **kw)
     recs = train + held
-    analyses, sym = {}, {}
+    analyses, sym, lib_scores = {}, {}, {}
+
+    def log(m):
+        if progress:
+            sys.stderr.write(f"[neural {time.perf_counter() - t0:6.1f} s] {m}\n")
+
+    if library:
+        refit = IDM(model.params.replace(**g.baseline_values), tuple(model.effects))
+        lib_scores, lib_fits = library_scan(refit, train, held, free=free, noise=float(noise),
+                                            placements=tuple(placements),
+                                            log=log if progress else None)
+        for f in lib_fits:
+            sym[scan_key(f)] = f
     if symbolic:
         from ..diagnose import noise_floor
-
-        def log(m):
-            if progress:
-                sys.stderr.write(f"[neural {time.perf_counter() - t0:6.1f} s] {m}\n")
 
         tried = sorted(g.fits.values(), key=lambda f: (not math.isfinite(f.rmse_heldout),
                                                        f.rmse_heldout, f.bic))
@@ -128,6 +142,8 @@ def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
                           "rmse_heldout": f.rmse_heldout, "bic": f.bic, "df": f.df,
                           "params": f.values}
                      for pl, f in sym.items()},
+        "library_scores": {f"{p}:{c}": float(v) for (p, c), v in sorted(
+            lib_scores.items(), key=lambda kv: -kv[1])[:8]},
         "params": best.values,
         "time_s": time.perf_counter() - t0,
     })
