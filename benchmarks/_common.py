@@ -171,3 +171,49 @@ def save_json(name: str, data) -> Path:
     f = out / f"{name}.json"
     f.write_text(json.dumps({"machine": machine(), **data}, indent=1, default=float))
     return f
+
+
+# -- the lab's own fit: scipy least_squares around solve_ivp with a Python right-hand side
+
+def rig_x_python(p: dict, ts, V_max=100.0, T=3e-3, t_r=5e-4, method="LSODA", rtol=1e-8):
+    """x_p of the fixed-body rig (eq. 6) at the sample times `ts` [s] under the forward
+    ellipse drive: scipy ``solve_ivp`` with the numpy right-hand side of
+    tests/reference.py, one solve per drive segment (the quarter ellipse in theta, where
+    t = t0 + a sin theta, so its infinite end slope is integrated exactly), dense output
+    at the samples. What a lab writes around scipy; `p` holds MODEL.md's symbols."""
+    from reference import DEFAULTS, _segments, rhs_fixed
+    from scipy.integrate import solve_ivp
+
+    P = {**DEFAULTS, **p}
+    ts = np.asarray(ts, dtype=float)
+    scale = np.array([1e-6, 1e-3, 1e-6])
+    y = np.zeros(3)
+    out = np.zeros(ts.size)
+    cycles = int(np.ceil(ts[-1] / T - 1e-9))
+    for k in range(cycles):
+        t0 = k * T
+        for kind, dur, V0, V1 in _segments("ellipse", "forward", V_max, T, t_r):
+            sel = (ts >= t0) & (ts <= t0 + dur)
+            if kind == "lin":
+                slope = (V1 - V0) / dur
+
+                def f(t, u, t0=t0, V0=V0, slope=slope):
+                    return rhs_fixed(u * scale, V0 + slope * (t - t0), slope, P) / scale
+
+                span, at = (t0, t0 + dur), ts[sel]
+            else:
+                def f(th, u, dur=dur):
+                    return rhs_fixed(u * scale, V_max * np.cos(th), -V_max * np.sin(th), P,
+                                     dt=dur * np.cos(th)) / scale
+
+                span = (0.0, np.pi / 2)
+                at = np.arcsin(np.clip((ts[sel] - t0) / dur, 0.0, 1.0))
+            sol = solve_ivp(f, span, y / scale, method=method, rtol=rtol, atol=rtol,
+                            dense_output=True)
+            if not sol.success:
+                raise RuntimeError(sol.message)
+            if at.size:
+                out[sel] = sol.sol(at)[0] * scale[0]
+            y = sol.y[:, -1] * scale
+            t0 += dur
+    return out

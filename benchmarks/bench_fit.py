@@ -14,7 +14,11 @@ per recording). Ways to fit the same N recordings from the same start:
    each fit N/D recordings;
 3. a Python loop of ``idm_jax.fit`` (the same compiled LM, one recording at a time);
 4. ``scipy.optimize.least_squares`` (method 'lm'), finite-difference Jacobians, the
-   residual being the same jitted simulation (``idm_jax.fit.residual_function``).
+   residual being the same jitted simulation (``idm_jax.fit.residual_function``): the
+   peer that isolates what batching and forward-mode Jacobians buy;
+5. the lab's own fit (``--lab N``, default 16 of the recordings, timed per fit): the same
+   ``least_squares`` around scipy ``solve_ivp`` (LSODA, rtol 1e-8) with a Python
+   right-hand side (``_common.rig_x_python``), what a lab writes without idm_jax.
 
 **Single fit.** A stepping recording, 10 ellipse cycles at 100 kHz (3001 samples),
 alpha, beta, gamma, mu_s, sigma0 free from a start 10-20 % off: ``idm_jax.fit``
@@ -47,6 +51,9 @@ def _args(argv):
                     help="host CPU devices to shard fit_batch over (default 1)")
     ap.add_argument("--no-loop", action="store_true", help="skip the Python loop of fit")
     ap.add_argument("--no-single", action="store_true", help="skip the 5-parameter fit")
+    ap.add_argument("--lab", type=int, default=16,
+                    help="recordings fitted by the lab peer (scipy + solve_ivp, Python "
+                         "right-hand side; 0 skips it; its time per fit is scaled to --n)")
     return ap.parse_args(argv)
 
 
@@ -135,6 +142,42 @@ def main(argv=None):
         print(f"ratio scipy / {label:30s} = {t_scipy / t:6.2f}  (vs 1-device batch: max rel. "
               f"diff {diff:.1e}; vs scipy: max {sp_diff:.2f} standard errors)")
         res[label] = {"time_s": t, "compile_s": comp, "scipy_ratio": t_scipy / t}
+    if args.lab:
+        from _common import rig_x_python
+
+        ts0 = np.asarray(recs[0].t - recs[0].t[0])
+        clean = rig_x_python(TRUE.to_floats(), ts0)
+        ref_clean = np.asarray(I.simulate_fixed_body(TRUE, I.waveforms.ellipse(), 2,
+                                                     ts=ts0).x)
+        agree = float(np.max(np.abs(clean - ref_clean)))
+
+        def lab_fit(rec):
+            t = np.asarray(rec.t - rec.t[0])
+            x = np.asarray(rec.x)
+            base = START.to_floats()
+
+            def fn(y):
+                q = dict(base, **{n: float(v) for n, v in zip(FREE, y)})
+                return (rig_x_python(q, t) - x) * 1e6  # um, as idm_jax's residual
+
+            y0 = np.array([base[n] for n in FREE])
+            sol = least_squares(fn, y0, method="lm", x_scale="jac", xtol=1e-10, ftol=1e-10)
+            return sol.x, sol.nfev
+
+        nl = min(args.lab, args.n)
+        t_lab, lab = timed(lambda: [lab_fit(r) for r in recs[:nl]])
+        per = t_lab / nl
+        lab_diff = max(abs(v[0][i] - x.values[n]) / x.stderr[n]
+                       for v, x in zip(lab, ref) for i, n in enumerate(FREE))
+        t1 = out_b["fit_batch, 1 device"][1]
+        print(f"{'lab: scipy least_squares + solve_ivp':42s}: {per * args.n:8.2f} s for "
+              f"{args.n} ({per * 1e3:.0f} ms per fit, {nl} fitted, "
+              f"{np.mean([v[1] for v in lab]):.0f} solves per fit); its model agrees with "
+              f"idm_jax to {agree * 1e9:.2f} nm; optima within {lab_diff:.2f} standard errors")
+        print(f"ratio lab / fit_batch 1 device = {per * args.n / t1:6.2f}  (target >= 10x)")
+        res["lab"] = {"per_fit_s": per, "fitted": nl, "nfev": float(np.mean([v[1] for v in lab])),
+                      "agree_m": agree, "ratio_vs_batch": per * args.n / t1,
+                      "max_diff_se": lab_diff}
     if t_loop is not None:
         print(f"ratio loop / fit_batch 1 device = {t_loop / out_b['fit_batch, 1 device'][1]:.2f}")
         print(f"ratio scipy / loop             = {t_scipy / t_loop:.2f}")

@@ -44,6 +44,27 @@ def test_symbolic_stroke_t_times_v_is_a_drift_of_d33():
     assert np.max(np.abs(np.asarray(a.x2 - ref.x2))) > 1e-9
 
 
+def test_mount_saturation_is_the_backlash_in_the_vector_field():
+    # a play of half-width b withholds k_p b tanh(delta / b) from the PE's spring, between
+    # the weight and the main body: the weight-mount formula c tanh(delta / w) with
+    # c = k_p b and w = b (the column sign(delta)@0.01 at a compression spread of 100 b)
+    from idm_jax.neural import MountBacklash
+
+    b = 5e-9
+    k = len(INPUTS["weight_force"])
+    spread = [1e-3] * k
+    spread[INPUTS["weight_force"].index("delta")] = b / 0.01
+    term = make_symbolic_term("weight_force", {"sign(delta)@0.01": float(P.k_p) * b},
+                              [0.0] * k, spread, {})
+    a = I.simulate(IDM(P, [term]), WAVE, 2, n_per_cycle=60)
+    ref = I.simulate(IDM(P, [MountBacklash(b=b)]), WAVE, 2, n_per_cycle=60)
+    # equal up to rounding (the adaptive mesh follows the last bits: 3.8 pm after 2 cycles
+    # of a ~10 um stroke)
+    assert np.max(np.abs(np.asarray(a.x1 - ref.x1))) < 1e-11
+    plain = I.simulate(IDM(P), WAVE, 2, n_per_cycle=60)
+    assert np.max(np.abs(np.asarray(ref.x1 - plain.x1))) > 1e-9  # and the play did act
+
+
 def test_library_columns_agree_between_numpy_and_one_jax_instant():
     import jax.numpy as jnp
 

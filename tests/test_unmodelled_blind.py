@@ -7,11 +7,15 @@ saw); through the diagnosis, the verdict must also be ``unmodelled: true``.
 
 - ``test_learned_term_names_*`` (slow, CI: the drift and the drag): :func:`idm_jax.neural.close_gap`
   alone (the code path and decision rule the diagnosis calls when it finds
-  ``unmodelled: true``) on the short case, from MODEL.md's start, with the two
-  placements the score test ranks first and their refitted formulas.
+  ``unmodelled: true``) on the short case, from MODEL.md's start, with the placement
+  the score test ranks first, its refitted formula and the physics-library scan.
 - ``test_learned_term_all_placements_*`` (long, ``IDM_LONG_TESTS=1``): close_gap's
   default (all four placements) at three drawn strengths per effect and two more drag
   strengths, ~2.5-4 min each.
+- ``test_library_diagnosis_calls_*`` (slow, CI: the backlash and the drift; the drag
+  is issue 5's ``test_out_of_library_drag_is_unmodelled_not_misnamed``): the library
+  diagnosis alone (``learn=False``, one round) must end ``unmodelled: true`` with no
+  effect named.
 - ``test_out_of_library_effect_*`` (long): the whole diagnosis
   (``diagnose(case, learn=True)``: library first, then the learned term), many minutes.
 """
@@ -58,16 +62,22 @@ def _close_gap_blind(tmp_path, effect, seed, **kw):
     pytest.param("mount_backlash", 1, marks=pytest.mark.long), ("d33_drift", 1),
     ("quadratic_drag", 1)])
 def test_learned_term_names_the_dependence_and_reaches_the_noise(tmp_path, effect, seed):
-    # CI size: the two placements the score test ranks first are fitted (24 LM steps
-    # each), their formulas refitted, and the held-out error picks among them --
-    # close_gap's code path and decision rule, at half the cost of fitting all four
-    L = _close_gap_blind(tmp_path, effect, seed, top=2)
-    assert len(L["candidates"]) == 2
+    # CI size: the placement the score test ranks first is fitted (24 LM steps), its
+    # formula refitted, the physics-library scan's best four refitted, and the held-out
+    # error picks among them -- close_gap's code path and decision rule, at a third of
+    # the cost of fitting all four MLPs
+    L = _close_gap_blind(tmp_path, effect, seed, top=1)
+    assert len(L["candidates"]) == 1
+    assert any(k.startswith("library:") for k in L["symbolic"])
     if effect == "quadratic_drag":
-        # the drag is carried by the refitted formula, with the right coefficient
+        # the drag is carried by a refitted formula, with the right coefficient, and the
+        # library scan ranks the main body's v|v| first
         assert L["model"] == "symbolic" and L["placement"] == "main_force", L
         truth = L["_truth"]
         assert -L["terms"]["v|v|"] == pytest.approx(truth["params"]["c_d"], rel=0.1)
+        assert max(L["library_scores"], key=L["library_scores"].get) == "main_force:v|v|"
+    else:  # the drift: a stroke t V (d33 drifting), whichever candidate carries it
+        assert L["placement"] == "stroke" and "t*V" in L["terms"], L
 
 
 @pytest.mark.slow
@@ -92,6 +102,20 @@ def test_learned_term_all_placements_three_strengths(tmp_path, effect, seed):
     # ~2.5-4 min each here)
     L = _close_gap_blind(tmp_path, effect, seed)
     assert len(L["candidates"]) == 4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("effect,seed", [("mount_backlash", 1), ("d33_drift", 1)])
+def test_library_diagnosis_calls_the_residual_unmodelled(tmp_path, effect, seed):
+    # the weak backlash (b = 4.3 nm, 1.55x the floor) is the hard one: the weight's
+    # rattling in the play reads as noise to first differences (see noise_floor)
+    truth = make_unmodelled_case(tmp_path / effect, effect, seed=seed)
+    d = diagnose(io.read_case(tmp_path / effect), learn=False, max_effects=1)
+    assert d.unmodelled is True
+    assert [st.effect for st in d.detected] == []
+    # the estimated floor is within 20 % of the truth (measured: +14 % backlash, +8 %
+    # drift; first differences alone read the backlash's floor 43 % high)
+    assert d.noise == pytest.approx(truth["noise_floor"], rel=0.2)
 
 
 @pytest.mark.slow

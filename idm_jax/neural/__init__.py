@@ -39,6 +39,10 @@ from ._gap import (
     split_heldout as split_heldout,
     verdict_line as verdict_line,
 )
+from ._library import (
+    LIBRARY_TOP as LIBRARY_TOP,
+    library_scan as library_scan,
+)
 from ._rig import close_gap_rig as close_gap_rig, fit_rig as fit_rig
 from ._symbolic import (
     SYMBOLIC_CLASSES as SYMBOLIC_CLASSES,

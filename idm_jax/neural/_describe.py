@@ -32,7 +32,7 @@ from ._symbolic import _fmt, expression, library_columns
 from ._term import INPUT_KIND, OUT_UNITS, bounded_rate, input_columns
 
 PLACEMENT_PHRASE = {"main_force": "a force on the main body",
-                    "weight_force": "a force on the weight",
+                    "weight_force": "a force in the weight's mount",
                     "stroke": "an extra stroke of the PE",
                     "measurement": "an error of the displacement sensor"}
 TERM_KIND = {"1": "constant", "v": "velocity", "v|v|": "velocity", "sign(v)": "velocity",
@@ -147,7 +147,8 @@ def _hint(placement, dependence, coefs, sens):
         return (f"{where} that drifts slowly in time (not periodic with the drive): the PE "
                 f"warming up (a drift of d33), creep, or thermal expansion?")
     if dependence == "position":
-        if "delta" in coefs or "sign(delta)" in coefs or sens.get("delta", 0) > sens.get(
+        if any(n.split("@")[0] in ("delta", "sign(delta)") for n in coefs) or sens.get(
+                "delta", 0) > sens.get(
                 "x1", 0):
             return (f"{where} that depends on the PE's compression (a relative position of "
                     f"weight and main body): play (backlash) or a nonlinear stiffness where "
@@ -196,7 +197,7 @@ def analyse(fit, recordings) -> dict:
     if symbolic:
         coefs, r2 = term.coefficients(), 1.0
     else:
-        coefs, r2 = stlsq(cols, f)
+        coefs, r2 = stlsq({n: c for n, c in cols.items() if "@" not in n}, f)
     return {"U": U, "f": f, "t": t, "idx": idx, "sens": sens, "f0": f0,
             "periodic": bool(periodic), "periodic_share": float(per_share),
             "f_peak": f_peak, "f_extra": f_extra, "cols": cols, "terms": coefs,
@@ -221,7 +222,7 @@ def describe(fit, recordings=None, *, plot_path=None, analysis=None) -> dict:
     coefs, r2, periodic, f_peak = a["terms"], a["r2"], a["periodic"], a["f_peak"]
     contrib = {}
     for n, c in coefs.items():
-        kind = TERM_KIND[n]
+        kind = TERM_KIND[n.split("@")[0]]
         if kind == "constant":
             continue
         contrib[kind] = contrib.get(kind, 0.0) + float(np.var(c * cols[n]))
@@ -261,6 +262,20 @@ def describe(fit, recordings=None, *, plot_path=None, analysis=None) -> dict:
         learned["d33_drift_per_s"] = float(kappa)
         learned["verdict"] += (f" Its t V term is d33 changing by {100 * kappa * 1e-3:.3g} % "
                                f"per ms.")
+    sat = [n for n in coefs if n.split("@")[0] == "sign(delta)"]
+    if dependence == "position" and term.placement == "weight_force" and len(sat) == 1:
+        # a mount force c tanh(delta / w) is what a play withholds from the PE's spring,
+        # k_p b tanh(delta / b): its half-width b = c / k_p (and ~ w)
+        n = sat[0]
+        w = (float(n.split("@")[1]) if "@" in n else 0.1) * float(
+            term.spread[list(term.input_names).index("delta")])
+        b = abs(coefs[n]) / float(fit.model.params.k_p)
+        learned["play_half_width_m"] = b
+        learned["saturation_width_m"] = w
+        learned["verdict"] += (f" Read as a play in the mount: a force {_fmt(abs(coefs[n]))} N "
+                               f"that saturates within {_fmt(w * 1e9)} nm of compression is "
+                               f"what a play of half-width {_fmt(b * 1e9)} nm withholds from "
+                               f"the PE's spring (c / k_p).")
     if plot_path is not None:
         learned["plot"] = str(plot_term(U, f, idx, term, main, recs, plot_path))
     return learned

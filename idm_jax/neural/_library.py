@@ -14,9 +14,13 @@ $$S_{p,c} = \frac{(\tilde j_c^\top r)^2}{\tilde j_c^\top \tilde j_c\ \sigma^2},\
   \tilde j_c = (I - Q Q^\top)\, j_c ,\quad Q = \mathrm{orth}(J_\theta) ,$$
 
 the drop in the residual energy, to first order, when that one coefficient is fitted
-with the physical parameters. The best :data:`LIBRARY_TOP` pairs are refitted by
+with the physical parameters. The best :data:`LIBRARY_TOP` columns are refitted by
 Levenberg-Marquardt along $(\theta, c_{p,c})$ from $\theta_0$ and the linearised
-coefficient $-\tilde j_c^\top r / \tilde j_c^\top \tilde j_c$.
+coefficient $-\tilde j_c^\top r / \tilde j_c^\top \tilde j_c$. A saturation column
+(``sign(delta)`` and its other widths ``sign(delta)@w``, :data:`SAT_WIDTHS`) counts as
+one family: every width is refitted and the one that fits the training recordings best
+is kept (the linearised score prefers the wide ones; the backlash, a play of ~1 % of
+the compression's spread, needs a narrow one).
 
 All four placements' symbolic terms sit in one super-model (as in
 :func:`idm_jax.neural.fit_gap`), so the score Jacobian and every refit share two
@@ -64,10 +68,11 @@ def _zero_term(placement, model, train, span):
 
 def library_scan(model: IDM, train, heldout, *, free, noise: float,
                  placements=PLACEMENTS, top: int = LIBRARY_TOP, steps: int = 30,
-                 log=None) -> tuple[dict[tuple[str, str], float], list[NeuralFit]]:
+                 pairs=None, log=None) -> tuple[dict[tuple[str, str], float], list[NeuralFit]]:
     """Score every library column at every placement at `model` (the baseline refit
     on `train`), refit the best `top` as one-column symbolic terms jointly with the
-    physical parameters `free`, validate each on `heldout`.
+    physical parameters `free`, validate each on `heldout` (`pairs`: refit these
+    (placement, column) pairs instead of the best `top`).
 
     **Returns:** (scores: (placement, column) -> score statistic in noise-variance
     units, fits: a :class:`NeuralFit` per refit, ``kind="symbolic"``).
@@ -106,7 +111,25 @@ def library_scan(model: IDM, train, heldout, *, free, noise: float,
             continue
         g = float(jt @ r)
         scores[key], coef[key] = g * g / jj / s2, -g / jj
-    order = sorted(scores, key=lambda kk: -scores[kk])[:max(int(top), 0)]
+    # the best `top` families: a column and its other widths (sign(delta), sign(delta)@w:
+    # nearly collinear; the linearised score prefers the wide ones, the data the width
+    # of the play) count as one; every width of a family is refitted and the one that
+    # fits the training recordings best is kept (the width is fitted, not chosen on the
+    # held-out recording)
+    def family(pc):
+        return pc[0], pc[1].split("@")[0]
+
+    fams = []
+    for pc in sorted(scores, key=lambda kk: -scores[kk]):
+        if family(pc) not in fams:
+            fams.append(family(pc))
+    fams = fams[:max(int(top), 0)]
+    order = [pc for f in fams for pc in sorted(scores, key=lambda kk: -scores[kk])
+             if family(pc) == f]
+    starts = {}
+    if pairs is not None:  # refit these (placement, column[, start coefficient]) instead
+        order = [tuple(pc[:2]) for pc in pairs]
+        starts = {tuple(pc[:2]): pc[2] for pc in pairs if len(pc) > 2}
     if log:
         log("library scan: " + ", ".join(f"{p}:{c} {scores[(p, c)]:.3g}" for p, c in order))
     # 2. refit the best, each along (theta, its one coefficient): one compiled Jacobian
@@ -118,7 +141,10 @@ def library_scan(model: IDM, train, heldout, *, free, noise: float,
         Ef = np.zeros((k + 1, N))
         Ef[np.arange(k), np.arange(k)] = 1.0
         Ef[k, col] = 1.0
-        ys = y0.at[col].set(coef[(pl, nm)])
+        c0 = coef[(pl, nm)]
+        if (pl, nm) in starts:  # in physical units: the weight is coefficient / scale
+            c0 = float(starts[(pl, nm)]) / float(terms[i].scale[list(terms[i].columns).index(nm)])
+        ys = y0.at[col].set(c0)
         yf, rf, Jf, nsteps = _lm(ys, jnp.asarray(Ef), prob, steps, log,
                                  label=f"library {pl}:{nm}")
         f = evaluate_fit(prob, hprob, yf, rf, Jf, Ef, train, heldout, free, 0.0, 0.0,
@@ -128,9 +154,16 @@ def library_scan(model: IDM, train, heldout, *, free, noise: float,
         if log:
             log(f"library {pl}:{nm}: {f.term.formula()}, rmse train {f.rmse_train:.3g} m, "
                 f"held out {f.rmse_heldout:.3g} m")
+    if pairs is not None:
+        return scores, fits
+    best = {}
+    for f, pc in zip(fits, order):
+        fam = family(pc)
+        if fam not in best or f.rmse_train < best[fam].rmse_train:
+            best[fam] = f
     if log:
         log(f"library scan done in {time.perf_counter() - t0:.1f} s")
-    return scores, fits
+    return scores, list(best.values())
 
 
 def scan_key(fit: NeuralFit) -> str:

@@ -48,6 +48,14 @@ SYMBOLIC_TOP = 4
 SYMBOLIC_RHO = 1.2
 
 
+#: widths (x the compression's spread) of the saturation columns
+#: ``sign(delta)@w`` = tanh(delta / (w s_delta)) beside ``sign(delta)`` (w = 0.1): a play
+#: or a dead zone of unknown width (the backlash's b is a few nm, ~1 % of s_delta).
+#: Scanned alone by :func:`idm_jax.neural.library_scan`; not in the STLSQ description
+#: (five nearly collinear columns)
+SAT_WIDTHS = (0.003, 0.01, 0.03, 0.3)
+
+
 def library_columns(names, u, center, spread, f_extra=None, xp=np) -> dict:
     """The symbolic library for a term with inputs `names`: name -> column values.
 
@@ -74,6 +82,8 @@ def library_columns(names, u, center, spread, f_extra=None, xp=np) -> dict:
     if "delta" in u:
         sd = xp.maximum(sp["delta"], 1e-15)
         cols.update({"delta": u["delta"], "sign(delta)": xp.tanh(u["delta"] / (0.1 * sd))})
+        for w in SAT_WIDTHS:
+            cols[f"sign(delta)@{w:g}"] = xp.tanh(u["delta"] / (w * sd))
     if "V" in u:
         cols["V"] = u["V"]
     if "dVdt" in u:

@@ -137,14 +137,16 @@ class NeuralMainForce(_ForceTerm):
 
 
 class NeuralWeightForce(_ForceTerm):
-    """A learned force [N] on the weight."""
+    """A learned force [N] in the weight's mount: F on the weight and -F on the main body
+    (the weight is mounted on the PE, so a force in its mount — play, a nonlinear
+    stiffness — acts between the two, like the PE's own force)."""
 
     placement: ClassVar[str] = "weight_force"
     input_names: ClassVar[tuple[str, ...]] = WEIGHT_INPUTS
 
     def core_rates(self, t, y, ye, V, dt, dV, params, dy):
         F = self._out(t, y, V, dt, dV, params)
-        return dy.at[3].add(F / params.m2 * dt)
+        return dy.at[3].add(F / params.m2 * dt).at[1].add(-F / params.m1 * dt)
 
 
 class NeuralStroke(_ForceTerm):
