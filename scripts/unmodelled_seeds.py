@@ -10,7 +10,8 @@ candidate fitted. Usage:
     python scripts/unmodelled_seeds.py OUT_DIR mount_backlash:2 d33_drift:3
         [--top 4] [--steps 24] [--size short|full] [--no-library] [--progress]
 
-`--size full`: the full plan (training forward 100 V, backward 100 V, forward 70 V at
+`--table ROWS.jsonl` prints the markdown table of docs/sections/unmodelled.md from the
+JSON lines of earlier runs (no fitting). `--size full`: the full plan (training forward 100 V, backward 100 V, forward 70 V at
 500 Hz, 8 cycles at 50 kHz; held out forward 85 V), ~10 min per case on 2 cores.
 """
 
@@ -23,8 +24,10 @@ from pathlib import Path
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("out", type=Path)
-    ap.add_argument("cases", nargs="+", help="EFFECT:SEED")
+    ap.add_argument("out", type=Path, nargs="?")
+    ap.add_argument("cases", nargs="*", help="EFFECT:SEED")
+    ap.add_argument("--table", type=Path, default=None,
+                    help="print the markdown table of these JSON lines and exit")
     ap.add_argument("--top", type=int, default=None)
     ap.add_argument("--steps", type=int, default=None)
     ap.add_argument("--size", default="short", choices=("short", "full"))
@@ -32,6 +35,11 @@ def main(argv=None):
                     help="skip the physics-library scan (close_gap(library=False))")
     ap.add_argument("--progress", action="store_true")
     args = ap.parse_args(argv)
+    if args.table is not None:
+        print(table([json.loads(ln) for ln in args.table.read_text().splitlines() if ln.strip()]))
+        return 0
+    if args.out is None or not args.cases:
+        ap.error("give OUT_DIR and at least one EFFECT:SEED (or --table ROWS.jsonl)")
     from idm_jax import IDM, IDMParams, io, neural
 
     kw = {k: v for k, v in (("top", args.top), ("steps", args.steps)) if v is not None}
@@ -70,6 +78,28 @@ def main(argv=None):
                "time_s": round(time.perf_counter() - t0, 1), **kw}
         print(json.dumps(row), flush=True)
     return 0
+
+
+def _strength(row):
+    (k, v), = row["truth"].items()
+    unit = {"c_d": "", "b": " nm", "kappa": " /s"}.get(k, "")
+    val = v * 1e9 if k == "b" else v
+    return f"{row['seed']}: {k} = {val:.3g}{unit}"
+
+
+def table(rows) -> str:
+    """The markdown table of close_gap runs (one JSON line each)."""
+    out = ["| concealed | seed: strength | chosen: placement, model | dependence named "
+           "(formula) | held-out RMSE: paper's model -> learned | noise floor | ratio | right? |",
+           "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        expr = r["expression"].replace("|", "\\|")
+        model = "formula" if r["model"] == "symbolic" else "MLP"
+        out.append(f"| {r['effect']} | {_strength(r)} | {r['placement']}, {model} | "
+                   f"{r['dependence']} (`{expr}`) | {r['baseline_heldout_nm']:.2f} -> "
+                   f"{r['learned_heldout_nm']:.2f} nm | {r['noise_floor_nm']:.2f} nm | "
+                   f"**{r['ratio']:.2f}x** | {'yes' if r['pass'] else 'NO'} |")
+    return "\n".join(out)
 
 
 if __name__ == "__main__":

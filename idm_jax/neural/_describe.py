@@ -256,9 +256,20 @@ def describe(fit, recordings=None, *, plot_path=None, analysis=None) -> dict:
         "verdict": _hint(term.placement, dependence, coefs, sens),
     }
     d33 = float(fit.model.params.d33)
-    if dependence == "time_drift" and term.placement == "stroke" and "t*V" in coefs and d33:
+    # a force F in the weight's mount acts between the weight and the main body, as the PE
+    # does: one that does not depend on the compression is a stroke S = -F / k_p
+    k_p = float(fit.model.params.k_p)
+    as_stroke = (term.placement == "stroke" or (
+        term.placement == "weight_force"
+        and not any(n.split("@")[0] in ("delta", "sign(delta)") for n in coefs)))
+    if dependence == "time_drift" and as_stroke and "t*V" in coefs and d33:
         # a stroke c t V is d33(1 + kappa t) V with kappa = c / d33
-        kappa = coefs["t*V"] / d33
+        c = coefs["t*V"] if term.placement == "stroke" else -coefs["t*V"] / k_p
+        kappa = c / d33
+        if term.placement == "weight_force":
+            learned["verdict"] += (f" A force in the mount that does not depend on the "
+                                   f"compression is an extra stroke S = -F / k_p "
+                                   f"({_fmt(c)} t V m).")
         learned["d33_drift_per_s"] = float(kappa)
         learned["verdict"] += (f" Its t V term is d33 changing by {100 * kappa * 1e-3:.3g} % "
                                f"per ms.")
