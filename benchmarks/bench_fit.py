@@ -18,7 +18,8 @@ per recording). Ways to fit the same N recordings from the same start:
    peer that isolates what batching and forward-mode Jacobians buy;
 5. the lab's own fit (``--lab N``, default 16 of the recordings, timed per fit): the same
    ``least_squares`` around scipy ``solve_ivp`` (LSODA, rtol 1e-8) with a Python
-   right-hand side (``_common.rig_x_python``), what a lab writes without idm_jax.
+   right-hand side (``_common.rig_x_python``), what a lab writes without idm_jax
+   (finite-difference step 1e-4, above the solver's noise).
 
 **Single fit.** A stepping recording, 10 ellipse cycles at 100 kHz (3001 samples),
 alpha, beta, gamma, mu_s, sigma0 free from a start 10-20 % off: ``idm_jax.fit``
@@ -161,7 +162,10 @@ def main(argv=None):
                 return (rig_x_python(q, t) - x) * 1e6  # um, as idm_jax's residual
 
             y0 = np.array([base[n] for n in FREE])
-            sol = least_squares(fn, y0, method="lm", x_scale="jac", xtol=1e-10, ftol=1e-10)
+            # a finite-difference step above the ODE solver's noise (rtol 1e-8): with
+            # scipy's default (sqrt(eps)) the fits stopped 179 standard errors away
+            sol = least_squares(fn, y0, method="lm", x_scale="jac", xtol=1e-10, ftol=1e-10,
+                                diff_step=1e-4)
             return sol.x, sol.nfev
 
         nl = min(args.lab, args.n)

@@ -17,7 +17,8 @@ parameters).
 The library $\phi_j$ per input (:func:`library_columns`): a constant; for a velocity
 $v$: $v$, $v\lvert v\rvert$, $\mathrm{sign}\,v$ (as $\tanh(v / 0.05\sigma_v)$), $\lvert v\rvert$;
 a position $x$: $x$ and $t\,(x - \bar x)$; the PE's compression $\delta$: $\delta$ and
-$\mathrm{sign}\,\delta$ ($\tanh(\delta/0.1\sigma_\delta)$); $V$, $\dot V$ (bounded),
+$\mathrm{sign}\,\delta$ ($\tanh(\delta/0.1\sigma_\delta)$, and at the other widths
+:data:`SAT_WIDTHS` as ``sign(delta)@w``); $V$, $\dot V$ (bounded),
 $h$; slow time $t - \bar t$, $(t - \bar t)V$; and $\sin$, $\cos(2\pi f t)$ at a detected
 frequency $f$ that is not a drive harmonic.
 """
