@@ -76,8 +76,12 @@ def test_learned_term_names_the_dependence_and_reaches_the_noise(tmp_path, effec
         truth = L["_truth"]
         assert -L["terms"]["v|v|"] == pytest.approx(truth["params"]["c_d"], rel=0.1)
         assert max(L["library_scores"], key=L["library_scores"].get) == "main_force:v|v|"
-    else:  # the drift: a stroke t V (d33 drifting), whichever candidate carries it
-        assert L["placement"] == "stroke" and "t*V" in L["terms"], L
+    else:  # the drift: a stroke t V (d33 drifting), or the same force pair written as a
+        # force in the weight's mount (-k_p S: the two tie, BIC decides); either way the
+        # description reads the drift rate kappa off it
+        assert L["placement"] in ("stroke", "weight_force") and "t*V" in L["terms"], L
+        truth = L["_truth"]
+        assert L["d33_drift_per_s"] == pytest.approx(truth["params"]["kappa"], rel=0.1), L
 
 
 @pytest.mark.slow
@@ -108,14 +112,26 @@ def test_learned_term_all_placements_three_strengths(tmp_path, effect, seed):
 @pytest.mark.parametrize("effect,seed", [("mount_backlash", 1), ("d33_drift", 1)])
 def test_library_diagnosis_calls_the_residual_unmodelled(tmp_path, effect, seed):
     # the weak backlash (b = 4.3 nm, 1.55x the floor) is the hard one: the weight's
-    # rattling in the play reads as noise to first differences (see noise_floor)
+    # rattling in the play reads as noise to first differences (see noise_floor). It
+    # goes on to the learned term (the MLP placement ranked first, its formula and the
+    # library scan: the CI's backlash case of the whole path); the drift's learned term
+    # is test_learned_term_names_* above.
     truth = make_unmodelled_case(tmp_path / effect, effect, seed=seed)
-    d = diagnose(io.read_case(tmp_path / effect), learn=False, max_effects=1)
+    learn = effect == "mount_backlash"
+    d = diagnose(io.read_case(tmp_path / effect), learn=learn, max_effects=1,
+                 learn_options={"top": 1})
     assert d.unmodelled is True
     assert [st.effect for st in d.detected] == []
     # the estimated floor is within 20 % of the truth (measured: +14 % backlash, +8 %
     # drift; first differences alone read the backlash's floor 43 % high)
     assert d.noise == pytest.approx(truth["noise_floor"], rel=0.2)
+    if learn:
+        L = json.loads(json.dumps(d.report()))["learned"]
+        assert L["dependence"] == "position", L
+        assert L["heldout"] == [truth["heldout"]]
+        assert L["rmse_heldout"] <= 1.5 * truth["noise_floor"], L
+        # the play's half-width, read off the mount force's saturation (c / k_p)
+        assert L["play_half_width_m"] == pytest.approx(truth["params"]["b"], rel=0.2), L
 
 
 @pytest.mark.slow
