@@ -50,11 +50,10 @@ LIBRARY_TOP = 4
 LIBRARY_SKIP = ("1", "sin", "cos")
 
 
-def _zero_term(placement, model, train, span):
+def _zero_term(placement, model, train, span, trajs):
     """The placement's symbolic term with every library column at zero, its inputs'
     centres (means along the training trajectories) and spreads, and each column's
     spread along them (the coefficient's scale)."""
-    trajs = trajectories(model, train)
     _, spread = input_stats(placement, trajs, span)
     names = SYMBOLIC_CLASSES[placement].input_names
     probe = make_symbolic_term(placement, {}, np.zeros(len(names)), spread, {})
@@ -79,7 +78,8 @@ def library_scan(model: IDM, train, heldout, *, free, noise: float,
     """
     t0 = time.perf_counter()
     span = max(float(r.t[-1] - r.t[0]) for r in list(train) + list(heldout))
-    terms = [_zero_term(pl, model, train, span) for pl in placements]
+    trajs = trajectories(model, train)  # the baseline's, shared by the four placements
+    terms = [_zero_term(pl, model, train, span, trajs) for pl in placements]
     sup = IDM(model.params, tuple(model.effects) + tuple(terms))
     free = tuple(free)
     k = len(free)
