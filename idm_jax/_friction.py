@@ -24,6 +24,8 @@ def stribeck(v, F_s, F_c, v_s) -> Float[Array, ""]:
 def _abs_pow(x, n):
     # |x|^n, with a gradient that stays finite at x = 0 for n >= 1.
     ax = jnp.abs(x)
+    if isinstance(n, float) and n == 1.0:  # folded into the solve (idm_jax._fold)
+        return ax
     safe = jnp.where(ax > 0, ax, 1.0)
     return jnp.where(ax > 0, safe**n, 0.0)
 

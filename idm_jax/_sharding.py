@@ -178,6 +178,7 @@ def simulate_batch(params, waveforms, cycles: int, *, ts=None, config=None,
     ``traj.result``.
     """
     from ._model import IDM
+    from ._fold import with_folds
     from ._params import IDMParams
     from ._simulate import DEFAULT_SOLVER, SimulationError, _as_model, step_budget
 
@@ -196,6 +197,8 @@ def simulate_batch(params, waveforms, cycles: int, *, ts=None, config=None,
     n = batch_size(tuple(x for x, b in ((params, pb), (waveforms, wb)) if b))
     if final_only is None:
         final_only = ts is None
+    # exact exponents every lane shares (the drive's p, the friction's n): compiled in
+    config = with_folds(config, params, waveforms)
     # one static step budget for the whole batch: the longest lane's
     w_rep = _longest(waveforms) if wb else waveforms
     max_steps = step_budget(w_rep, int(cycles), config)

@@ -24,6 +24,7 @@ from jaxtyping import Array, Float, Int
 
 from ._clip import corner_clip
 from ._config import require_x64
+from ._fold import fold_args, guard, with_folds
 from ._friction import leuven_bristle_rate
 from ._model import IDM, FixedBody
 from ._params import IDMParams
@@ -105,6 +106,10 @@ class SolverConfig(eqx.Module):
     pcoeff: float = 0.0
     icoeff: float = 1.0
     dtmax: float | None = None  # largest step, in phase time (cycles for a superellipse)
+    # structural constants compiled into the solve ((name, value) pairs: the drive's p
+    # = 1 or 2, the friction exponent n = 1): set by the entry points from concrete
+    # values (idm_jax._fold.with_folds), not by hand
+    fold: tuple = eqx.field(static=True, default=())
 
     def controller(self, waveform: AbstractWaveform, cycles: int):
         """The step-size controller: PID on the scaled state, stepping onto the corners."""
@@ -152,9 +157,10 @@ def step_budget(waveform, cycles: int, config: SolverConfig) -> int:
 def _solve(model, waveform: AbstractWaveform, cycles: int, ts, config: SolverConfig,
            max_steps: int, final_only: bool = False):
     scale = model.state_scale
+    fold = config.fold
 
     def field(tau, u, args):
-        m, w = args
+        m, w = fold_args(fold, *args)  # exact exponents as compile-time constants
         return m.rates(tau, u * scale, w.drive(tau)) / scale
 
     t1 = waveform.tau_span(cycles)
@@ -182,7 +188,7 @@ def _solve(model, waveform: AbstractWaveform, cycles: int, ts, config: SolverCon
         adjoint=config.adjoint,
         throw=False,
     )
-    ys = sol.ys * scale
+    ys = sol.ys * scale * guard(fold, model, waveform)
     ys = jnp.where(jnp.isfinite(ys), ys, jnp.nan)
     return ys, taus, sol.stats["num_steps"], sol.result
 
@@ -319,6 +325,7 @@ def _reverse_via_forward_bwd(residuals, grad_obj, perturbed, diff, fn, ts, cycle
 def _run(fn, model, waveform, cycles, ts, config, max_steps):
     """Call a jitted solve, choosing how it is differentiated (see SolverConfig)."""
     kind = _ad_kind(model, waveform, ts)
+    config = with_folds(config, model, waveform)  # concrete exact exponents: compiled in
     cfg = resolve_adjoint(config)
     if kind == "reverse" and config.adjoint is None:
         return _reverse_via_forward((model, waveform), fn, ts, cycles, cfg, max_steps)

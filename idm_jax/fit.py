@@ -47,6 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from ._fold import common_folds, with_folds
 from ._model import IDM, FixedBody
 from ._params import PARAMETER_TABLE, IDMParams
 from ._simulate import (
@@ -441,6 +442,8 @@ def _build_problem(model, recordings, free, config, progress=False):
         cyc.append(int(c))
         ms.append(step_budget(w, int(c), cfg))
         kinds.append(r.experiment)
+    # exact exponents (p of the drives, n unless fitted) compiled into the solves
+    cfg = with_folds(cfg, idm, ws, exclude=tuple(sp.name for sp in specs))
     structural = tuple(dataclasses.replace(sp, scale=1.0) for sp in specs)
     problem = _Problem(model=idm, scales=jnp.asarray([sp.scale for sp in specs], dtype=float),
                        waveforms=tuple(ws), ts=tuple(ts), xs=tuple(xs),
@@ -683,7 +686,9 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
                 f"must match); fit it separately with fit()"
             )
     ms = tuple(max(b[0].max_steps[i] for b in built) for i in range(len(p0.max_steps)))
-    problems = [dataclasses.replace(b[0], max_steps=ms) for b in built]
+    # one compiled program for every fit: the exact exponents they all share
+    cfg = dataclasses.replace(p0.config, fold=common_folds([b[0].config for b in built]))
+    problems = [dataclasses.replace(b[0], max_steps=ms, config=cfg) for b in built]
     if starts is None:
         Y0 = jnp.stack([b[1] for b in built])
     elif isinstance(starts, (list, tuple)) and starts and isinstance(starts[0], dict):

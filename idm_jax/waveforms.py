@@ -132,6 +132,27 @@ def _exp_neg_jvp(primals, tangents):
     return out, -out * tangents[1]
 
 
+def _closed_fall(sigma, p: float):
+    """(s, ds/dsigma, F, dF/dsigma) of the fall for an exact p = 2 (ellipse) or p = 1
+    (triangle): the values of :func:`_fall_with_rates` in closed form (to round-off),
+    used when p is a compile-time constant (idm_jax._fold).
+
+    - p = 2: w = 1 - sigma, s = 1 - w^2, F = (1 - s^2)^(1/2) = w sqrt(2 - w^2),
+      ds = 2 w, dF = -2 s / sqrt(2 - w^2);
+    - p = 1: s = sigma, F = 1 - sigma, ds = 1, dF = -1.
+    """
+    inside = (sigma >= 0.0) & (sigma <= 1.0)
+    sigma = jnp.where(sigma < 0.0, 0.0, jnp.where(sigma > 1.0, 1.0, sigma))
+    z = jnp.where(inside, 1.0, 0.0)  # the clamped (constant) region has zero rates
+    w = 1.0 - sigma
+    if p == 1.0:
+        return sigma, z, w, -z
+    u = w * w
+    r = jnp.sqrt(2.0 - u)
+    s = 1.0 - u
+    return s, 2.0 * z * w, w * r, -2.0 * z * s / r
+
+
 def _fall_with_rates(sigma, p):
     """(s, ds/dsigma, F, dF/dsigma) of :func:`_fall_unit`, with the rates in closed form.
 
@@ -155,6 +176,8 @@ def _fall_with_rates(sigma, p):
     u/(1 - s^p) (a second use of q would make XLA split the chain on its own) and
     differentiated as exp(-log q), consistently with q^(1/p) = exp(log q / p).
     """
+    if isinstance(p, float) and p in (1.0, 2.0):  # folded into the solve (idm_jax._fold)
+        return _closed_fall(sigma, p)
     inside = (sigma >= 0.0) & (sigma <= 1.0)
     sigma = jnp.where(sigma < 0.0, 0.0, jnp.where(sigma > 1.0, 1.0, sigma))
     ge1 = p >= 1.0
