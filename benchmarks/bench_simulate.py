@@ -86,6 +86,20 @@ def bench_cycles(p, cycles, target, repeats, radau, start):
     rows.append(["idm_jax simulate_final, diffrax.Tsit5", name, f"{bx:.4f}",
                  f"{bx / cycles * 1e3:.3f}", f"{errx * 1e9:.3f}",
                  f"{int(trx.num_steps) / cycles:.0f} steps/cycle"])
+    # the same setting with the exponents left general (idm_jax._fold off): what
+    # compiling the ellipse's exact p = 2 and LuGre's n = 1 into the solve saves
+    import idm_jax._fold as _fold
+
+    _fold.ENABLED = False
+    try:
+        _, bg, trg = timeit(lambda: I.simulate_final(p, w, cycles, config=cfg), repeats)
+    finally:
+        _fold.ENABLED = True
+    errg = abs(float(trg.x1[-1]) - ref)
+    res["jax_general"] = dict(s=bg, err_nm=errg * 1e9, steps=int(trg.num_steps))
+    rows.append(["idm_jax simulate_final, exponents not folded", name, f"{bg:.4f}",
+                 f"{bg / cycles * 1e3:.3f}", f"{errg * 1e9:.3f}",
+                 f"{int(trg.num_steps) / cycles:.0f} steps/cycle"])
     # the default tolerances, and simulate() with 100 samples per cycle
     _, bd, trd = timeit(lambda: I.simulate_final(p, w, cycles), repeats)
     errd = abs(float(trd.x1[-1]) - ref)

@@ -25,12 +25,17 @@ ends in the entry points' non-finite-state error, never in a silently wrong answ
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-# name -> (the values that have a special form, how to reach the leaf)
+# IDM_JAX_FOLD=0 (or idm_jax._fold.ENABLED = False at run time) compiles the general
+# formulas everywhere: for benchmarks of the gain, and to rule the fold out when debugging
+ENABLED = os.environ.get("IDM_JAX_FOLD", "1") != "0"
+
+# name -> the values that have a special form
 FOLDABLE = {
     "n": (1.0,),
     "p": (1.0, 2.0),
@@ -61,6 +66,8 @@ def folds_for(model, waveforms, exclude=()) -> tuple[tuple[str, float], ...]:
     `exclude` (a fit's free parameters) are never folded."""
     from .waveforms import Superellipse
 
+    if not ENABLED:
+        return ()
     out = []
     params = getattr(model, "params", None)
     if "n" not in exclude and params is not None and hasattr(params, "n"):

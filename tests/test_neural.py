@@ -39,9 +39,12 @@ def base():
 
 
 @pytest.mark.parametrize("placement", PLACEMENTS)
-def test_zero_initialised_term_is_exactly_the_papers_model(base, placement):
+def test_zero_initialised_term_is_the_papers_model_to_rounding(base, placement):
     tr = I.simulate(IDM(P, [_term(placement)]), WAVE, 1, n_per_cycle=60)
-    assert np.max(np.abs(np.asarray(tr.x - base.x))) == 0.0
+    # to rounding: the two compiled programs may contract a multiply-add differently,
+    # which moves an accepted step (measured 7e-13 m); a term that acted would move
+    # the trajectory by orders more
+    assert np.max(np.abs(np.asarray(tr.x - base.x))) < 5e-12
 
 
 def test_constant_main_force_term_is_an_external_force():

@@ -43,7 +43,8 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from .._model import IDM
-from .._simulate import _simulate_jit, simulate, step_budget
+from .._fold import with_folds
+from .._simulate import SolverConfig, _simulate_jit, simulate, step_budget
 from ..fit import FIT_SOLVER, RESIDUAL_SCALE
 from ..io import Recording
 from ._term import PLACEMENTS, AbstractNeuralTerm, input_stats, make_term
@@ -71,6 +72,7 @@ class _Problem(eqx.Module):
     n_terms: int = eqx.field(static=True)
     cycles: tuple = eqx.field(static=True)
     max_steps: tuple = eqx.field(static=True)
+    config: SolverConfig = eqx.field(static=True, default=FIT_SOLVER)
 
     def to_model(self, y) -> IDM:
         k = len(self.free)
@@ -87,7 +89,7 @@ class _Problem(eqx.Module):
 
     def predict(self, y):
         m = self.to_model(y)
-        return tuple(_simulate_jit(m, w, c, ts, FIT_SOLVER, ms).x for w, c, ts, ms in
+        return tuple(_simulate_jit(m, w, c, ts, self.config, ms).x for w, c, ts, ms in
                      zip(self.waveforms, self.cycles, self.ts, self.max_steps))
 
     def residuals(self, y):
@@ -192,7 +194,9 @@ def _problem(model, recs, free, n_terms, lam_w, lam_p=0.0, y_prior=None):
     return _Problem(model=model, waveforms=tuple(ws), ts=tuple(ts), xs=tuple(xs),
                     lam_w=jnp.asarray(float(lam_w)), lam_p=jnp.asarray(float(lam_p)),
                     y_prior=yp, free=tuple(free), v0=v0, n_terms=n_terms,
-                    cycles=tuple(cyc), max_steps=tuple(ms))
+                    cycles=tuple(cyc), max_steps=tuple(ms),
+                    # exact exponents (the drives' p, n unless fitted): compiled in
+                    config=with_folds(FIT_SOLVER, model, ws, exclude=tuple(free)))
 
 
 def trajectories(model: IDM, recs):
