@@ -7,7 +7,8 @@ sensor noise plus the 10 nm quantum, alpha, beta, gamma free (a different noise 
 per recording). Ways to fit the same N recordings from the same start:
 
 1. ``idm_jax.fit_batch`` on one device: one jitted, vmapped Levenberg-Marquardt call
-   (optimistix), forward-mode Jacobians through the ODE solve;
+   (optimistix), forward-mode Jacobians through the ODE solve; and the same with
+   ``solver=optimistix.Dogleg(rtol=1e-8, atol=1e-4)``;
 2. with ``--devices D`` (D > 1): the same call sharded over D host CPU devices
    (``XLA_FLAGS=--xla_force_host_platform_device_count=D``, set by this script before
    JAX starts; the batch mesh of :func:`idm_jax.batch_mesh`), so that the D cores
@@ -107,20 +108,28 @@ def main(argv=None):
            "load_start": os.getloadavg()[0]}
     recs = recordings(args.n)
     model = I.FixedBody(START)
+    import optimistix as optx
+
     one_dev = I.batch_mesh(jax.devices()[:1])
-    batches = [("fit_batch, 1 device", one_dev)]
+    # optimistix' Dogleg with a 0.1 nm residual tolerance: the same optima in 5-7 steps
+    # where LM (the default) takes 10-45 (RESULTS.md, "Session 5")
+    dogleg = optx.Dogleg(rtol=1e-8, atol=1e-4)
+    batches = [("fit_batch, 1 device", one_dev, None),
+               ("fit_batch, 1 device, Dogleg", one_dev, dogleg)]
     if jax.device_count() > 1:
-        batches.append((f"fit_batch, sharded over {jax.device_count()} devices", None))
+        batches.append((f"fit_batch, sharded over {jax.device_count()} devices", None, None))
     print(f"\n== {args.n} fixed-body recordings, 121 samples each, free {FREE}")
 
     c_single, _ = timed(lambda: fit(model, recs[:1], FREE))
     out_b = {}
-    for label, mesh in batches:
-        first, _ = timed(lambda: fit_batch(model, [[r] for r in recs], FREE, mesh=mesh))
-        t, b = timed(lambda: fit_batch(model, [[r] for r in recs], FREE, mesh=mesh))
+    for label, mesh, solver in batches:
+        first, _ = timed(lambda: fit_batch(model, [[r] for r in recs], FREE, mesh=mesh,
+                                           solver=solver))
+        t, b = timed(lambda: fit_batch(model, [[r] for r in recs], FREE, mesh=mesh,
+                                       solver=solver))
         out_b[label] = (first - t, t, b)
-        print(f"{label:42s}: {t:8.2f} s  ({t / args.n * 1e3:.0f} ms per fit; compile "
-              f"{first - t:.1f} s)", flush=True)
+        print(f"{label:42s}: {t:8.2f} s  ({t / args.n * 1e3:.0f} ms per fit, at most "
+              f"{max(x.n_iter for x in b)} steps; compile {first - t:.1f} s)", flush=True)
     t_loop = None
     if not args.no_loop:
         t_loop, loop = timed(lambda: [fit(model, [r], FREE) for r in recs])
@@ -179,8 +188,11 @@ def main(argv=None):
               f"{np.mean([v[1] for v in lab]):.0f} solves per fit); its model agrees with "
               f"idm_jax to {agree * 1e9:.2f} nm; optima within {lab_diff:.2f} standard errors")
         print(f"ratio lab / fit_batch 1 device = {per * args.n / t1:6.2f}  (target >= 10x)")
+        t1d = out_b["fit_batch, 1 device, Dogleg"][1]
+        print(f"ratio lab / fit_batch 1 device, Dogleg = {per * args.n / t1d:6.2f}")
         res["lab"] = {"per_fit_s": per, "fitted": nl, "nfev": float(np.mean([v[1] for v in lab])),
                       "agree_m": agree, "ratio_vs_batch": per * args.n / t1,
+                      "ratio_vs_batch_dogleg": per * args.n / t1d,
                       "max_diff_se": lab_diff}
     if t_loop is not None:
         print(f"ratio loop / fit_batch 1 device = {t_loop / out_b['fit_batch, 1 device'][1]:.2f}")
@@ -202,6 +214,9 @@ def main(argv=None):
         # cannot certify it and runs on to max_steps = 50 (see RESULTS.md)
         first, _ = timed(lambda: fit(m5, [rec], FREE5, rtol=1e-4))
         t_lm, r5 = timed(lambda: fit(m5, [rec], FREE5, rtol=1e-4))
+        timed(lambda: fit(m5, [rec], FREE5, solver=dogleg))
+        t_dl, r5d = timed(lambda: fit(m5, [rec], FREE5, solver=dogleg))
+        d_dl = max(abs(r5d.values[n] - r5.values[n]) / r5.stderr[n] for n in FREE5)
         fn5, y5, info5 = scipy_setup(m5, rec, FREE5)
         c5, _ = timed(lambda: fn5(y5, rec.x).block_until_ready())
         t_sp5, (ys, nfev) = timed(lambda: scipy_fit(np.asarray(rec.x), fn5, y5))
@@ -219,6 +234,8 @@ def main(argv=None):
               f"({r5.n_iter} steps, converged {r5.success}, {t_lm / max(r5.n_iter, 1):.2f} s "
               f"per step; compile {first - t_lm:.1f} s); target <= 10 s; rms "
               f"{r5.rmse_total:.4e} m, {err:.1f} standard errors from the truth")
+        print(f"{'idm_jax fit, Dogleg (atol 1e-4)':42s}: {t_dl:8.2f} s  ({r5d.n_iter} steps, "
+              f"converged {r5d.success}); {d_dl:.3f} standard errors from the LM optimum")
         print(f"{'scipy least_squares (FD Jacobian)':42s}: {t_sp5:8.2f} s  ({nfev} residual "
               f"evaluations; residual compile {c5:.1f} s); rms {rms(ys):.4e} m, "
               f"{err_sp:.1f} standard errors from the truth")
@@ -226,6 +243,7 @@ def main(argv=None):
               f"evaluations); rms {rms(ysb):.4e} m, {err_spb:.1f} standard errors from the truth")
         print(f"ratio scipy / idm_jax fit = {t_sp5 / t_lm:.2f} (diff_step 1e-4: "
               f"{t_sp5b / t_lm:.2f}); scipy vs fit max {d5:.2f} standard errors")
+        res["single_dogleg"] = {"time_s": t_dl, "n_iter": r5d.n_iter, "diff_se": d_dl}
         res["single"] = {"time_s": t_lm, "n_iter": r5.n_iter, "success": r5.success,
                          "compile_s": first - t_lm,
                          "scipy_s": t_sp5, "scipy_nfev": int(nfev), "n_samples": len(rec),

@@ -323,9 +323,21 @@ def _value_and_jacfwd(fn, y):
     return r, J
 
 
+def _solver(rtol, atol, solver):
+    """The optimistix least-squares solver of a fit: `solver` if given, else LM."""
+    if solver is not None:
+        if not isinstance(solver, optx.AbstractLeastSquaresSolver):
+            raise FitError(f"solver must be an optimistix least-squares solver (e.g. "
+                           f"optimistix.Dogleg(rtol=1e-8, atol=1e-4)), got "
+                           f"{type(solver).__name__}")
+        return solver
+    return optx.LevenbergMarquardt(rtol=rtol, atol=rtol if atol is None else atol)
+
+
 @eqx.filter_jit
-def _run(y0, problem: _Problem, max_steps: int, rtol: float, atol: float | None = None):
-    solver = optx.LevenbergMarquardt(rtol=rtol, atol=rtol if atol is None else atol)
+def _run(y0, problem: _Problem, max_steps: int, rtol: float, atol: float | None = None,
+         solver=None):
+    solver = _solver(rtol, atol, solver)
     sol = optx.least_squares(_residual, solver, y0, problem, max_steps=max_steps, throw=False)
     r, J = _value_and_jacfwd(problem.residuals, sol.value)
     # predictions from the residuals (saves compiling another solve)
@@ -599,7 +611,7 @@ def _start_y(specs, y0, start):
 
 def fit(model, recordings, free, *, config=None, max_steps: int = 50, rtol: float = 1e-8,
         progress: bool = False, throw: bool = True, start=None,
-        atol: float | None = None) -> FitResult:
+        atol: float | None = None, solver=None) -> FitResult:
     """Fit the free parameters of `model` to `recordings` by Levenberg-Marquardt.
 
     **Arguments:**
@@ -616,6 +628,10 @@ def fit(model, recordings, free, *, config=None, max_steps: int = 50, rtol: floa
       ``atol + rtol |y|`` (y: the transformed parameters, O(1)) and every residual by
       less than ``atol + rtol |r|`` (r in micrometres): ``atol=1e-4`` stops once no
       sample moves by 0.1 nm.
+    - `solver`: another optimistix least-squares solver instead of Levenberg-Marquardt
+      (then `rtol`/`atol` are its own). ``optimistix.Dogleg(rtol=1e-8, atol=1e-4)``
+      reached the same optima in 5-7 steps where LM took 10-45 (benchmarks/RESULTS.md,
+      "Session 5"); LM stays the default (the diagnosis is calibrated with it).
     - `progress`: print a progress line per LM step on stderr.
     - `throw`: raise :class:`FitError` when the fit fails outright (the ODE solver fails
       at the optimum); a fit that only hits `max_steps` warns instead.
@@ -630,7 +646,8 @@ def fit(model, recordings, free, *, config=None, max_steps: int = 50, rtol: floa
         _BAR.start("fit", max_steps)
     try:
         y, n_iter, code, r, J, preds = _run(y0, problem, int(max_steps), float(rtol),
-                                            None if atol is None else float(atol))
+                                            None if atol is None else float(atol),
+                                            _solver(rtol, atol, solver))
         y = np.asarray(y)
     finally:
         _BAR.stop()
@@ -650,14 +667,17 @@ def _stack(trees):
 
 def fit_batch(model, recording_lists, free, *, starts=None, config=None,
               max_steps: int = 50, rtol: float = 1e-8, progress: bool = False,
-              throw: bool = False, mesh=None) -> list[FitResult]:
+              throw: bool = False, mesh=None, atol: float | None = None,
+              solver=None) -> list[FitResult]:
     """Fit many independent data sets in ONE vmapped, jitted call, sharded over devices.
 
     `recording_lists` is a list of B recording lists (one per independent fit), each
     with the same structure: the same number of recordings, experiments, sample counts
     and drive type (their data, sample times and drive parameters may differ). `starts`
     optionally gives B start points (a list of dicts name -> value, or a (B, k) array of
-    physical values); the default starts every fit at `model`'s values.
+    physical values); the default starts every fit at `model`'s values. `max_steps`,
+    `rtol`, `atol` and `solver` as in :func:`fit` (a vmapped loop runs until its slowest
+    fit stops: a solver that needs fewer steps shortens every fit of the batch).
 
     The B fits are split over `mesh` (default :func:`idm_jax.batch_mesh`: every device
     JAX sees, axis ``"batch"``) with :func:`idm_jax.sharded_vmap`: each device runs the
@@ -709,7 +729,8 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
         _BAR.start(f"fit_batch ({len(built)} fits)", max_steps * len(built))
     try:
         out = sharded_vmap(_fit_lane, (Y0, stacked), (static0,),
-                           (int(max_steps), float(rtol)), mesh=mesh, manual=False)
+                           (int(max_steps), _solver(rtol, atol, solver)), mesh=mesh,
+                           manual=False)
         out = jax.tree.map(np.asarray, out)
     finally:
         _BAR.stop()
@@ -725,9 +746,9 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
     return results
 
 
-def _fit_lane(y0, arr, static, max_steps, rtol):
+def _fit_lane(y0, arr, static, max_steps, solver):
     """One fit of a batch: the lane function that :func:`sharded_vmap` vmaps and shards."""
-    return _run(y0, eqx.combine(arr, static), max_steps, rtol)
+    return _run(y0, eqx.combine(arr, static), max_steps, 0.0, None, solver)
 
 
 
