@@ -3,8 +3,10 @@
 Forward ellipse drive, 10 and 100 cycles (1000 with --long): idm_jax against scipy
 solve_ivp (LSODA, Radau; Python right-hand side, tests/reference.py) and a fixed-step
 RK4 written in C (rk4_floor.c, compiled here with `cc`), all at the same final-x1
-accuracy: every method walks a ladder of settings from loose to tight and is timed at
-the first one whose final-x1 error against the reference is within --target-nm. Also:
+accuracy: the C RK4 and scipy walk a ladder of settings from loose to tight and are timed
+at the first one whose final-x1 error against the reference is within --target-nm;
+idm_jax runs every candidate (Tsit5, Dopri5 and Dopri8 unrolled, several tolerances)
+and is timed at the fastest within the target. Also:
 idm_jax at its default tolerances, `simulate` with 100 samples per cycle, compile time
 of each entry point (first call and warm) and of the CLI with a cold and a warm
 persistent compilation cache. (The vmapped batch of 1024 parameter sets of issue 2
@@ -28,17 +30,22 @@ import numpy as np
 from _common import (ROOT, I, W, block, c_floor, c_rk4_x1, machine, reference_x1, save_json,
                      scipy_x1, table, time_min, timeit)
 
-_U = I.UnrolledTsit5()  # diffrax's Tsit5 with its stages unrolled (idm_jax._tsit5)
+_U = I.UnrolledTsit5()  # diffrax's Tsit5 with its stages unrolled (idm_jax._unrolled)
+_PI = dict(pcoeff=0.4, icoeff=0.3)
+# every candidate is run; the fastest within the accuracy target is timed against the
+# peers (the C RK4 and scipy walk their ladders to the first setting within it)
 JAX_LADDER = [
-    # "Tsit5" = idm_jax.UnrolledTsit5 here (the fastest setting; the package's default
-    # solver is diffrax.Tsit5, timed below as "default" and "diffrax.Tsit5")
+    # "Tsit5" = idm_jax.UnrolledTsit5 here (the package's default solver is
+    # diffrax.Tsit5, timed below as "defaults" and "diffrax.Tsit5")
     ("FAST_SOLVER tolerances (Tsit5, rtol=atol=1e-6, PI 0.4/0.3)",
-     I.SolverConfig(solver=_U, rtol=1e-6, atol=1e-6, pcoeff=0.4, icoeff=0.3)),
-    ("Tsit5, rtol=atol=3e-7, PI 0.4/0.3",
-     I.SolverConfig(solver=_U, rtol=3e-7, atol=3e-7, pcoeff=0.4, icoeff=0.3)),
-    ("Tsit5, rtol=atol=1e-7, PI 0.4/0.3",
-     I.SolverConfig(solver=_U, rtol=1e-7, atol=1e-7, pcoeff=0.4, icoeff=0.3)),
+     I.SolverConfig(solver=_U, rtol=1e-6, atol=1e-6, **_PI)),
+    ("Tsit5, rtol=atol=3e-7, PI 0.4/0.3", I.SolverConfig(solver=_U, rtol=3e-7, atol=3e-7, **_PI)),
+    ("Tsit5, rtol=atol=1e-7, PI 0.4/0.3", I.SolverConfig(solver=_U, rtol=1e-7, atol=1e-7, **_PI)),
     ("DEFAULT_SOLVER tolerances (Tsit5, rtol=atol=1e-8, I)", I.SolverConfig(solver=_U)),
+    ("Dopri5, rtol=atol=1e-6, PI 0.4/0.3",
+     I.SolverConfig(solver=I.UnrolledDopri5(), rtol=1e-6, atol=1e-6, **_PI)),
+    ("Dopri8, rtol=atol=3e-6, I", I.SolverConfig(solver=I.UnrolledDopri8(), rtol=3e-6, atol=3e-6)),
+    ("Dopri8, rtol=atol=1e-6, I", I.SolverConfig(solver=I.UnrolledDopri8(), rtol=1e-6, atol=1e-6)),
 ]
 SCIPY_LADDER = [1e-6, 3e-7, 1e-7, 3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e-10, 1e-11]
 C_LADDER = [500, 750, 1000, 1500, 2000, 3000, 4000, 6000, 8000, 12000, 16000, 24000, 32000,
@@ -66,24 +73,34 @@ def bench_cycles(p, cycles, target, repeats, radau, start):
     def run_jax(cfg):
         return float(I.simulate_final(p, w, cycles, config=cfg).x1[-1])
 
-    ij, err, tries = walk([c for _, c in JAX_LADDER], run_jax, ref, target, start.get("jax", 0))
-    name, cfg = JAX_LADDER[ij]
-    first, best, tr = timeit(lambda: I.simulate_final(p, w, cycles, config=cfg), repeats)
-    steps = int(tr.num_steps)
+    tried = []
+    for cname, ccfg in JAX_LADDER:
+        e = abs(run_jax(ccfg) - ref)
+        _, b, tr = timeit(lambda: I.simulate_final(p, w, cycles, config=ccfg), repeats)
+        tried.append((cname, ccfg, e, b, int(tr.num_steps)))
+        rows.append(["idm_jax simulate_final (candidate)", cname, f"{b:.4f}",
+                     f"{b / cycles * 1e3:.3f}", f"{e * 1e9:.3f}",
+                     f"{int(tr.num_steps) / cycles:.0f} steps/cycle"
+                     + ("" if e <= target else ", misses the target")])
+    ok = [t for t in tried if t[2] <= target] or [min(tried, key=lambda t: t[2])]
+    name, cfg, err, best, steps = min(ok, key=lambda t: t[3])
     res["jax"] = dict(setting=name, s=best, err_nm=err * 1e9, steps=steps,
-                      tried=[(JAX_LADDER[i][0], e * 1e9) for i, e in tries])
-    rows.append(["idm_jax simulate_final", name, f"{best:.4f}", f"{best / cycles * 1e3:.3f}",
-                 f"{err * 1e9:.3f}", f"{steps / cycles:.0f} steps/cycle"])
-    # the same setting with diffrax's own Tsit5 (stages in an inner while loop), in
-    # this run: what UnrolledTsit5 (the default solver) saves per step
+                      tried=[(t[0], t[2] * 1e9, t[3]) for t in tried])
+    rows.append(["**idm_jax simulate_final (fastest within the target)**", name, f"{best:.4f}",
+                 f"{best / cycles * 1e3:.3f}", f"{err * 1e9:.3f}", f"{steps / cycles:.0f} steps/cycle"])
+    # the same setting with diffrax's own solver (stages in an inner while loop), in
+    # this run: what unrolling the stages saves per step
     import diffrax
     import equinox as eqx
 
-    cfg_dx = eqx.tree_at(lambda c: c.solver, cfg, diffrax.Tsit5())
+    rolled = {I.UnrolledTsit5: diffrax.Tsit5, I.UnrolledDopri5: diffrax.Dopri5,
+              I.UnrolledDopri8: diffrax.Dopri8}.get(type(cfg.solver), type(cfg.solver))
+    cfg_dx = eqx.tree_at(lambda c: c.solver, cfg, rolled())
     _, bx, trx = timeit(lambda: I.simulate_final(p, w, cycles, config=cfg_dx), repeats)
     errx = abs(float(trx.x1[-1]) - ref)
     res["jax_diffrax_tsit5"] = dict(s=bx, err_nm=errx * 1e9, steps=int(trx.num_steps))
-    rows.append(["idm_jax simulate_final, diffrax.Tsit5", name, f"{bx:.4f}",
+    rows.append([f"idm_jax simulate_final, diffrax.{rolled.__name__} (stages rolled)", name,
+                 f"{bx:.4f}",
                  f"{bx / cycles * 1e3:.3f}", f"{errx * 1e9:.3f}",
                  f"{int(trx.num_steps) / cycles:.0f} steps/cycle"])
     # the same setting with the exponents left general (idm_jax._fold off): what
@@ -145,7 +162,6 @@ def bench_cycles(p, cycles, target, repeats, radau, start):
         rows.append([f"scipy solve_ivp {method}", f"rtol=atol={rtol:g} (scaled state)",
                      f"{bsp:.3f}", f"{bsp / cycles * 1e3:.3f}", f"{errs * 1e9:.3f}", ""])
         start[method] = isp
-    start["jax"] = ij
     return rows, res
 
 

@@ -33,7 +33,9 @@ from ._simulate import (
     simulate_fixed_body as simulate_fixed_body,
     simulate_final as simulate_final,
 )
-from ._tsit5 import UnrolledTsit5 as UnrolledTsit5
+from ._unrolled import UnrolledDopri5 as UnrolledDopri5
+from ._unrolled import UnrolledDopri8 as UnrolledDopri8
+from ._unrolled import UnrolledTsit5 as UnrolledTsit5
 from ._vector_field import (
     STATE_NAMES as STATE_NAMES,
     fixed_body_vector_field as fixed_body_vector_field,

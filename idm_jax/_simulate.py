@@ -83,7 +83,7 @@ class FixedBodyTrajectory(eqx.Module):
 class SolverConfig(eqx.Module):
     """Solver, tolerances (on the scaled state) and step budget for a simulation."""
 
-    # diffrax.Tsit5 by default. UnrolledTsit5() (idm_jax._tsit5: the same tableau, stages
+    # diffrax.Tsit5 by default. UnrolledTsit5() (idm_jax._unrolled: the same tableau, stages
     # unrolled) gives the same solution to rounding at 1.4-2x less time per step, but
     # ~40 % more compile time (the field is inlined seven times): worth it for long
     # simulations, large batches and sweeps, not for the many short compiles of a fit

@@ -43,3 +43,24 @@ def test_library_scan_finds_a_sensor_drift_and_its_rate_exactly():
     assert f.rmse_train < 1e-13 and f.rmse_heldout < 1e-13
     # and the runner-up columns explain less
     assert all(v < scores[best] for k, v in scores.items() if k != best)
+
+
+def test_library_scan_refits_given_pairs_from_given_starts():
+    # `pairs`: refit exactly these (placement, column[, start]) in this order
+    rate = 2e-6
+    model = IDM(P)
+    train = [_drifted(measure(model, W.ellipse("forward", 100.0), 1, fs=25e3, noise=0.0,
+                              quantum=0.0, name="a.csv"), rate, 1.5e-3)]
+    held = [_drifted(measure(model, W.ellipse("forward", 70.0), 1, fs=25e3, noise=0.0,
+                             quantum=0.0, name="b.csv"), rate, 1.5e-3)]
+    with pytest.raises(ValueError, match="no column 'nope' at placement 'measurement'"):
+        library_scan(model, train, held, free=(), noise=1e-9, placements=("measurement",),
+                     pairs=[("measurement", "nope")])
+    scores, fits = library_scan(model, train, held, free=(), noise=1e-9,
+                                placements=("measurement",),
+                                pairs=[("measurement", "t", -3 * rate), ("measurement", "x")])
+    assert [scan_key(f) for f in fits] == ["library:measurement:t", "library:measurement:x"]
+    # linear in the coefficient: from a start of the wrong sign it still lands on the rate
+    assert fits[0].term.coefficients()["t"] == pytest.approx(rate, rel=1e-6)
+    # a term proportional to the position itself cannot explain a drift
+    assert fits[1].rmse_train > 100 * fits[0].rmse_train

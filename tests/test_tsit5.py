@@ -1,4 +1,5 @@
-"""UnrolledTsit5 (idm_jax._tsit5): diffrax's Tsit5 with its stages as straight-line code.
+"""UnrolledTsit5, UnrolledDopri5, UnrolledDopri8 (idm_jax._unrolled): diffrax's pairs with
+their stages as straight-line code.
 
 Checked against diffrax.Tsit5 (same steps: same numbers to rounding), against closed
 forms (5th order, FSAL refreshed after a jump of the right-hand side), and on the IDM.
@@ -70,3 +71,39 @@ def test_idm_solution_matches_diffrax_tsit5_and_vmaps():
     for i, s in enumerate((0.8e6, 1.2e6)):
         one = I.simulate_final(I.IDM(I.IDMParams(alpha=0.1, sigma0=s)), w, 2, config=fast)
         assert float(jnp.abs(batch.x1[i, -1] - one.x1[-1])) < 1e-11
+
+
+@pytest.mark.parametrize("unrolled, rolled", [(I.UnrolledDopri5, diffrax.Dopri5),
+                                              (I.UnrolledDopri8, diffrax.Dopri8)])
+def test_unrolled_dormand_prince_pairs_take_diffraxs_steps(unrolled, rolled):
+    # adaptive, with dense output at save times between the steps: the same steps, the
+    # same interpolant, the same numbers to rounding
+    ts = jnp.linspace(0.0, 5.0, 37)
+    ctrl = diffrax.PIDController(rtol=1e-7, atol=1e-7)
+    a = _solve(unrolled(), _forced, 5.0, [1.0, 0.0], ts=ts, controller=ctrl)
+    b = _solve(rolled(), _forced, 5.0, [1.0, 0.0], ts=ts, controller=ctrl)
+    assert int(a.stats["num_steps"]) == int(b.stats["num_steps"])
+    # the interpolant: to rounding amplified by Dopri8's large dense-output coefficients
+    np.testing.assert_allclose(np.asarray(a.ys), np.asarray(b.ys), rtol=0, atol=5e-12)
+    a1 = _solve(unrolled(), _forced, 5.0, [1.0, 0.0], controller=ctrl).ys
+    b1 = _solve(rolled(), _forced, 5.0, [1.0, 0.0], controller=ctrl).ys
+    np.testing.assert_allclose(np.asarray(a1), np.asarray(b1), rtol=0, atol=1e-13)
+    # fixed steps on a closed form: the same method's error as diffrax's
+    f = lambda t, y, args: -y + jnp.cos(t)  # noqa: E731
+    exact = (np.sin(3.0) + np.cos(3.0) - np.exp(-3.0)) / 2
+    errs = []
+    for h in (1.0, 0.5):
+        eu = abs(float(_solve(unrolled(), f, 3.0, 0.0, dt0=h).ys[-1]) - exact)
+        er = abs(float(_solve(rolled(), f, 3.0, 0.0, dt0=h).ys[-1]) - exact)
+        assert eu == pytest.approx(er, rel=1e-2, abs=1e-14)
+        errs.append(eu)
+    assert errs[1] < errs[0] / 2**5  # at least fifth order
+
+
+def test_unrolled_dopri5_on_the_idm_matches_diffrax():
+    m, w = I.IDM(I.IDMParams(alpha=0.1)), I.waveforms.ellipse("forward", 100.0)
+    kw = dict(rtol=1e-6, atol=1e-6, pcoeff=0.4, icoeff=0.3)
+    a = I.simulate_final(m, w, 2, config=I.SolverConfig(solver=I.UnrolledDopri5(), **kw))
+    b = I.simulate_final(m, w, 2, config=I.SolverConfig(solver=diffrax.Dopri5(), **kw))
+    assert abs(float(a.x1[-1] - b.x1[-1])) < 5e-11
+    assert abs(int(a.num_steps) - int(b.num_steps)) < 0.02 * int(b.num_steps)

@@ -45,13 +45,15 @@ PERIODIC_SHARE = 0.6
 V_REF = 0.01  # [m/s]: "at 10 mm/s"
 
 
-def term_along(fit_model, term, recordings):
-    """(inputs U [k, n], output f [n], times t, recording index) along the trajectories."""
+def term_along(fit_model, term, recordings, trajs=None):
+    """(inputs U [k, n], output f [n], times t, recording index) along the trajectories
+    (`trajs`: ``fit_model``'s at the recordings' samples, from
+    :func:`idm_jax.neural._fit.trajectories`, if already simulated)."""
     Us, fs, ts, idx = [], [], [], []
     for j, rec in enumerate(recordings):
         w = rec.waveform()
         t = rec.t - rec.t[0]
-        tr = simulate(fit_model, w, rec.cycles(), ts=t)
+        tr = simulate(fit_model, w, rec.cycles(), ts=t) if trajs is None else trajs[j][0]
         d = jax.vmap(w.drive)(w.tau_of_t(jnp.asarray(t)))
         rate = np.asarray(bounded_rate(d.dV, d.dt))
         # x (sensor placement): the reading before the correction (x1, for a model

@@ -57,7 +57,7 @@ def _zero_term(placement, model, train, span, trajs):
     _, spread = input_stats(placement, trajs, span)
     names = SYMBOLIC_CLASSES[placement].input_names
     probe = make_symbolic_term(placement, {}, np.zeros(len(names)), spread, {})
-    U = term_along(model, probe, train)[0]
+    U = term_along(model, probe, train, trajs)[0]  # the shared baseline trajectories
     center = np.mean(U, axis=1)
     center[list(names).index("t")] = span / 2  # t as input_stats maps it
     cols = library_columns(names, U, center, np.asarray(spread))
@@ -80,6 +80,14 @@ def library_scan(model: IDM, train, heldout, *, free, noise: float,
     span = max(float(r.t[-1] - r.t[0]) for r in list(train) + list(heldout))
     trajs = trajectories(model, train)  # the baseline's, shared by the four placements
     terms = [_zero_term(pl, model, train, span, trajs) for pl in placements]
+    for pc in pairs or ():
+        known = ({c for c in terms[placements.index(pc[0])].columns if c not in LIBRARY_SKIP}
+                 if pc[0] in placements else set())
+        if pc[1] not in known:
+            raise ValueError(
+                f"library_scan: no column {pc[1]!r} at placement {pc[0]!r} to refit; "
+                + (f"its columns: {', '.join(sorted(known))}" if known else
+                   f"scanned placements: {', '.join(placements)}"))
     sup = IDM(model.params, tuple(model.effects) + tuple(terms))
     free = tuple(free)
     k = len(free)
