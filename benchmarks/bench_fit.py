@@ -8,7 +8,8 @@ per recording). Ways to fit the same N recordings from the same start:
 
 1. ``idm_jax.fit_batch`` on one device: one jitted, vmapped Levenberg-Marquardt call
    (optimistix), forward-mode Jacobians through the ODE solve; and the same with
-   ``solver=optimistix.Dogleg(rtol=1e-8, atol=1e-4)``;
+   ``solver=optimistix.Dogleg(rtol=1e-8, atol=1e-4)``, and with the ODE solves'
+   stages unrolled (``config=SolverConfig(solver=UnrolledTsit5(), adjoint=ForwardMode())``);
 2. with ``--devices D`` (D > 1): the same call sharded over D host CPU devices
    (``XLA_FLAGS=--xla_force_host_platform_device_count=D``, set by this script before
    JAX starts; the batch mesh of :func:`idm_jax.batch_mesh`), so that the D cores
@@ -82,8 +83,8 @@ def main(argv=None):
                               noise=5e-9, experiment="fixed_body", seed=s, name=f"r{s}.csv")
                 for s in range(n)]
 
-    def scipy_setup(model, rec, free):
-        fn, y0, info = residual_function(model, [rec], free)
+    def scipy_setup(model, rec, free, config=None):
+        fn, y0, info = residual_function(model, [rec], free, config=config)
         base = info.args
 
         @jax.jit
@@ -114,19 +115,25 @@ def main(argv=None):
     # optimistix' Dogleg with a 0.1 nm residual tolerance: the same optima in 5-7 steps
     # where LM (the default) takes 10-45 (RESULTS.md, "Session 5")
     dogleg = optx.Dogleg(rtol=1e-8, atol=1e-4)
-    batches = [("fit_batch, 1 device", one_dev, None),
-               ("fit_batch, 1 device, Dogleg", one_dev, dogleg)]
+    import diffrax
+
+    # and the ODE solves with their stages unrolled: lanes pay in a batch
+    unrolled = I.SolverConfig(solver=I.UnrolledTsit5(), adjoint=diffrax.ForwardMode())
+    batches = [("fit_batch, 1 device", one_dev, None, None),
+               ("fit_batch, 1 device, Dogleg", one_dev, dogleg, None),
+               ("fit_batch, 1 device, Dogleg, UnrolledTsit5", one_dev, dogleg, unrolled)]
     if jax.device_count() > 1:
-        batches.append((f"fit_batch, sharded over {jax.device_count()} devices", None, None))
+        batches.append((f"fit_batch, sharded over {jax.device_count()} devices", None, None,
+                        None))
     print(f"\n== {args.n} fixed-body recordings, 121 samples each, free {FREE}")
 
     c_single, _ = timed(lambda: fit(model, recs[:1], FREE))
     out_b = {}
-    for label, mesh, solver in batches:
+    for label, mesh, solver, cfg in batches:
         first, _ = timed(lambda: fit_batch(model, [[r] for r in recs], FREE, mesh=mesh,
-                                           solver=solver))
+                                           solver=solver, config=cfg))
         t, b = timed(lambda: fit_batch(model, [[r] for r in recs], FREE, mesh=mesh,
-                                       solver=solver))
+                                       solver=solver, config=cfg))
         out_b[label] = (first - t, t, b)
         print(f"{label:42s}: {t:8.2f} s  ({t / args.n * 1e3:.0f} ms per fit, at most "
               f"{max(x.n_iter for x in b)} steps; compile {first - t:.1f} s)", flush=True)
@@ -142,6 +149,16 @@ def main(argv=None):
     print(f"{'scipy least_squares (FD Jacobian)':42s}: {t_scipy:8.2f} s  "
           f"({t_scipy / args.n * 1e3:.0f} ms per fit, "
           f"{np.mean([s[1] for s in sp]):.0f} residual evaluations per fit)")
+    # scipy on the residual with unrolled stages too (the fair peer of that row)
+    fn_u, _, _ = scipy_setup(model, recs[0], FREE, unrolled)
+    fn_u(y0, recs[0].x).block_until_ready()
+    t_scipy_u, spu = timed(lambda: [scipy_fit(np.asarray(r.x), fn_u, y0) for r in recs])
+    print(f"{'scipy least_squares, UnrolledTsit5 residual':42s}: {t_scipy_u:8.2f} s  "
+          f"({t_scipy_u / args.n * 1e3:.0f} ms per fit)")
+    t_u = out_b["fit_batch, 1 device, Dogleg, UnrolledTsit5"][1]
+    print(f"ratio scipy (UnrolledTsit5 residual) / fit_batch, Dogleg, UnrolledTsit5 = "
+          f"{t_scipy_u / t_u:6.2f}")
+    res["scipy_unrolled_s"] = t_scipy_u
     print(f"compile: fit {c_single:.1f} s, scipy residual {c_scipy:.1f} s")
     ref = out_b["fit_batch, 1 device"][2]
     for label, (comp, t, b) in out_b.items():
@@ -190,6 +207,9 @@ def main(argv=None):
         print(f"ratio lab / fit_batch 1 device = {per * args.n / t1:6.2f}  (target >= 10x)")
         t1d = out_b["fit_batch, 1 device, Dogleg"][1]
         print(f"ratio lab / fit_batch 1 device, Dogleg = {per * args.n / t1d:6.2f}")
+        print(f"ratio lab / fit_batch 1 device, Dogleg, UnrolledTsit5 = "
+              f"{per * args.n / t_u:6.2f}")
+        res["lab_ratio_vs_batch_dogleg_unrolled"] = per * args.n / t_u
         res["lab"] = {"per_fit_s": per, "fitted": nl, "nfev": float(np.mean([v[1] for v in lab])),
                       "agree_m": agree, "ratio_vs_batch": per * args.n / t1,
                       "ratio_vs_batch_dogleg": per * args.n / t1d,
