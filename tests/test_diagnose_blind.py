@@ -109,6 +109,9 @@ def test_located_shares_sum_to_one_per_view(blind):
 
 
 @pytest.mark.slow
+@pytest.mark.long  # (72 s) in CI the same claim is checked on the backlash and the drift
+# (tests/test_unmodelled_blind.py::test_library_diagnosis_calls_the_residual_unmodelled);
+# the drag's learned term is test_learned_term_names_* there
 def test_out_of_library_drag_is_unmodelled_not_misnamed(blind):
     truth, d, _ = blind("out_of_library", ["quadratic_drag"], SEEDS["out_of_library"])
     rep = d.report()
@@ -116,11 +119,11 @@ def test_out_of_library_drag_is_unmodelled_not_misnamed(blind):
     assert rep["detected"] == []
 
 
-#: the concealed-effect cases run by default (PE creep, a sensor lag; the external
-#: force is in the fast tests above): each takes 0.7-2.5 min on
-#: a 2-core machine, so the others are `long` (IDM_LONG_TESTS=1), to keep this file and
-#: test_effects.py under ~8 min together.
-DEFAULT_EFFECTS = ("piezo_creep", "sensor_lowpass")
+#: the concealed-effect cases run by default (PE creep; the external force is in the
+#: fast tests above): each takes 0.5-2.5 min on a 2-core machine, so the others (the
+#: sensor lag too since session 5, to keep the whole suite under ~18 min) are `long`
+#: (IDM_LONG_TESTS=1).
+DEFAULT_EFFECTS = ("piezo_creep",)
 #: normal_force_modulation (seed 405, kappa = -0.0704) used to stop in a local minimum
 #: (kappa -0.033, 6.7x the noise); the restart of a refit that stops above the noise
 #: (diagnose/_core.py) finds kappa = -0.0706, 3.8 nm = the noise floor (measured

@@ -45,10 +45,10 @@ def test_only_exact_concrete_values_are_folded():
     assert seen == [(("n", 1.0),)]
 
 
-@pytest.mark.parametrize("shape", ["ellipse", "triangle"])
-def test_folded_solve_equals_the_general_one(shape):
+def test_folded_solve_equals_the_general_one():
+    # (the triangle's closed form is checked against the general one above)
     p = I.IDMParams(alpha=0.1)
-    w = getattr(W, shape)()
+    w = W.ellipse()
     folded = I.simulate_final(p, w, 2)
     # under jit the waveform's p and the params' n are traced: the general program
     general = jax.jit(lambda p_, w_: I.simulate_final(p_, w_, 2).x1)(p, w)
