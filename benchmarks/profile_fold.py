@@ -4,7 +4,7 @@
 
 1. The vector field alone, in a 20 000-iteration fori_loop (one lane), us per
    evaluation: parameters and waveform as traced arguments (what every solve sees),
-   general exponents against folded (p = 2, n = 1), and with every parameter a
+   general exponents against folded (n = 1 alone; p = 2 and n = 1), and with every parameter a
    compile-time constant but the general formulas (XLA folds the constants, but does
    not turn exp(2 log x) into x^2).
 2. The IDM solve (forward ellipse, alpha = 0, UnrolledTsit5, rtol = atol = 1e-7, PI
@@ -64,6 +64,7 @@ def field_costs(repeats):
 
     rows = []
     for label, fold, const in [("traced, general exponents", (), False),
+                               ("traced, folded n = 1 only", (("n", 1.0),), False),
                                ("traced, folded p = 2, n = 1", (("n", 1.0), ("p", 2.0)), False),
                                ("constant parameters, general formulas", (), True)]:
         rows.append((label, _best(make(fold, const), repeats) / N * 1e6))

@@ -13,7 +13,7 @@ When such a value is *concrete* at the call (not traced: nobody differentiates w
 respect to it there), the entry point records it in ``SolverConfig.fold`` (static), and
 the solve replaces the leaf by the Python float inside its trace, so XLA compiles the
 special form (:func:`with_folds` at the boundary, :func:`fold_args` in the vector field).
-Measured on the IDM (forward ellipse, 100 cycles, one lane): 1.8-1.9x less time per step
+Measured on the IDM (forward ellipse, 100 cycles, one lane): 1.7-1.8x less time per step
 (benchmarks/RESULTS.md, "Session 5"). The folded program is a separate compile: the
 ellipse, the triangle and every other p are three programs; all other values share one.
 

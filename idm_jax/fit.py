@@ -331,13 +331,11 @@ def _solver(rtol, atol, solver):
                            f"optimistix.Dogleg(rtol=1e-8, atol=1e-4)), got "
                            f"{type(solver).__name__}")
         return solver
-    return optx.LevenbergMarquardt(rtol=rtol, atol=rtol if atol is None else atol)
+    return optx.LevenbergMarquardt(rtol=float(rtol), atol=float(rtol if atol is None else atol))
 
 
 @eqx.filter_jit
-def _run(y0, problem: _Problem, max_steps: int, rtol: float, atol: float | None = None,
-         solver=None):
-    solver = _solver(rtol, atol, solver)
+def _run(y0, problem: _Problem, max_steps: int, solver):
     sol = optx.least_squares(_residual, solver, y0, problem, max_steps=max_steps, throw=False)
     r, J = _value_and_jacfwd(problem.residuals, sol.value)
     # predictions from the residuals (saves compiling another solve)
@@ -645,8 +643,7 @@ def fit(model, recordings, free, *, config=None, max_steps: int = 50, rtol: floa
     if progress:
         _BAR.start("fit", max_steps)
     try:
-        y, n_iter, code, r, J, preds = _run(y0, problem, int(max_steps), float(rtol),
-                                            None if atol is None else float(atol),
+        y, n_iter, code, r, J, preds = _run(y0, problem, int(max_steps),
                                             _solver(rtol, atol, solver))
         y = np.asarray(y)
     finally:
@@ -748,7 +745,7 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
 
 def _fit_lane(y0, arr, static, max_steps, solver):
     """One fit of a batch: the lane function that :func:`sharded_vmap` vmaps and shards."""
-    return _run(y0, eqx.combine(arr, static), max_steps, 0.0, None, solver)
+    return _run(y0, eqx.combine(arr, static), max_steps, solver)
 
 
 
