@@ -43,13 +43,14 @@ from ._vector_field import (
     idm_vector_field as idm_vector_field,
 )
 from .waveforms import WaveformError as WaveformError
+from . import fit as fit  # the module: idm_jax.fit.fit, idm_jax.fit.fit_batch, ...
 from .fit import (
     FitError as FitError,
     FitResult as FitResult,
-    fit as fit,
     fit_batch as fit_batch,
     residual_function as residual_function,
 )
+from ._errors import IDMError as IDMError
 from .adaptive import (
     AdaptiveError as AdaptiveError,
     AdaptiveResult as AdaptiveResult,

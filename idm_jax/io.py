@@ -43,6 +43,8 @@ import numpy as np
 SENSOR_RANGE = 25e-6  # +-25 um capacitive gap sensor (Section 4)
 V_LIMIT = 200.0  # amplifier output range +-200 V
 EXPERIMENTS = ("stepping", "fixed_body")
+#: How a recording's command reaches the PE (:meth:`Recording.waveform`).
+DRIVE_SOURCES = ("auto", "drive", "held", "linear")
 REQUIRED = ("t", "V", "x")
 
 
@@ -74,17 +76,30 @@ class Recording:
     def dt(self) -> float:
         return float(np.median(np.diff(self.t)))
 
-    def waveform(self):
-        """The drive as an idm_jax waveform: the analytic `drive` if given, else the V column."""
+    def waveform(self, source: str = "auto"):
+        """The drive as an idm_jax waveform.
+
+        `source`: ``"drive"`` the analytic `drive` object; ``"held"`` the `V` column as a
+        DA converter holds it (zero-order hold, :func:`idm_jax.waveforms.held`);
+        ``"linear"`` the `V` column linearly interpolated (a smoothing reconstruction
+        filter); ``"auto"`` the analytic drive if the recording has one, else linear.
+        """
         from . import waveforms
 
-        if self.drive:
+        if source not in DRIVE_SOURCES:
+            raise DataError(f"drive source {source!r} is unknown: use one of {DRIVE_SOURCES}")
+        if source == "drive" and not self.drive:
+            raise DataError(f"{self.name}: no 'drive' object to simulate from; use the V "
+                            f"column (source 'held' or 'linear')")
+        if source == "drive" or (source == "auto" and self.drive):
             return drive_to_waveform(self.drive)
+        if source == "held":
+            return waveforms.held(self.t, self.V)
         return waveforms.sampled(self.t, self.V)
 
-    def cycles(self) -> int:
-        """Number of periods of the analytic drive (1 for a sampled drive)."""
-        if self.drive:
+    def cycles(self, source: str = "auto") -> int:
+        """Number of periods of the analytic drive (1 for a drive from the V column)."""
+        if self.drive and source in ("auto", "drive"):
             if "cycles" in self.drive:
                 return int(self.drive["cycles"])
             T = float(self.drive.get("T", 3e-3))

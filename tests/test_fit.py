@@ -127,10 +127,11 @@ def test_effect_parameters_are_addressed_by_effect_name_and_field():
     rec = synth.measure(TRUE, I.waveforms.ellipse(), 1, fs=20e3, name="s.csv")
     fn, y0, info = residual_function(model, [rec], ("alpha", "sensor_gain.gain"))
     assert info.names == ("alpha", "sensor_gain.gain")
-    np.testing.assert_allclose(np.asarray(y0), [1.0, np.log(1.02)])  # linear / log
+    # alpha linear over its typical scale 0.1, the gain in log space
+    np.testing.assert_allclose(np.asarray(y0), [float(START.alpha) / 0.1, np.log(1.02)])
     m = info.to_model(np.asarray([2.0, np.log(1.1)]))
     assert isinstance(m, I.IDM)
-    assert float(m.params.alpha) == pytest.approx(0.8)
+    assert float(m.params.alpha) == pytest.approx(0.2)
     assert float(m.effects[0].gain) == pytest.approx(1.1)
     with pytest.raises(FitError, match="has no field"):
         residual_function(model, [rec], ("sensor_gain.offset",))

@@ -32,76 +32,8 @@ DRIVE_LABELS = ("rapid_extension", "slow_contraction", "slow_extension", "rapid_
 MOTION_LABELS = ("stick", "slip")
 
 
-NOISE_BLOCK = 24  # samples per block of the noise estimators
-#: E[25 % quantile of the block std of first differences] / (sqrt(2) sigma) for white
-#: noise with 10 nm quantisation (measured by simulation: 0.872 +- 0.04 for 600 samples)
-NOISE_Q25 = 0.8716
-#: E[sqrt(25 % quantile of the time-frequency tiles / ln(4/3))] / sigma, same noise
-#: (measured by simulation, 3 x 226 to 3 x 1600 samples: 0.990-0.994)
-NOISE_TILE_CAL = 0.992
-#: E[min of the two estimates] / sigma for that noise (0.970 at 3 x 226 samples, 0.976 at
-#: 3 x 600, 0.983 at 3 x 1600): the combined estimate is divided by it
-NOISE_MIN_BIAS = 0.976
-
-
-def _noise_differences(residuals) -> float:
-    blocks = []
-    for r in residuals:
-        d = np.diff(np.asarray(r, dtype=float))
-        m = d.size // NOISE_BLOCK
-        if m:
-            blocks.append(d[: m * NOISE_BLOCK].reshape(m, NOISE_BLOCK).std(axis=1))
-    if blocks and sum(b.size for b in blocks) >= 4:
-        return float(np.quantile(np.concatenate(blocks), 0.25) / (np.sqrt(2) * NOISE_Q25))
-    d = np.concatenate([np.diff(np.asarray(r)) for r in residuals])
-    if d.size < 2:
-        return float("nan")
-    return float(np.std(d) / np.sqrt(2))
-
-
-def _noise_tiles(residuals) -> float:
-    w = np.hanning(NOISE_BLOCK + 2)[1:-1]
-    tiles = []
-    for r in residuals:
-        r = np.asarray(r, dtype=float)
-        m = r.size // NOISE_BLOCK
-        if m:
-            X = r[: m * NOISE_BLOCK].reshape(m, NOISE_BLOCK)
-            X = X - X.mean(axis=1, keepdims=True)
-            P = np.abs(np.fft.rfft(X * w, axis=1)) ** 2 / np.sum(w**2)
-            tiles.append(P[:, 1:-1].ravel())  # neither the block mean nor Nyquist
-    if not tiles or sum(t.size for t in tiles) < 16:
-        return float("nan")
-    # |X_k|^2 of white noise ~ sigma^2 Exp(1): its 25 % quantile is sigma^2 ln(4/3)
-    q = float(np.quantile(np.concatenate(tiles), 0.25))
-    return float(np.sqrt(q / np.log(4.0 / 3.0)) / NOISE_TILE_CAL)
-
-
-def noise_floor(residuals) -> float:
-    r"""The measurement noise [m] estimated from the residuals themselves.
-
-    Two estimates, each blind to a different kind of misfit; the lower one (divided by
-    :data:`NOISE_MIN_BIAS`, the bias of a minimum for pure noise) is the floor:
-
-    - **first differences** remove what the model misses slowly, leaving $\sqrt 2\,\sigma$
-      of white noise. The misfit is not slow everywhere (the rapid extension, the PE's
-      ringing), so the differences are cut into blocks of :data:`NOISE_BLOCK` samples
-      and the noise is read off the quietest quarter of them (the 25 % quantile of the
-      block standard deviations over its value for pure noise, :data:`NOISE_Q25`);
-    - **time-frequency tiles**: the power of each block's spectrum (Hann window) at each
-      frequency; white noise spreads evenly over them, a misfit that is fast but
-      narrow-band (a weight rattling in a play of a few nm, ~8 kHz at 25 kHz sampling:
-      the differences read it as noise, 1.4x too high) fills a few of them. The 25 %
-      quantile of the tiles over its value for pure noise (:data:`NOISE_TILE_CAL`).
-
-    Both stay unbiased while up to three quarters of their blocks / tiles hold misfit.
-    Pooled over the recordings (one sensor).
-    """
-    a = _noise_differences(residuals)
-    b = _noise_tiles(residuals)
-    if not np.isfinite(b):
-        return a
-    return float(min(a, b) / NOISE_MIN_BIAS)
+from ..fit._stats import (  # noqa: E402  (one noise estimator for the package)
+    NOISE_BLOCK, NOISE_MIN_BIAS, NOISE_Q25, NOISE_TILE_CAL, noise_floor)
 
 
 def _period(rec: Recording) -> float:

@@ -1,0 +1,265 @@
+r"""A fitting problem: data, drives, free parameters and the residual with its Jacobian.
+
+The residual of a recording is the model's prediction minus the measurement, sample by
+sample: the sensor reading of a simulated stepping run against `rec.x`, or the PE end
+`x_p` of the fixed-body rig against `rec.x`, each recording simulated with its own drive
+at its own sample times. Several recordings (of either experiment) are stacked.
+
+The residual wraps the ODE solves in a `jax.custom_jvp` whose rule builds the whole
+Jacobian with one `jax.jacfwd` (diffrax's forward mode inside): a Gauss-Newton step
+costs one forward sensitivity solve with k tangents instead of a linearisation that is
+re-run for every column. The problem is a pytree that holds the data as leaves, so one
+compiled program serves every data set of the same *structure* (names, experiments,
+sample counts), and a batch of problems can be vmapped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._fold import with_folds
+from .._model import IDM, FixedBody
+from .._simulate import SolverConfig, _simulate_fixed_jit, _simulate_jit, step_budget
+from ..io import EXPERIMENTS, DRIVE_SOURCES, Recording
+from ._specs import FitError, Spec, as_idm, from_idm, make_specs
+
+#: Residuals are divided by this [m] inside the solver (they are O(1) in micrometres).
+RESIDUAL_SCALE = 1e-6
+#: Residual [m] that replaces a prediction the ODE solver could not produce (a failed
+#: solve makes the step look very bad, so the solver rejects it and shrinks its step).
+FAILED_PREDICTION = 1e-3
+#: Bound of a log-space parameter's transformed value (e^40 ~ 2e17 times its scale).
+LOG_BOUND = 40.0
+
+#: The solver configuration used inside fits: the simulator's defaults with the forward-
+#: mode adjoint that a forward Jacobian needs.
+FIT_SOLVER = SolverConfig(adjoint=diffrax.ForwardMode())
+
+
+class Problem(eqx.Module):
+    """Data, drives and free parameters of one fit (a pytree: data are leaves).
+
+    Recordings of the same experiment, length and drive type form a *group*: their
+    drives, times and data are stacked, and the group is simulated by one vmapped
+    solve (one trace and compilation per group, not per recording). `order` maps each
+    recording, in the caller's order, to its (group, index).
+    """
+
+    model: IDM
+    scales: jax.Array  # (k,) transform scales: a leaf, so new start values do not recompile
+    stretch: jax.Array  # (k,) the solver's variable is y / stretch (diagonal preconditioning)
+    waveforms: tuple  # per group: the stacked drives
+    ts: tuple  # per group: (m, n) sample times from each recording's start [s]
+    xs: tuple  # per group: (m, n) measurements [m]
+    weights: tuple  # per group: (m, n) weights (1 = fitted, 0 = only simulated)
+    specs: tuple = eqx.field(static=True)
+    kinds: tuple = eqx.field(static=True)  # per group
+    cycles: tuple = eqx.field(static=True)  # per group
+    max_steps: tuple = eqx.field(static=True)  # per group
+    order: tuple = eqx.field(static=True)  # per recording: (group, index)
+    config: SolverConfig = eqx.field(static=True)
+
+    def to_model(self, y) -> IDM:
+        # log-space values are kept within e^+-LOG_BOUND of their scale (no under- or
+        # overflow to 0 or inf while a solver explores)
+        vals = [self.scales[i] * (jnp.exp(jnp.clip(y[i], -LOG_BOUND, LOG_BOUND))
+                                  if s.transform == "log" else y[i])
+                for i, s in enumerate(self.specs)]
+        getters = tuple(self.specs)
+        return eqx.tree_at(lambda m: tuple(s.get(m) for s in getters), self.model,
+                           tuple(jnp.asarray(v, dtype=float) for v in vals))
+
+    def predict_groups(self, y) -> tuple:
+        """The sensor reading of every group, (m, n) each."""
+        m = self.to_model(y)
+        out = []
+        for kind, w, cyc, ts, ms in zip(self.kinds, self.waveforms, self.cycles, self.ts,
+                                        self.max_steps):
+            if kind == "fixed_body":
+                # effects of the PE, the amplifier and the sensor act in the rig too
+                rig = FixedBody(m.params, m.effects)
+
+                def one(w_, ts_, rig=rig, cyc=cyc, ms=ms):
+                    return _simulate_fixed_jit(rig, w_, cyc, ts_, self.config, ms).x
+            else:
+                def one(w_, ts_, m=m, cyc=cyc, ms=ms):
+                    return _simulate_jit(m, w_, cyc, ts_, self.config, ms).x
+            out.append(jax.vmap(one)(w, ts))
+        return tuple(out)
+
+    def per_recording(self, groups) -> tuple:
+        """Split per-group (m, n) arrays into one array per recording (caller's order)."""
+        return tuple(groups[g][j] for g, j in self.order)
+
+    def predict(self, y) -> tuple:
+        return self.per_recording(self.predict_groups(y))
+
+    def residuals(self, y):
+        """Weighted residuals [um] of every recording, stacked in the caller's order."""
+        res = []
+        for pred, x, wt in zip(self.predict_groups(y), self.xs, self.weights):
+            r = jnp.where(jnp.isfinite(pred), pred - x, FAILED_PREDICTION)
+            res.append(wt * r / RESIDUAL_SCALE)
+        return jnp.concatenate(self.per_recording(res))
+
+    @property
+    def data(self) -> tuple:
+        """The measurements, one array per recording."""
+        return self.per_recording(self.xs)
+
+    @property
+    def sample_weights(self) -> tuple:
+        return self.per_recording(self.weights)
+
+    @property
+    def n_data(self) -> int:
+        return int(sum(x.shape[-1] * x.shape[-2] for x in self.xs))
+
+    @property
+    def recording_kinds(self) -> tuple:
+        return tuple(self.kinds[g] for g, _ in self.order)
+
+
+def residual(y, problem: Problem):
+    """The residual handed to optimistix, ``fn(y, args)`` with args = the problem."""
+    arrays, static = eqx.partition(problem, eqx.is_array)
+
+    # The data enter as a primal argument whose tangent is ignored: the residual is
+    # differentiated with respect to y only.
+    @jax.custom_jvp
+    def f(y, arrays):
+        return eqx.combine(arrays, static).residuals(y)
+
+    @f.defjvp
+    def f_jvp(primals, tangents):
+        y_, arr_ = primals
+        t_, _ = tangents
+        r, J = value_and_jacobian(eqx.combine(arr_, static).residuals, y_)
+        return r, J @ t_
+
+    return f(y, arrays)
+
+
+def value_and_jacobian(fn, y):
+    """``(fn(y), d fn / dy)`` in one forward-mode pass."""
+    J, r = jax.jacfwd(lambda yy: (lambda v: (v, v))(fn(yy)), has_aux=True)(y)
+    return r, J
+
+
+def check_recordings(recordings) -> list[Recording]:
+    if isinstance(recordings, Recording):
+        recordings = [recordings]
+    recordings = list(recordings)
+    if not recordings:
+        raise FitError("no recordings to fit: pass a list of idm_jax.io.Recording")
+    for r in recordings:
+        if not isinstance(r, Recording):
+            raise FitError(f"expected idm_jax.io.Recording, got {type(r).__name__}")
+        if r.experiment not in EXPERIMENTS:
+            raise FitError(f"{r.name}: unknown experiment {r.experiment!r}; use {EXPERIMENTS}")
+        if not np.all(np.isfinite(r.x)):
+            raise FitError(f"{r.name}: x holds NaN or inf; clean the recording first")
+    names = [r.name for r in recordings]
+    if len(set(names)) != len(names):
+        raise FitError(f"recording names must be unique (they key the results): {names}")
+    return recordings
+
+
+def build_problem(model, recordings, free, config=None, *, drive="auto", weights=None):
+    """``(problem, y0, recordings, specs)`` of a fit of `free` to `recordings`.
+
+    `drive` chooses how each recording's command reaches the PE
+    (:meth:`idm_jax.io.Recording.waveform`); `weights` optionally maps a recording's
+    name to per-sample weights (0 = simulated but not fitted: a validation window).
+    """
+    idm = as_idm(model)
+    recordings = check_recordings(recordings)
+    specs = make_specs(idm, free)
+    cfg = FIT_SOLVER if config is None else config
+    if not isinstance(cfg, SolverConfig):
+        raise FitError(f"config must be a SolverConfig, got {type(cfg).__name__}")
+    if drive not in DRIVE_SOURCES:
+        raise FitError(f"drive must be one of {DRIVE_SOURCES}, got {drive!r}")
+    weights = {} if weights is None else dict(weights)
+    per = []
+    for r in recordings:
+        w = r.waveform(drive)
+        c = int(r.cycles(drive))
+        wt = np.ones(len(r)) if r.name not in weights else np.asarray(weights[r.name], float)
+        if wt.shape != (len(r),):
+            raise FitError(f"weights of {r.name}: expected {len(r)} values, got {wt.shape}")
+        arrays, static = eqx.partition(w, eqx.is_array)
+        key = (r.experiment, len(r), c, jax.tree.structure(arrays), static,
+               tuple(np.shape(a) for a in jax.tree.leaves(arrays)))
+        per.append((key, w, c, r, wt))
+    groups: dict = {}
+    order = []
+    for key, w, c, r, wt in per:
+        g = groups.setdefault(key, [])
+        order.append((list(groups).index(key), len(g)))
+        g.append((w, c, r, wt))
+    ws, ts, xs, wts, cyc, ms, kinds = [], [], [], [], [], [], []
+    for key, members in groups.items():
+        stacked_w = jax.tree.map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]),
+                                 *[m[0] for m in members])
+        ws.append(stacked_w)
+        ts.append(jnp.stack([jnp.asarray(m[2].t - m[2].t[0], dtype=float) for m in members]))
+        xs.append(jnp.stack([jnp.asarray(m[2].x, dtype=float) for m in members]))
+        wts.append(jnp.stack([jnp.asarray(m[3]) for m in members]))
+        cyc.append(key[2])
+        ms.append(max(step_budget(m[0], key[2], cfg) for m in members))
+        kinds.append(key[0])
+    # exact exponents (p of the drives, n unless fitted) compiled into the solves
+    cfg = with_folds(cfg, idm, [p[1] for p in per], exclude=tuple(sp.name for sp in specs))
+    structural = tuple(dataclasses.replace(sp, scale=1.0) for sp in specs)
+    problem = Problem(model=idm, scales=jnp.asarray([sp.scale for sp in specs], dtype=float),
+                      stretch=jnp.ones(len(specs)), waveforms=tuple(ws), ts=tuple(ts), xs=tuple(xs), weights=tuple(wts),
+                      specs=structural, kinds=tuple(kinds), cycles=tuple(cyc),
+                      max_steps=tuple(ms), order=tuple(order), config=cfg)
+    y0 = jnp.asarray([sp.to_y(sp.get(idm)) for sp in specs], dtype=float)
+    return problem, y0, recordings, specs
+
+
+@dataclasses.dataclass
+class ResidualInfo:
+    """What :func:`residual_function` hands back beside the residual."""
+
+    names: tuple[str, ...]
+    problem: Problem
+    specs: tuple[Spec, ...]
+    template: Any
+
+    def to_model(self, y):
+        """The model (same type as the input) at transformed vector `y`."""
+        return from_idm(self.problem.to_model(jnp.asarray(y)), self.template)
+
+    def to_values(self, y) -> dict[str, float]:
+        return {s.name: float(s.from_y(y[i])) for i, s in enumerate(self.specs)}
+
+    def to_y(self, values: dict[str, float]):
+        return jnp.asarray([s.to_y(float(values[s.name])) for s in self.specs])
+
+    @property
+    def args(self):
+        return self.problem
+
+
+def residual_function(model, recordings, free, *, config=None, drive="auto"):
+    """The residual of a fit, for use with any optimistix least-squares solver.
+
+    **Returns:** ``(fn, y0, info)``: ``fn(y, args) -> residuals`` (scaled by
+    :data:`RESIDUAL_SCALE`, i.e. in micrometres), called with ``args = info.args``;
+    `y0` the transformed start vector; `info` with ``to_model(y)``, ``to_values(y)``,
+    ``to_y(values)`` and `names`.
+    """
+    problem, y0, _, specs = build_problem(model, recordings, free, config, drive=drive)
+    info = ResidualInfo(names=tuple(s.name for s in specs), problem=problem,
+                        specs=specs, template=model)
+    return residual, y0, info

@@ -1,0 +1,223 @@
+r"""Solve a fitting problem with an optimistix least-squares solver, stepped from the host.
+
+The solver (Levenberg-Marquardt by default; any `optimistix.AbstractLeastSquaresSolver`)
+is driven the way `optimistix.least_squares` drives it — ``init``, then ``step`` and
+``terminate`` until it stops — but the loop runs on the host around two compiled
+programs (one step, one start), so that
+
+- progress (accepted steps, residual) is printed between steps, not from a callback
+  inside the compiled code, and the programs stay cacheable by JAX's persistent
+  compilation cache;
+- a fit can also stop when its residual has reached a floor that the caller knows
+  (the measurement noise): the last steps of a Levenberg-Marquardt run at the noise
+  floor only shrink its trust region;
+- a batch of fits is the same loop with every array carrying a leading batch axis (one
+  vmapped step for all lanes; a lane that has stopped is frozen).
+
+The programs are compiled once per problem *structure* and solver (cached here): a
+second fit of the same shape, with other data and other start values, reuses them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from .._sharding import _pad, batch_mesh, shard_batch
+from ._problem import Problem, residual, value_and_jacobian
+from ._progress import Progress
+from ._specs import FitError
+
+_TAGS: frozenset = frozenset()
+
+
+def default_solver(rtol: float = 1e-8, atol: float | None = None):
+    """Levenberg-Marquardt with `rtol`, `atol` (`atol` defaults to `rtol`)."""
+    return optx.LevenbergMarquardt(rtol=float(rtol), atol=float(rtol if atol is None else atol))
+
+
+def check_solver(solver):
+    if not isinstance(solver, optx.AbstractLeastSquaresSolver):
+        raise FitError(f"solver must be an optimistix least-squares solver (e.g. "
+                       f"optimistix.Dogleg(rtol=1e-8, atol=1e-4)), got "
+                       f"{type(solver).__name__}")
+    return solver
+
+
+def _fn(u, problem):
+    """The residual in the solver's variable u = y / stretch."""
+    return residual(u * problem.stretch, problem), None
+
+
+def _init(solver, y0, problem):
+    f_struct = jax.ShapeDtypeStruct((problem.n_data,), y0.dtype)
+    state = solver.init(_fn, y0, problem, {}, f_struct, None, _TAGS)
+    term, result = solver.terminate(_fn, y0, problem, {}, state, _TAGS)
+    return state, term, result
+
+
+class _Holder:
+    """An identity-hashed box for the static part of a solver state (holds jaxprs)."""
+
+    def __init__(self, value):
+        self.value = value
+
+
+_STATIC_CACHE: dict = {}
+
+
+def _static_state(solver, y0, problem) -> _Holder:
+    """The static part of the solver's state, traced once per structure and reused."""
+    arrays, static = eqx.partition(problem, eqx.is_array)
+    key = (static, solver, tuple((a.shape, a.dtype) for a in jax.tree.leaves(arrays)),
+           y0.shape[-1:])
+    if key not in _STATIC_CACHE:
+        shapes = eqx.filter_eval_shape(_init, solver, y0, problem)[0]
+        _, st = eqx.partition(shapes, lambda x: isinstance(x, jax.ShapeDtypeStruct))
+        _STATIC_CACHE[key] = _Holder(st)
+    return _STATIC_CACHE[key]
+
+
+def _lane_init(y0, problem, solver):
+    state, term, result = _init(solver, y0, problem)
+    return eqx.filter(state, eqx.is_array), term, result
+
+
+def _lane_step(y, dyn, problem, solver, holder):
+    state = eqx.combine(dyn, holder.value)
+    y_new, state_new, _ = solver.step(_fn, y, problem, {}, state, _TAGS)
+    term, result = solver.terminate(_fn, y, problem, {}, state_new, _TAGS)
+    result = optx.RESULTS.where(jnp.all(jnp.isfinite(y_new)), result, optx.RESULTS.nonfinite)
+    accepted, cost = _state_progress(state_new)
+    return y_new, eqx.filter(state_new, eqx.is_array), term, result, accepted, cost
+
+
+def _state_progress(state):
+    """(accepted steps, sum of squared residuals) of a Gauss-Newton-family state."""
+    f_info = getattr(state, "f_info", None)
+    res = getattr(f_info, "residual", None)
+    cost = jnp.sum(res**2) if res is not None else jnp.asarray(jnp.nan)
+    return getattr(state, "num_accepted_steps", jnp.asarray(-1)), cost
+
+
+def _lane_final(y, problem):
+    r, J = value_and_jacobian(problem.residuals, y)
+    return r, J
+
+
+@eqx.filter_jit
+def _init_batch(Y0, problems, solver):
+    return eqx.filter_vmap(_lane_init, in_axes=(0, 0, None))(Y0, problems, solver)
+
+
+@eqx.filter_jit
+def _step_batch(Y, DYN, problems, done, solver, holder):
+    out = eqx.filter_vmap(_lane_step, in_axes=(0, 0, 0, None, None))(Y, DYN, problems,
+                                                                      solver, holder)
+    y_new, dyn_new, term, result, accepted, cost = out
+
+    def keep(old, new):
+        d = done.reshape(done.shape + (1,) * (new.ndim - 1))
+        return jnp.where(d, old, new)
+
+    y_new = keep(Y, y_new)
+    dyn_new = jax.tree.map(keep, DYN, dyn_new)
+    return y_new, dyn_new, term, result, accepted, cost
+
+
+@eqx.filter_jit
+def _final_batch(Y, problems):
+    return eqx.filter_vmap(_lane_final)(Y, problems)
+
+
+@dataclasses.dataclass
+class LoopResult:
+    """Per lane: final y, steps taken, optimistix result code, residual, Jacobian."""
+
+    y: np.ndarray
+    n_steps: np.ndarray
+    code: np.ndarray
+    r: np.ndarray
+    J: np.ndarray
+    stopped_at_floor: np.ndarray
+
+
+def solve_batch(Y0, problems: Problem, solver, *, max_steps: int, floor=None,
+                progress: Progress | None = None, mesh=None) -> LoopResult:
+    """Run `solver` on a batch of problems (leading axis B on `Y0` and every data leaf).
+
+    `floor` (B,) optional residual sums of squares [um^2] at which a lane stops (its
+    noise floor reached: a counted success); `mesh` splits the batch over devices.
+    """
+    Y0 = jnp.asarray(Y0, dtype=float) / problems.stretch  # the solver's variable
+    B = int(Y0.shape[0])
+    mesh = batch_mesh() if mesh is None else mesh
+    n_dev = int(mesh.devices.size)
+    if n_dev > 1:
+        n_pad = -(-B // n_dev) * n_dev
+        Y0, problems = _pad((Y0, problems), n_pad)
+        Y0, problems = shard_batch((Y0, problems), mesh)
+    lane0 = jax.tree.map(lambda x: x[0] if eqx.is_array(x) else x, problems)
+    holder = _static_state(solver, Y0[0], lane0)
+    n = Y0.shape[0]
+    floor_arr = np.full(n, -np.inf) if floor is None else np.pad(
+        np.asarray(floor, float), (0, n - B), mode="edge")
+    if progress is not None:
+        progress.note("compiling (first fit of this shape)" if not _seen(holder)
+                      else "starting")
+    dyn, term, result = _init_batch(Y0, problems, solver)
+    Y = Y0
+    term = np.asarray(term)
+    code = np.asarray(result._value)
+    done = term | (code != 0)
+    steps = np.zeros(n, dtype=int)
+    at_floor = np.zeros(n, dtype=bool)
+    k = 0
+    while k < max_steps and not done.all():
+        Y, dyn, term, result, accepted, cost = _step_batch(Y, dyn, problems,
+                                                           jnp.asarray(done), solver, holder)
+        k += 1
+        live = ~done
+        steps[live] += 1
+        term, rcode, cost = np.asarray(term), np.asarray(result._value), np.asarray(cost)
+        code = np.where(live, rcode, code)
+        hit = live & (cost <= floor_arr)
+        at_floor |= hit
+        done = done | (live & (term | (rcode != 0))) | hit
+        if progress is not None:
+            acc = int(np.max(np.asarray(accepted)[:B]))
+            c = float(np.nanmax(cost[:B])) if np.isfinite(cost[:B]).any() else float("nan")
+            progress.step(k, acc, float(np.sqrt(max(c, 0.0) / lane0.n_data)) * 1e-6)
+    _SEEN.add(id(holder))
+    code = np.where(done, np.where(at_floor, 0, code), MAX_STEPS_CODE)
+    Y = Y * problems.stretch
+    r, J = _final_batch(Y, problems)
+    return LoopResult(y=np.asarray(Y)[:B], n_steps=steps[:B], code=code[:B],
+                      r=np.asarray(r)[:B], J=np.asarray(J)[:B],
+                      stopped_at_floor=at_floor[:B])
+
+
+_SEEN: set = set()
+MAX_STEPS_CODE = int(optx.RESULTS.nonlinear_max_steps_reached._value)
+
+
+def _seen(holder) -> bool:
+    return id(holder) in _SEEN
+
+
+def stack(trees):
+    """Stack pytrees of the same structure along a new leading axis."""
+    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
+
+
+def result_message(code: int) -> str:
+    table = getattr(optx.RESULTS, "_index_to_message", None)
+    try:
+        return str(table[code]) if table is not None else f"result code {code}"
+    except (KeyError, IndexError, TypeError):
+        return f"result code {code}"

@@ -1,0 +1,181 @@
+r"""Statistics of a fit: standard errors and identifiability, the noise floor, BIC.
+
+**Uncertainty.** At the optimum $\hat\theta$, with the Jacobian $J$ in physical units,
+$\hat\sigma^2 = SSR/(n-k)$ and $\mathrm{Cov} = \hat\sigma^2 (J^T J)^{-1}$ (an SVD of the
+column-scaled Jacobian). When $J^TJ$ is near-singular the warnings say which parameters
+the data cannot separate (the largest components of the smallest singular vectors, and
+pairs with |correlation| > 0.99), instead of huge standard errors without comment.
+
+**Noise floor.** The measurement noise estimated from residuals (or from a recording):
+see :func:`noise_floor`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: |correlation| above which two parameters are reported as not separable.
+CORR_WARN = 0.99
+#: Condition number of the column-scaled Jacobian above which J^T J counts as
+#: near-singular (its square, ~1e10, is where Gauss-Newton loses ~10 digits).
+COND_WARN = 1e5
+#: Relative standard error below which a parameter counts as determined by the data.
+DETERMINED_REL = 0.1
+
+
+def uncertainty(J, r, values, specs, names):
+    """Standard errors, correlations and identifiability warnings from J at the optimum."""
+    n, k = J.shape
+    warn = []
+    ssr = float(np.sum(r**2))
+    dof = n - k
+    if dof <= 0:
+        warn.append(f"{n} samples for {k} parameters: no degrees of freedom left for "
+                    f"standard errors")
+        sigma2 = float("nan")
+    else:
+        sigma2 = ssr / dof
+    # Scale columns by the parameter's own magnitude so singular values compare.
+    D = np.array([abs(values[s.name]) if s.transform == "log" else s.scale for s in specs])
+    D = np.where(D > 0, D, 1.0)
+    Jn = J * D[None, :]
+    col = np.linalg.norm(Jn, axis=0)
+    dead = [names[j] for j in range(k) if not col[j] > 0]
+    if dead:
+        warn.append(f"the data carry no information about {', '.join(dead)} (the "
+                    f"prediction does not change with them): fix them or add recordings "
+                    f"that excite them")
+    U, s, Vt = np.linalg.svd(Jn, full_matrices=False)
+    smax = s[0] if s.size else 0.0
+    tiny = s <= max(smax, 1e-300) * 1e-13
+    s_inv = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, s))
+    cov_n = (Vt.T * s_inv**2) @ Vt * sigma2
+    cov = cov_n * D[:, None] * D[None, :]
+    # Directions the data do not see at all: infinite variance.
+    for j in np.flatnonzero(tiny):
+        for i in np.flatnonzero(np.abs(Vt[j]) > 1e-3):
+            cov[i, i] = np.inf
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, np.inf))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(std, std)
+    corr[~np.isfinite(corr)] = np.nan
+    np.fill_diagonal(corr, 1.0)
+    cond = float(smax / s[-1]) if s.size and s[-1] > 0 else float("inf")
+    if cond > COND_WARN and k > 1:
+        parts = []
+        for j in range(k - 1, -1, -1):
+            if not (s[j] > 0 and smax / s[j] > COND_WARN):
+                break
+            v = Vt[j]
+            big = np.argsort(-np.abs(v))
+            big = [i for i in big if abs(v[i]) > 0.3] or [int(big[0])]
+            combo = " ".join(f"{v[i]:+.2f}*{names[i]}" for i in big)
+            parts.append(f"{', '.join(names[i] for i in big)} (direction {combo})")
+        warn.append(
+            f"near-singular Gauss-Newton matrix (condition number of J^T J "
+            f"{cond**2:.2g}): the data cannot separate " + "; ".join(parts)
+            + ". Their standard errors are not meaningful: fix some of them, or add "
+            "recordings that excite them differently"
+        )
+    pairs = [(names[i], names[j], corr[i, j]) for i in range(k) for j in range(i + 1, k)
+             if np.isfinite(corr[i, j]) and abs(corr[i, j]) > CORR_WARN]
+    if pairs:
+        warn.append("strongly correlated estimates (the data trade one for the other): "
+                    + ", ".join(f"{a}/{b} (corr {c:+.4f})" for a, b, c in pairs))
+    loose = [names[i] for i in range(k)
+             if np.isfinite(std[i]) and values[names[i]] != 0 and std[i] > abs(values[names[i]])]
+    if loose:
+        warn.append(f"standard error larger than the value for {', '.join(loose)}: the "
+                    f"data do not determine them")
+    return {n_: float(x) for n_, x in zip(names, std)}, corr, cov, warn
+
+
+def determined(values: dict, stderr: dict, specs, typical: dict | None = None) -> list[str]:
+    """Names whose standard error is below :data:`DETERMINED_REL` of their magnitude
+    (for a signed parameter: of the larger of its value and its typical scale)."""
+    out = []
+    for s in specs:
+        v, e = abs(values[s.name]), stderr[s.name]
+        ref = v if s.transform == "log" else max(v, (typical or {}).get(s.name, s.scale))
+        if math.isfinite(e) and ref > 0 and e <= DETERMINED_REL * ref:
+            out.append(s.name)
+    return out
+
+
+def bic(ssr: float, n: int, k: int) -> float:
+    """Bayesian information criterion of a least-squares fit: n ln(SSR/n) + k ln n."""
+    return n * math.log(max(ssr, 1e-300) / n) + k * math.log(n)
+
+
+NOISE_BLOCK = 24  # samples per block of the noise estimators
+#: E[25 % quantile of the block std of first differences] / (sqrt(2) sigma) for white
+#: noise with 10 nm quantisation (measured by simulation: 0.872 +- 0.04 for 600 samples)
+NOISE_Q25 = 0.8716
+#: E[sqrt(25 % quantile of the time-frequency tiles / ln(4/3))] / sigma, same noise
+#: (measured by simulation, 3 x 226 to 3 x 1600 samples: 0.990-0.994)
+NOISE_TILE_CAL = 0.992
+#: E[min of the two estimates] / sigma for that noise (0.970 at 3 x 226 samples, 0.976 at
+#: 3 x 600, 0.983 at 3 x 1600): the combined estimate is divided by it
+NOISE_MIN_BIAS = 0.976
+
+
+def _noise_differences(residuals) -> float:
+    blocks = []
+    for r in residuals:
+        d = np.diff(np.asarray(r, dtype=float))
+        m = d.size // NOISE_BLOCK
+        if m:
+            blocks.append(d[: m * NOISE_BLOCK].reshape(m, NOISE_BLOCK).std(axis=1))
+    if blocks and sum(b.size for b in blocks) >= 4:
+        return float(np.quantile(np.concatenate(blocks), 0.25) / (np.sqrt(2) * NOISE_Q25))
+    d = np.concatenate([np.diff(np.asarray(r)) for r in residuals])
+    if d.size < 2:
+        return float("nan")
+    return float(np.std(d) / np.sqrt(2))
+
+
+def _noise_tiles(residuals) -> float:
+    w = np.hanning(NOISE_BLOCK + 2)[1:-1]
+    tiles = []
+    for r in residuals:
+        r = np.asarray(r, dtype=float)
+        m = r.size // NOISE_BLOCK
+        if m:
+            X = r[: m * NOISE_BLOCK].reshape(m, NOISE_BLOCK)
+            X = X - X.mean(axis=1, keepdims=True)
+            P = np.abs(np.fft.rfft(X * w, axis=1)) ** 2 / np.sum(w**2)
+            tiles.append(P[:, 1:-1].ravel())  # neither the block mean nor Nyquist
+    if not tiles or sum(t.size for t in tiles) < 16:
+        return float("nan")
+    # |X_k|^2 of white noise ~ sigma^2 Exp(1): its 25 % quantile is sigma^2 ln(4/3)
+    q = float(np.quantile(np.concatenate(tiles), 0.25))
+    return float(np.sqrt(q / np.log(4.0 / 3.0)) / NOISE_TILE_CAL)
+
+
+def noise_floor(residuals) -> float:
+    r"""The measurement noise [m] estimated from the residuals themselves.
+
+    Two estimates, each blind to a different kind of misfit; the lower one (divided by
+    :data:`NOISE_MIN_BIAS`, the bias of a minimum for pure noise) is the floor:
+
+    - **first differences** remove what the model misses slowly, leaving $\sqrt 2\,\sigma$
+      of white noise. The misfit is not slow everywhere (the rapid extension, the PE's
+      ringing), so the differences are cut into blocks of :data:`NOISE_BLOCK` samples
+      and the noise is read off the quietest quarter of them (the 25 % quantile of the
+      block standard deviations over its value for pure noise, :data:`NOISE_Q25`);
+    - **time-frequency tiles**: the power of each block's spectrum (Hann window) at each
+      frequency; white noise spreads evenly over them, a misfit that is fast but
+      narrow-band (a weight rattling in a play of a few nm, ~8 kHz at 25 kHz sampling:
+      the differences read it as noise, 1.4x too high) fills a few of them. The 25 %
+      quantile of the tiles over its value for pure noise (:data:`NOISE_TILE_CAL`).
+
+    Both stay unbiased while up to three quarters of their blocks / tiles hold misfit.
+    Pooled over the recordings (one sensor).
+    """
+    a = _noise_differences(residuals)
+    b = _noise_tiles(residuals)
+    if not np.isfinite(b):
+        return a
+    return float(min(a, b) / NOISE_MIN_BIAS)
