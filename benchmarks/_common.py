@@ -180,7 +180,7 @@ def rig_x_python(p: dict, ts, V_max=100.0, T=3e-3, t_r=5e-4, method="LSODA", rto
     ellipse drive: scipy ``solve_ivp`` with the numpy right-hand side of
     tests/reference.py, one solve per drive segment (the quarter ellipse in theta, where
     t = t0 + a sin theta, so its infinite end slope is integrated exactly), dense output
-    at the samples. What a lab writes around scipy; `p` holds MODEL.md's symbols."""
+    at the samples. What a lab writes around scipy; `p` holds the parameter symbols."""
     from reference import DEFAULTS, _segments, rhs_fixed
     from scipy.integrate import solve_ivp
 

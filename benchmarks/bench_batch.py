@@ -40,7 +40,7 @@ def main(argv=None):
                     help="diffrax.Tsit5 (the package default) instead of idm_jax.UnrolledTsit5")
     a = ap.parse_args(argv)
     cfg = I.FAST_SOLVER if a.fast else I.DEFAULT_SOLVER
-    if not a.diffrax:  # the same tolerances, the unrolled Tsit5 (session 3's tables)
+    if not a.diffrax:  # the same tolerances, the unrolled Tsit5 (RESULTS.md's table)
         import equinox as eqx
 
         cfg = eqx.tree_at(lambda c: c.solver, cfg, I.UnrolledTsit5())

@@ -113,7 +113,7 @@ def main(argv=None):
 
     one_dev = I.batch_mesh(jax.devices()[:1])
     # optimistix' Dogleg with a 0.1 nm residual tolerance: the same optima in 5-7 steps
-    # where LM (the default) takes 10-45 (RESULTS.md, "Session 5")
+    # where LM (the default) takes 10-45 (RESULTS.md, "Fits")
     dogleg = optx.Dogleg(rtol=1e-8, atol=1e-4)
     import diffrax
 

@@ -12,7 +12,7 @@
    per step, folded against general.
 3. The XLA kernels (fusions, copies, conditionals) in one step of the compiled solve's
    while loop, folded against general: on a CPU each costs ~30 ns to launch.
-(benchmarks/RESULTS.md, "Session 5".)
+(benchmarks/RESULTS.md, "Exact exponents compiled into the solve".)
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ noise, alpha, beta, gamma free from a start 20-50 % off), one recording per seed
    stops changing in 8 digits, against the step at which LM stops;
 2. the same fit with ``solver=optimistix.Dogleg(rtol=1e-8, atol=1e-4)``: its steps, and
    how far its optimum lies from LM's in standard errors.
-(benchmarks/RESULTS.md, "Session 5".)
+(benchmarks/RESULTS.md, "Fits".)
 """
 
 from __future__ import annotations

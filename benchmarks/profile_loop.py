@@ -13,7 +13,7 @@
 3. ``--solvers``: the IDM with diffrax.Tsit5 against UnrolledTsit5 (10 cycles,
    DEFAULT_SOLVER's tolerances; one lane and a 64-lane batch), and the first-call
    (compile) time of a 5-parameter ``fit`` with each solver.
-(benchmarks/RESULTS.md, "Session 3".)
+(benchmarks/RESULTS.md, "The step loop and the corner clip".)
 """
 
 from __future__ import annotations

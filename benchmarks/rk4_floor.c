@@ -1,4 +1,4 @@
-/* The hardware floor: a plain fixed-step RK4 of MODEL.md's stepping IDM, in C.
+/* The hardware floor: a plain fixed-step RK4 of the stepping IDM (docs/model.md), in C.
  *
  * Same equations as idm_jax (eqs. 3, 4a, 4b, 5 with F_h = sigma0 z), forward drive of
  * the superellipse family for p = 2 (ellipse) or p = 1 (triangle). The linear rise is

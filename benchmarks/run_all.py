@@ -4,7 +4,7 @@ benchmarks/results/ (one .txt and one .json per benchmark).
     python benchmarks/run_all.py [--long] [--quick]
 
 --quick: the small variants (a few minutes in all); --long: 1000 cycles and the
-long scipy runs. bench_fit.py (written by the identification engineer) is run when it
+long scipy runs. bench_fit.py is run when it
 exists. Every benchmark runs in its own process with the same environment, so their
 compile caches and thread pools do not interfere.
 """

@@ -1,7 +1,7 @@
 """idm_jax: a differentiable JAX model of the piezoelectric impact drive mechanism.
 
 ``import idm_jax`` turns on JAX's float64 (``jax_enable_x64``), which the model needs;
-set ``IDM_JAX_NO_X64=1`` before importing to keep your session's setting (idm_jax then
+set ``IDM_JAX_NO_X64=1`` before importing to keep your program's setting (idm_jax then
 raises a clear error instead of computing in float32).
 """
 
@@ -89,7 +89,7 @@ from .reproduce import (
     write_reproduction as write_reproduction,
 )
 
-from . import effects as effects  # the missing-physics library (DATA.md's vocabulary)
+from . import effects as effects  # the missing-physics library (docs/data-formats.md's vocabulary)
 from . import diagnose as diagnose  # idm_jax.diagnose.diagnose(case): name missing physics
 from . import synth_cases as synth_cases  # cases with effects concealed in them
 from .diagnose import Diagnosis as Diagnosis

@@ -3,8 +3,8 @@
 The IDM mixes positions of 1e-9 m with voltages of 1e2 V and stiffnesses of 1e7 N/m:
 float32 (7 digits) cannot hold a nanometre step on a micrometre stroke. ``import
 idm_jax`` therefore turns on ``jax_enable_x64``, as documented in the README. Set the
-environment variable ``IDM_JAX_NO_X64=1`` *before* the import to leave your JAX session
-alone; every entry point then raises :class:`X64Error` with the fix instead of computing
+environment variable ``IDM_JAX_NO_X64=1`` *before* the import to leave your JAX
+setting alone; every entry point then raises :class:`X64Error` with the fix instead of computing
 in float32.
 """
 

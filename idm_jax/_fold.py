@@ -14,8 +14,9 @@ respect to it there), the entry point records it in ``SolverConfig.fold`` (stati
 the solve replaces the leaf by the Python float inside its trace, so XLA compiles the
 special form (:func:`with_folds` at the boundary, :func:`fold_args` in the vector field).
 Measured on the IDM (forward ellipse, 100 cycles, one lane): 1.7-1.8x less time per step
-(benchmarks/RESULTS.md, "Session 5"). The folded program is a separate compile: the
-ellipse, the triangle and every other p are three programs; all other values share one.
+(benchmarks/RESULTS.md, "Exact exponents compiled into the solve"). The folded program
+is a separate compile: the ellipse, the triangle and every other p are three programs;
+all other values share one.
 
 Safety: :func:`guard` multiplies the solution by NaN wherever a folded leaf's actual
 value differs from the folded one (a config reused with other values), so a mismatch

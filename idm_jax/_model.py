@@ -3,7 +3,7 @@ r"""The stepping model: the paper's IDM plus any composed effects.
 :class:`IDM` holds the parameters and a tuple of effects (each an
 :class:`AbstractEffect`: extra states, extra forces, a transformation of the voltage
 the PE sees, of the friction parameters, or of the measurement). With no effects it
-is exactly the model of MODEL.md. Effects reduce to the paper's model at their null
+is exactly the model of docs/model.md. Effects reduce to the paper's model at their null
 parameters, which makes the extended models nested.
 """
 
@@ -21,7 +21,7 @@ from .waveforms import Drive
 
 
 class AbstractEffect(eqx.Module):
-    """One physical effect left out of the paper's model (DATA.md's vocabulary).
+    """One physical effect left out of the paper's model (the vocabulary of docs/data-formats.md).
 
     Override only the hooks the effect needs; every default is the identity. `y` is
     the core state $(x_1, v_1, x_2, v_2, h, z)$, `ye` this effect's own states.
@@ -128,7 +128,7 @@ class IDM(eqx.Module):
         for e, ye in zip(self.effects, ext):
             f1, f2 = e.forces(t, core, ye, V, p)
             F1, F2 = F1 + f1, F2 + f2
-        if not self.effects:  # the paper's model, exactly as MODEL.md writes it
+        if not self.effects:  # the paper's model, exactly as docs/model.md writes it
             return idm_rates(core, V, d.dt, dV, p, F1, F2)
         S = sum(e.stroke(t, ye, V, p) for e, ye in zip(self.effects, ext))
         F1, F2 = F1 + p.k_p * S, F2 - p.k_p * S  # the PE pushes both ends apart

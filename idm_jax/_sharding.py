@@ -15,7 +15,7 @@ On one CPU this is plain ``jit(vmap(...))``. To see several devices:
   :func:`initialize_distributed` (a thin wrapper of :func:`jax.distributed.initialize`)
   before anything else touches JAX; :func:`batch_mesh` then spans the devices of all
   hosts (``jax.devices()`` is global), each host feeding and reading its own shards.
-  See docs/sections/performance.md for the launch commands.
+  See docs/performance.md for the launch commands.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-r"""The IDM's equations of motion as pure functions (MODEL.md, eqs. 3, 4a, 4b, 5, 6).
+r"""The IDM's equations of motion as pure functions (docs/model.md, eqs. 3, 4a, 4b, 5, 6).
 
 Stepping IDM, state $y = (x_1, v_1, x_2, v_2, h, z)$:
 

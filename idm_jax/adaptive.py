@@ -23,8 +23,9 @@ On a fixed-body recording (main body screwed down, `x` = the PE end $x_p$):
    $\mu(k) = \theta(k-1) - \gamma_0 e(k)\phi(k-1)/(\beta_0 + |\phi(k-1)|^2)$, and
    $\theta(k) = \mu(k)$ if $|\mu(k)| \le M_\theta$, else $M_\theta\,\mu(k)/|\mu(k)|$.
 
-**The regressor scaling (MODEL.md defect 2).** Literally, $\theta = (\alpha, \beta,
-\gamma)$ and $\phi = \Delta t\,[d_{33}\dot V, -|\dot V| h, -\dot V |h|]$ in metres: then
+**The regressor scaling (the paper's defect 2, docs/model.md).** Literally,
+$\theta = (\alpha, \beta, \gamma)$ and
+$\phi = \Delta t\,[d_{33}\dot V, -|\dot V| h, -\dot V |h|]$ in metres: then
 $|\phi|^2 \approx 10^{-14}$, the gain $\gamma_0/(\beta_0+|\phi|^2)\,e\,\phi$ moves
 $\theta$ by ~1e-18 per sample, and the paper's $\alpha = 10$ lies outside the ball
 $|\theta| \le M_\theta = 3$ it projects onto. The project runs the law on scaled
@@ -268,7 +269,7 @@ def adaptive_identify(rec_or_h, params: IDMParams | None = None, *, theta0=None,
     - `rec_or_h`: a fixed-body :class:`~idm_jax.io.Recording` (h is recovered through
       eq. 6, see :func:`recover_h`), or a tuple ``(t, V, h)`` of arrays when h is known.
     - `params`: the rig's constants (d33, k_p, m_p, c_p, and Table 1's M_theta, beta0,
-      gamma0 unless given here); default MODEL.md's values.
+      gamma0 unless given here); default the package's defaults (docs/model.md).
     - `theta0`: physical start (alpha, beta, gamma), default (0, 0, 0).
     - `theta_scale`: the scales $s_i$ of the law's parameter vector (default: chosen
       from the data, see the module docstring); `phi_max` the peak scaled regressor;

@@ -339,7 +339,7 @@ class SuperellipseFamily(AbstractFamily):
     start: tuple[float, float, float, float] = eqx.field(static=True, default=(2.0, 1 / 6, 100.0, 3e-3))
     # The superellipse's own orientation: the design direction's (False), or the
     # opposite one (True): a "backward" superellipse with p < 1 steps *forward*, and
-    # further than any forward-oriented member (see the map, docs/sections/design.md).
+    # further than any forward-oriented member (see the map, docs/design.md).
     mirrored: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):

@@ -1,17 +1,17 @@
 r"""Reproduce Section 6 of the paper: Figs. 8a-d and 9a-d, and the reproduction table.
 
-The paper's claims, checked here with MODEL.md's model:
+The paper's claims, checked here with the model of docs/model.md:
 
 1. hysteresis reduces the main body's displacement (Fig. 8b), by 9.4 % (Section 6.1);
 2. the ellipse drive steps further than the triangle, forward (Fig. 9b) and backward
    (Fig. 9d).
 
-**MODEL.md's defect 3.** Read literally (`h` in metres, `V` in volts), the identified
-`alpha = 10, beta = 0.06 /V, gamma = -0.06 /V` make `k_p h` about nine times `F_p`:
+**The paper's defect 3 (docs/model.md).** Read literally (`h` in metres, `V` in volts),
+the identified `alpha = 10, beta = 0.06 /V, gamma = -0.06 /V` make `k_p h` about nine times `F_p`:
 the PE's effective stroke reverses and the main body runs *backwards*, about 14 um per
 cycle on the forward ellipse drive. We report that, and use instead the values that
 reproduce the paper's 9.4 % loss. The paper's identification must have scaled its
-regressor (MODEL.md, defect 2: with SI units $|\phi|^2 \approx 10^{-14}$); a common
+regressor (defect 2 of docs/model.md: with SI units $|\phi|^2 \approx 10^{-14}$); a common
 factor on the regressor divides all three identified parameters by the same number, so
 we keep the paper's ratios `alpha : beta : gamma = 10 : 0.06 : -0.06` and look for the
 one scale `s` with `theta = s (10, 0.06, -0.06)` that gives the 9.4 % loss (a bracketed

@@ -10,8 +10,8 @@ A grid file (JSON)::
 
 `waveform` gives the base drive (``shape`` ellipse/triangle/superellipse, ``p`` for
 the superellipse, ``direction``, ``amplitude`` [V], ``period`` [s], ``rise`` [s]);
-`set` overrides MODEL.md parameters for every point; `grid` maps waveform options or
-MODEL.md symbols to lists of values, whose cartesian product is the batch (``p``
+`set` overrides parameters (docs/model.md) for every point; `grid` maps waveform options or
+parameter symbols to lists of values, whose cartesian product is the batch (``p``
 turns any shape into that superellipse; ``direction`` and ``shape`` may vary too —
 each static combination is one sharded batch). Optional ``"solver": {"rtol": ..,
 "atol": .., "pcoeff": .., "icoeff": ..}`` (default: ``DEFAULT_SOLVER``).

@@ -3,7 +3,7 @@ r"""Cases with missing physics concealed in them: the proof of :mod:`idm_jax.dia
 :func:`make_case` simulates a device (the paper's model with varied parameters, plus
 zero, one or two effects of :mod:`idm_jax.effects`, or an effect outside the library)
 through the measurement chain of :func:`idm_jax.synth.measure` (sensor noise, 10 nm
-quantisation, 12-bit command) and writes a DATA.md case. What was concealed is *not*
+quantisation, 12-bit command) and writes a case (docs/data-formats.md). What was concealed is *not*
 written into the case folder: :func:`make_case` returns it (and :func:`make_suite`
 writes it to a separate ``truth.json``), so a diagnosis of the folder is blind.
 
@@ -75,7 +75,7 @@ STRENGTHS = {
 
 
 def random_device(rng) -> dict[str, float]:
-    """Device parameters that differ from MODEL.md's (what the baseline fit must find)."""
+    """Device parameters that differ from the defaults (what the baseline fit must find)."""
     mu_s = rng.uniform(0.5, 0.6)
     return {
         "d33": 1.24e-7 * rng.uniform(0.95, 1.05),
@@ -108,7 +108,7 @@ def recording_plan(size: str = "full"):
 
 def make_case(out, effects=(), *, device=None, size="full", noise=None, fs=None, seed=0,
               overwrite=False, known=None):
-    """Simulate a device with `effects` concealed and write it as a DATA.md case.
+    """Simulate a device with `effects` concealed and write it as a case (docs/data-formats.md).
 
     **Arguments:** `out` case folder; `effects` effect instances (or vocabulary names,
     drawn at a random strength); `device` parameter overrides (default: drawn at random);

@@ -1,10 +1,10 @@
-"""Convert the measured piezo hysteresis records in ../shared/data/real/ to DATA.md cases.
+"""Convert the measured piezo hysteresis records in ../shared/data/real/ to cases.
 
     python scripts/convert_real_data.py [--src ../shared/data/real] [--out data/real] [--force]
 
 Writes data/real/<case>/ with case.json, the recordings (columns t [s], V [V], x [m])
 and PROVENANCE.md (the source's provenance, copied, plus what this script did). The
-sources are read, never written. Both records are `fixed_body` experiments in DATA.md's
+sources are read, never written. Both records are `fixed_body` experiments in the case format's
 sense: x is the actuator's own displacement, there is no sliding body.
 
 - piezo_actuator_150V_1Hz_sindy: hysteresis_v_150_1hz_clean.csv (5 kHz, 10 s). Kept from
@@ -107,7 +107,7 @@ def main(argv=None):
         text = (src / "PROVENANCE.md").read_text()
         conv_doc = conv.__name__
         prov.write_text(
-            f"# {name} (converted)\n\nConverted to DATA.md's format by "
+            f"# {name} (converted)\n\nConverted to the case format of docs/data-formats.md by "
             f"`scripts/convert_real_data.py` ({conv_doc}); see that script's docstring for "
             f"exactly what was kept, decimated and rescaled. The source's provenance "
             f"follows, unchanged.\n\n---\n\n{text}")

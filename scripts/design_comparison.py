@@ -1,7 +1,7 @@
 """The waveform comparison the paper could not make (issue 4, items 4 and 5).
 
 At the paper's settings (T = 3 ms, 100 V, V >= 0; hysteresis off — the feedforward
-compensator removes it, see docs/sections/design.md), forward and backward:
+compensator removes it, see docs/design.md), forward and backward:
 
 - the paper's ellipse and triangle (t_r = 0.5 ms);
 - the ellipse (p = 2) and the triangle (p = 1), each optimised within its family

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""The detection table of idm diagnose on concealed cases (docs/sections/diagnose.md).
+"""The detection table of idm diagnose on concealed cases (docs/diagnosis.md).
 
     python scripts/detection_table.py OUT_DIR [--size full|short] [--seed N] [--pairs]
                                       [--cases a,b] [--jobs J]

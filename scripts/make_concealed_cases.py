@@ -3,8 +3,8 @@
 
     python scripts/make_concealed_cases.py OUT_DIR [--size full|short] [--seed N] [--pairs]
 
-One folder per case (DATA.md format: case.json + CSV recordings): a clean control,
-one case per effect of the vocabulary, an out-of-library case (quadratic drag) and,
+One folder per case (docs/data-formats.md: case.json + CSV recordings): a clean control, one
+case per effect of the vocabulary, an out-of-library case (quadratic drag) and,
 with --pairs, two cases with two effects at once. What was concealed is written to
 OUT_DIR/truth.json, outside every case folder.
 """

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""What the paper's Bouc-Wen rig model leaves out of real piezo records (docs/sections/unmodelled.md).
+"""What the paper's Bouc-Wen rig model leaves out of real piezo records (docs/learned-term.md).
 
 For every case under data/real/ and every recording in it: fit the quasi-static rig model
 x = x0 + d33 V - h (Bouc-Wen h) on the case's fit window (case.json's ``fit_split``),
@@ -7,7 +7,7 @@ then the same with the learned stroke term (idm_jax.neural.close_gap_rig); repor
 RMS error on the fit window and on the validation window, and what the learned term
 follows. Usage:
 
-    python scripts/unmodelled_real.py [--out docs/sections/unmodelled_real.json]
+    python scripts/unmodelled_real.py [--out rows.json]
 """
 
 import argparse

@@ -1,8 +1,8 @@
 #!/usr/bin/env python
-"""close_gap on short out-of-library cases at chosen seeds (docs/sections/unmodelled.md).
+"""close_gap on short out-of-library cases at chosen seeds (docs/learned-term.md).
 
 Each EFFECT:SEED writes the short case `make_unmodelled_case(..., seed=SEED)` (the
-strength and the device are drawn from the seed), runs `close_gap` from MODEL.md's
+strength and the device are drawn from the seed), runs `close_gap` from the default
 values (alpha = 0.3) and prints one JSON line: the truth, the placement chosen, the
 dependence named, the held-out RMSE against the noise floor, the score test and every
 candidate fitted. Usage:
@@ -10,7 +10,7 @@ candidate fitted. Usage:
     python scripts/unmodelled_seeds.py OUT_DIR mount_backlash:2 d33_drift:3
         [--top 4] [--steps 24] [--size short|full] [--no-library] [--progress]
 
-`--table ROWS.jsonl` prints the markdown table of docs/sections/unmodelled.md from the
+`--table ROWS.jsonl` prints the markdown table of docs/learned-term.md from the
 JSON lines of earlier runs (no fitting). `--size full`: the full plan (training forward 100 V, backward 100 V, forward 70 V at
 500 Hz, 8 cycles at 50 kHz; held out forward 85 V), ~10 min per case on 2 cores.
 """

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Blind runs on physics outside the library, at full size (docs/sections/unmodelled.md).
+"""Blind runs on physics outside the library, at full size (docs/learned-term.md).
 
 For each out-of-library effect of idm_jax.neural.UNMODELLED (quadratic drag, d33 drift,
 backlash in the weight's mount): write a case (the truth kept apart), run the diagnosis

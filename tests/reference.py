@@ -1,6 +1,6 @@
-"""An independent integration of MODEL.md's equations with scipy (for the tests).
+"""An independent integration of the model's equations (docs/model.md) with scipy (for the tests).
 
-Written from MODEL.md alone, sharing no code with idm_jax: plain numpy right-hand
+Written from docs/model.md alone, sharing no code with idm_jax: plain numpy right-hand
 sides, scipy's Radau at tight tolerances, one solve per waveform segment. On the
 quarter ellipse the independent variable is theta with t = t_r + a sin(theta),
 V = V_max cos(theta) (a different regularisation from idm_jax's phase time), so the

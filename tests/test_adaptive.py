@@ -37,7 +37,7 @@ def test_projection_keeps_the_estimate_inside_the_ball(exact):
 
 
 def test_literal_unscaled_regressor_barely_moves_theta(exact):
-    # MODEL.md defect 2: with phi in metres |phi|^2 ~ 1e-14 and the law is frozen
+    # the paper's defect 2 (docs/model.md): with phi in metres |phi|^2 ~ 1e-14 and the law is frozen
     res = A.adaptive_identify(exact, P, theta_scale=(1.0, 1.0, 1.0), h_scale=1.0)
     t, V, h = exact
     raw = A.regressor_matrix(h, V, float(P.d33))

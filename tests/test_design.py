@@ -42,7 +42,7 @@ def test_objective_gradient_matches_central_differences(se_family):
         assert abs(fd) > 1e-4, "the objective must depend on the shape parameter"
         # AD (forward-mode sensitivities) vs FD of the converged solution: measured
         # 3-5 % apart, from the friction law's |v1| kink crossed inside RK steps (the
-        # gap shrinks with the step size; see docs/sections/design.md)
+        # gap shrinks with the step size; see docs/design.md)
         assert ad == pytest.approx(fd, rel=0.08), (name, ad, fd)
     # V_max is fixed in this family: no gradient flows to it.
     assert float(g["V_max"]) == 0.0

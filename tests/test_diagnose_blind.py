@@ -92,7 +92,7 @@ def test_located_shares_sum_to_one_per_view(blind):
 
     loc = locate(d.case.recordings, d.baseline.residuals, d.baseline.predictions,
                  min_share=0.0)
-    # DATA.md: each entry's `share` is the share of the case's residual energy in that
+    # docs/data-formats.md: each entry's `share` is the share of the case's residual energy in that
     # (recording, phase). Two views label the samples: the drive phase (every sample of
     # every recording) sums to one over the case; the motion view (stick/slip) exists
     # only in stepping runs, so it sums to the stepping recordings' share, not to one.
@@ -121,7 +121,7 @@ def test_out_of_library_drag_is_unmodelled_not_misnamed(blind):
 
 #: the concealed-effect cases run by default (PE creep; the external force is in the
 #: fast tests above): each takes 0.5-2.5 min on a 2-core machine, so the others (the
-#: sensor lag too since session 5, to keep the whole suite under ~18 min) are `long`
+#: sensor lag among them, to keep the whole suite under ~18 min) are `long`
 #: (IDM_LONG_TESTS=1).
 DEFAULT_EFFECTS = ("piezo_creep",)
 #: normal_force_modulation (seed 405, kappa = -0.0704) used to stop in a local minimum

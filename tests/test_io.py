@@ -1,4 +1,4 @@
-"""Recordings and cases (DATA.md): every bad input raises its documented error;
+"""Recordings and cases (docs/data-formats.md): every bad input raises its documented error;
 synthetic measurements follow the paper's measurement chain and are reproducible."""
 
 import json

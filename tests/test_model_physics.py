@@ -1,4 +1,4 @@
-"""Physical laws the simulated IDM must obey (MODEL.md): conservation, energy balance,
+"""Physical laws the simulated IDM must obey (docs/model.md): conservation, energy balance,
 closed-form limits, rate independence of the Bouc-Wen state."""
 
 from __future__ import annotations
@@ -249,7 +249,7 @@ def test_backward_voltage_mirror_steps_back_by_the_forward_amount(steady_steps, 
     # mirror V_b = V_max - V_f(t + t_r) flips it: the steady step reverses exactly.
     fwd = steady_steps((shape, "forward"))
     bwd = steady_steps((shape, "backward"))
-    assert fwd > 0.1e-6  # MODEL.md: ellipse ~ +0.42 um, triangle ~ +0.19 um per cycle
+    assert fwd > 0.1e-6  # docs/model.md: ellipse ~ +0.42 um, triangle ~ +0.19 um per cycle
     np.testing.assert_allclose(bwd, -fwd, rtol=1e-4)
 
 
@@ -261,7 +261,7 @@ def test_ellipse_steps_further_than_triangle_per_cycle(steady_steps):
 
 
 def test_time_reversed_ellipse_still_steps_forward():
-    # MODEL.md: time reversal V_f(T - t) is not a backward drive for the ellipse.
+    # docs/model.md: time reversal V_f(T - t) is not a backward drive for the ellipse.
     T, n = 3e-3, 601
     t = np.linspace(0.0, T, n)
     w = W.ellipse()

@@ -1,4 +1,5 @@
-"""x1 after 10 cycles against an independent scipy integration of MODEL.md's equations
+"""x1 after 10 cycles against an independent scipy integration of the model's equations
+(docs/model.md)
 (tests/reference.py: numpy right-hand side, per-segment solves, the quarter ellipse in
 an angle variable) to within 1 nm.
 

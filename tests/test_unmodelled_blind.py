@@ -7,7 +7,7 @@ saw); through the diagnosis, the verdict must also be ``unmodelled: true``.
 
 - ``test_learned_term_names_*`` (slow, CI: the drift and the drag): :func:`idm_jax.neural.close_gap`
   alone (the code path and decision rule the diagnosis calls when it finds
-  ``unmodelled: true``) on the short case, from MODEL.md's start, with the placement
+  ``unmodelled: true``) on the short case, from the default start, with the placement
   the score test ranks first, its refitted formula and the physics-library scan.
 - ``test_learned_term_all_placements_*`` (long, ``IDM_LONG_TESTS=1``): close_gap's
   default (all four placements) at three drawn strengths per effect and two more drag
@@ -28,16 +28,17 @@ from idm_jax import IDM, IDMParams, io, neural
 from idm_jax.diagnose import diagnose
 from idm_jax.neural import make_unmodelled_case
 
-# Measured on this machine (docs/sections/unmodelled.md, scripts/unmodelled_seeds.py):
+# Measured on a 2-core machine (docs/learned-term.md, scripts/unmodelled_seeds.py):
 # every case below reaches <= 1.06x the noise held out with close_gap's defaults; the
 # quadratic drag through the refitted formula of the learned main-body force (0.98-1.04x
 # at seeds 1-4; the MLP alone generalised to 1.9-4x), backlash and drift through the MLP
 # or the formula, whichever generalises better.
-# The full diagnosis (library first) of backlash seed 1 (b = 4.3 nm) stopped at "nothing
-# detected, unmodelled: false" in session 3: the noise estimate (first differences) read
-# the weight's rattling in the play (~8 kHz) as noise, 5.77 nm against the true 4.04 nm.
-# The time-frequency estimate beside it (idm_jax.diagnose.noise_floor) gives 4.6 nm: the
-# 6.27 nm residual is significant, unmodelled: true, and the learned term follows.
+# On backlash seed 1 (b = 4.3 nm) a noise estimate from first differences alone reads
+# the weight's rattling in the play (~8 kHz) as noise, 5.77 nm against the true 4.04 nm,
+# and the full diagnosis (library first) would stop at "nothing detected, unmodelled:
+# false". The time-frequency estimate beside it (idm_jax.diagnose.noise_floor) gives
+# 4.6 nm: the 6.27 nm residual is significant, unmodelled: true, and the learned term
+# follows.
 CASES = [("quadratic_drag", 2), ("d33_drift", 1), ("mount_backlash", 1)]
 
 

@@ -1,4 +1,4 @@
-"""The drive waveforms of MODEL.md: shapes, the backward voltage mirror, phase time,
+"""The drive waveforms (docs/model.md): shapes, the backward voltage mirror, phase time,
 validation."""
 
 from __future__ import annotations

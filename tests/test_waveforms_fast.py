@@ -1,5 +1,5 @@
 """The superellipse drive's lean evaluation (waveforms._fall_with_rates) against an
-independent, straightforward numpy evaluation of MODEL.md's superellipse in phase time,
+independent, straightforward numpy evaluation of the superellipse of docs/model.md in phase time,
 and its derivatives at the segment ends (finite, also w.r.t. p, V_max, T, t_r)."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ PS = (1.0, 1.0001, 1.5, 2.0, 3.0, 5.0, 0.7)
 
 
 def numpy_drive(tau, p, direction):
-    """(t, dt/dtau, V, dV/dtau) from MODEL.md, written out directly (no shared code)."""
+    """(t, dt/dtau, V, dV/dtau) from docs/model.md, written out directly (no shared code)."""
     k = np.floor(tau)
     phi = tau - k
     a = T - TR

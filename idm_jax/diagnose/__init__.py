@@ -4,7 +4,7 @@
 says where the residual lives (:mod:`._locate`), ranks the effects of
 :mod:`idm_jax.effects` by a score test and refits the best (:mod:`._name`), and decides
 by BIC, held-out error and the noise floor (:mod:`._core`). The result's ``report()``
-is DATA.md's diagnosis report.
+is the diagnosis report of docs/data-formats.md.
 """
 
 from ._core import (

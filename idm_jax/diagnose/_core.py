@@ -30,7 +30,7 @@ from ._name import (
     score_tests,
 )
 
-# ---- the decision rule (calibrated on the concealed cases, see docs/sections/diagnose.md)
+# ---- the decision rule (calibrated on the concealed cases, see docs/diagnosis.md)
 #: a fit "explains the data" when its rmse is within this factor of the noise floor
 RHO_OK = 1.15
 #: BIC improvement an effect must bring (strong evidence on Kass & Raftery's scale)
@@ -71,7 +71,8 @@ class Step:
 
 @dataclasses.dataclass
 class Diagnosis:
-    """Everything :func:`diagnose` found; :meth:`report` is DATA.md's report."""
+    """Everything :func:`diagnose` found; :meth:`report` is the diagnosis report
+    (docs/data-formats.md)."""
 
     case: Case
     baseline: object  # FitResult of the paper's model
@@ -89,7 +90,7 @@ class Diagnosis:
     learned: dict | None = None
 
     def report(self) -> dict:
-        """The report of DATA.md, exactly its keys."""
+        """The diagnosis report (docs/data-formats.md), exactly its keys."""
         from ._report import make_report
 
         return make_report(self)
@@ -112,7 +113,7 @@ def _rho(res, sigma):
 
 def baseline_start(params: IDMParams, recordings, free) -> IDMParams:
     """A start for the baseline fit: the best alpha of :data:`ALPHA_GRID` (by
-    simulation only; MODEL.md's literal alpha = 10 is far from most devices)."""
+    simulation only; the paper's literal alpha = 10 is far from most devices)."""
     if "alpha" not in free:
         return params
     best, best_ssr = params, math.inf
@@ -230,8 +231,8 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
       (:func:`idm_jax.neural.close_gap`, options `learn_options`) and describe it in
       the report's ``learned`` section.
 
-    **Returns:** a :class:`Diagnosis`; ``.report()`` is DATA.md's report and
-    ``.verdict()`` a short text for a person.
+    **Returns:** a :class:`Diagnosis`; ``.report()`` is the diagnosis report
+    (docs/data-formats.md) and ``.verdict()`` a short text for a person.
     """
     t0 = time.perf_counter()
     timings = {}

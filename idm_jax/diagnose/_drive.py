@@ -1,12 +1,12 @@
 """Recover the analytic drive of a recording that has no ``drive`` object.
 
-DATA.md makes the ``drive`` object optional. Without it the `V` column (a 12-bit,
-sampled command) is the drive, and replaying its staircase through the model is not
-what drove the PE (a superellipse): at 25-100 kHz that alone leaves a residual of
-several nanometres and would pass for missing physics. :func:`infer_drive` fits the
-superellipse family (direction, V_max, T, t_r, p) to the `V` column and accepts it only
-if it reproduces every sample to within the DA converter's resolution; otherwise the
-`V` column stays the drive.
+The case format (docs/data-formats.md) makes the ``drive`` object optional. Without it
+the `V` column (a 12-bit, sampled command) is the drive, and replaying its staircase
+through the model is not what drove the PE (a superellipse): at 25-100 kHz that alone
+leaves a residual of several nanometres and would pass for missing physics.
+:func:`infer_drive` fits the superellipse family (direction, V_max, T, t_r, p) to the
+`V` column and accepts it only if it reproduces every sample to within the DA
+converter's resolution; otherwise the `V` column stays the drive.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ LSB = 400.0 / 4096  # 12-bit over +-200 V
 
 
 def superellipse_voltage(t, V_max, T, t_r, p, direction="forward"):
-    """MODEL.md's superellipse drive at physical times t (NumPy, for fitting)."""
+    """The superellipse drive (docs/model.md) at physical times t (NumPy, for fitting)."""
     t = np.asarray(t, dtype=float)
     if direction == "backward":
         return V_max - superellipse_voltage(t + t_r, V_max, T, t_r, p, "forward")
@@ -37,7 +37,7 @@ def _voltage(theta, direction, t):
 
 
 def infer_drive(rec, tol: float = 0.75 * LSB) -> dict | None:
-    """A DATA.md ``drive`` dict that reproduces `rec.V`, or None."""
+    """A ``drive`` dict (docs/data-formats.md) that reproduces `rec.V`, or None."""
     if rec.drive:
         return rec.drive
     t = np.asarray(rec.t - rec.t[0], dtype=float)

@@ -1,4 +1,4 @@
-"""The diagnosis report (DATA.md), the verdict for a person, and the plots."""
+"""The diagnosis report (docs/data-formats.md), the verdict for a person, and the plots."""
 
 from __future__ import annotations
 
@@ -22,7 +22,8 @@ def effect_params(fitres, name) -> dict:
 
 
 def make_report(d) -> dict:
-    """Exactly DATA.md's keys: baseline, located, detected, unmodelled, final."""
+    """Exactly the report's keys (docs/data-formats.md): baseline, located, detected,
+    unmodelled, final."""
     return {
         "baseline": {"rmse": float(d.baseline.rmse_total),
                      "params": {k: float(v) for k, v in d.baseline.values.items()}},

@@ -1,4 +1,4 @@
-"""The effects the paper's model leaves out (DATA.md's vocabulary), one module each.
+"""The effects the paper's model leaves out (docs/data-formats.md), one module each.
 
 Every effect is an :class:`idm_jax.AbstractEffect` with a ClassVar `name` equal to its
 vocabulary name, parameters as array leaves whose null value (the constructor's
@@ -24,7 +24,7 @@ from .rate_dependent_hysteresis import RateDependentHysteresis as RateDependentH
 from .sensor_gain import SensorGain as SensorGain
 from .sensor_lowpass import SensorLowpass as SensorLowpass
 
-#: vocabulary name -> effect class, in DATA.md's order
+#: vocabulary name -> effect class, in the order of docs/data-formats.md
 EFFECTS = {
     cls.name: cls
     for cls in (

@@ -9,8 +9,8 @@ The proof of :func:`idm_jax.neural.close_gap`: three mechanisms that no effect o
 | ``d33_drift`` | the stack warms up: $d_{33}(t) = d_{33}(1 + \kappa t)$ | slow drift in time |
 | ``mount_backlash`` | play of half-width $b$ in the PE-weight link: the link transmits $k_p(\delta - b\tanh(\delta/b))$ instead of $k_p\delta$ | position (the PE's compression $\delta$) |
 
-:func:`make_unmodelled_case` writes a DATA.md case (the truth is returned, never written
-into the case folder) with stepping recordings; the **last recording is the held-out
+:func:`make_unmodelled_case` writes a case (docs/data-formats.md; the truth is returned,
+never written into the case folder) with stepping recordings; the **last recording is the held-out
 one** (a drive at another amplitude), which the neural fit never sees.
 """
 
@@ -99,7 +99,7 @@ def unmodelled_plan(size: str = "short"):
 
 def make_unmodelled_case(out, effect: str | AbstractEffect, *, size: str = "short",
                          device=None, noise=None, fs=None, seed=0, overwrite=False):
-    """Write a DATA.md case with an out-of-library `effect` concealed in it.
+    """Write a case (docs/data-formats.md) with an out-of-library `effect` concealed in it.
 
     **Arguments:** `out` case folder; `effect` a name of :data:`UNMODELLED` (drawn at a
     random strength) or an effect instance; `size` ``"short"`` (3 recordings, 3 cycles,

@@ -2,9 +2,9 @@ r"""Fit a learned term jointly with the paper's parameters, and choose where it 
 
 **Why Levenberg-Marquardt and not Adam.** :func:`idm_jax.simulate`'s reverse-mode
 gradient is assembled from one forward-mode jvp per differentiated scalar (diffrax's
-reverse adjoints are wrong on this model, see docs/TEAM.md), so the gradient of a loss
-costs as much as the whole Jacobian of the residual, and a vmapped batch of ~150 jvps
-costs only ~3x one of them. With the Jacobian in hand, Gauss-Newton steps beat
+reverse adjoints are wrong on this model, see docs/performance.md, "Gradients"), so the
+gradient of a loss costs as much as the whole Jacobian of the residual, and a vmapped
+batch of ~150 jvps costs only ~3x one of them. With the Jacobian in hand, Gauss-Newton steps beat
 first-order ones by far: the fit is the regularised least-squares problem
 
 $$\min_{\theta, w}\ \sum_i \lVert \hat x_i(\theta, w) - x_i \rVert^2

@@ -55,7 +55,7 @@ def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
 
     - `case`: the :class:`idm_jax.io.Case`.
     - `baseline`: the current model (:class:`IDM` or :class:`IDMParams`, e.g. the
-      diagnosis' fit); default MODEL.md's values with the case's known parameters.
+      diagnosis' fit); default the package's defaults with the case's known parameters.
     - `noise`: the noise floor [m] (default: estimated from the baseline's residual).
     - `heldout`: the recording(s) to validate on (default: see :func:`split_heldout`).
     - `placements`, `top`, `steps`: candidates, how many are fitted, LM steps each.
@@ -69,7 +69,7 @@ def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
       (:func:`idm_jax.neural.library_scan`): the physics-library start, which does not
       depend on what the MLPs found.
 
-    **Returns:** the report's ``learned`` section (a dict; see docs/sections/unmodelled.md),
+    **Returns:** the report's ``learned`` section (a dict; see docs/learned-term.md),
     with the baseline's and the learned model's errors on the training and the held-out
     recordings and the candidates compared.
     """

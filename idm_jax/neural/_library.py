@@ -4,7 +4,7 @@ placement, ranked by a score test and refitted as a term of the vector field.
 The MLP's formula (:mod:`idm_jax.neural._symbolic`) can only name what the MLP found.
 At full size (3 training recordings, 8 cycles, 50 kHz) the main-body MLP of a quadratic
 drag stalls after ~11 LM steps with a *linear* formula ($-18.7\,v$): the refit of that
-formula cannot reach the ``v|v|`` the data hold (5.8x the noise held out, session 3).
+formula cannot reach the ``v|v|`` the data hold (5.8x the noise held out).
 A library column does not need the MLP. At the baseline refit $\theta_0$ (the physical
 parameters fitted without a term), the Jacobian $J_\theta$ of the residual $r$ with
 respect to the physical parameters and $j_c$ with respect to the coefficient of column

@@ -215,7 +215,7 @@ def refit_symbolic(fit: NeuralFit, analysis: dict, train, heldout, *, prior: dic
     and a prior centred on the baseline refit (`prior`: where the friction law had
     absorbed what is missing, e.g. ``mu_s < mu_k`` imitating a drag) holds the refit
     half-way (drag, seed 1: 1.2x the noise on the training recordings, 1.7x held out
-    with the prior; see docs/sections/unmodelled.md).
+    with the prior; see docs/learned-term.md).
 
     `analysis`: :func:`idm_jax.neural.analyse` of `fit` (its formula, the inputs'
     centres and spreads, each column's spread, the frequency of a sin/cos pair).

@@ -1,7 +1,7 @@
 r"""The learned term: a small equinox MLP placed inside the IDM's vector field.
 
 A universal differential equation: the paper's model plus $f_\theta(u)$, an MLP of a
-few normalised inputs $u$, acting at one of four places (DATA.md's "where"):
+few normalised inputs $u$, acting at one of four places (the "where" of a diagnosis):
 
 | placement | class | acts as | inputs |
 |---|---|---|---|
