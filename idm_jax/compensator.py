@@ -319,17 +319,15 @@ def reproduction_entry(params: IDMParams, out_dir, cycles: int = 10, skip: int |
         "compensator_warnings": [str(w.message) for w in caught],
         "compensator_step_definition": f"mean x1 advance per period over cycles {skip}..{cycles}",
     }
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     trs = {
         "with compensator": simulate(params, comp, cycles, n_per_cycle=n_per_cycle),
         "without hysteresis": simulate(free, desired, cycles, n_per_cycle=n_per_cycle),
         "with hysteresis": simulate(params, desired, cycles, n_per_cycle=n_per_cycle),
     }
-    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig = Figure(figsize=(10, 3.8), layout="tight")
+    ax0, ax1 = fig.subplots(1, 2)
     styles = {"with compensator": "-", "without hysteresis": ":", "with hysteresis": "--"}
     for lab, tr in trs.items():
         ax1.plot(np.asarray(tr.t) * 1e3, np.asarray(tr.x1) * 1e6, styles[lab], label=lab)
@@ -345,9 +343,7 @@ def reproduction_entry(params: IDMParams, out_dir, cycles: int = 10, skip: int |
     ax0.set_ylabel("V [V]")
     ax0.set_title("Fig. 10a: the feedforward (inverse Bouc-Wen) drive")
     ax0.legend()
-    fig.tight_layout()
-    fig.savefig(out_dir / "fig10_compensator.png", dpi=120)
-    plt.close(fig)
+    fig.savefig(Path(out_dir) / "fig10_compensator.png", dpi=120)
     out["compensator_figure"] = "fig10_compensator.png"
     return out
 

@@ -36,6 +36,7 @@ import importlib.util
 import json
 import math
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -143,15 +144,22 @@ class Reproduction:
     cycles: int
 
 
+def _quiet(message: str) -> None:
+    pass
+
+
 def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
                      target_loss: float = PAPER_LOSS_PERCENT,
-                     base: IDMParams | None = None) -> Reproduction:
+                     base: IDMParams | None = None,
+                     progress: Callable[[str], None] | None = None) -> Reproduction:
     """Simulate Section 6 and search the Bouc-Wen scale that gives `target_loss` percent.
 
     Returns a :class:`Reproduction`; ``summary`` holds ``step_per_cycle_um`` (chosen
     parameters), ``step_per_cycle_um_no_hysteresis``, ``hysteresis_displacement_loss_percent``,
     ``literal`` / ``chosen`` Bouc-Wen values with what they give, the claims and ``parameters``.
+    `progress`, if given, is called with a line saying what is being done.
     """
+    say = _quiet if progress is None else progress
     if cycles < 4:
         raise ValueError(
             f"cycles must be >= 4 (two start-up cycles, then a steady state), got {cycles}")
@@ -160,6 +168,8 @@ def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
     p_none = base.replace(alpha=0.0, beta=0.0, gamma=0.0)
     p_lit = base.replace(**LITERAL_BOUC_WEN)
 
+    say(f"simulating the 4 drives without hysteresis, {cycles} cycles each (the first "
+        f"simulation compiles)")
     trajs = {("none", k): run(p_none, k) for k in WAVEFORM_KEYS}
     step0 = {k: step_per_cycle(trajs[("none", k)], cycles) for k in WAVEFORM_KEYS}
     s0 = step0["ellipse_forward"]
@@ -168,6 +178,7 @@ def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
     def loss_of_scale(s):
         return _loss_percent(run.step(bouc_wen_scaled(s, base)), s0)
 
+    say(f"searching the Bouc-Wen scale that gives the {target_loss:g} % displacement loss")
     hi = 0.02
     while loss_of_scale(hi) < target_loss and hi < 1.0:
         hi *= 2
@@ -181,8 +192,10 @@ def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
     def loss_of_alpha(a):
         return _loss_percent(run.step(base.replace(alpha=a, beta=0.06, gamma=-0.06)), s0)
 
+    say(f"scale {scale:.4g} ({loss_scale:.3f} % loss); cross-check: alpha alone")
     alpha_only, loss_alpha = _secant_search(loss_of_alpha, 0.0, 10 * hi, target_loss)
 
+    say("simulating the 4 drives with the chosen and with the literal Bouc-Wen values")
     for k in WAVEFORM_KEYS:
         trajs[("chosen", k)] = run(p_chosen, k)
         trajs[("literal", k)] = run(p_lit, k)
@@ -278,33 +291,33 @@ def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
 # Figures -------------------------------------------------------------------------
 
 
-def make_figures(rep: Reproduction, out_dir) -> list[Path]:
-    """Write the PNGs of :data:`FIGURES` into `out_dir`; returns their paths."""
-    import matplotlib
+def _figure(nrows: int = 1, ncols: int = 1, figsize=(5, 3.4)):
+    """A standalone :class:`matplotlib.figure.Figure` (no pyplot, no backend switch)."""
+    from matplotlib.figure import Figure
 
-    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    fig = Figure(figsize=figsize, layout="tight")
+    return fig, fig.subplots(nrows, ncols)
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+
+def figures(rep: Reproduction) -> dict:
+    """The figures of :data:`FIGURES` as ``{file name: matplotlib.figure.Figure}``.
+
+    The figures are not registered with pyplot (display one in a notebook by leaving it
+    last in a cell, or save it with ``fig.savefig``); :func:`make_figures` writes them.
+    """
     tr = rep.trajectories
     ms, um = 1e3, 1e6
-    written = []
+    figs: dict = {}
 
     def save(fig, name):
-        fig.tight_layout()
-        path = out_dir / name
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        figs[name] = fig
 
     ef = tr[("chosen", "ellipse_forward")]
     t = np.asarray(ef.t)
     T = float(t[-1]) / rep.cycles
     one = t <= T * (1 + 1e-9)
 
-    fig, ax = plt.subplots(figsize=(5, 3.4))
+    fig, ax = _figure()
     ax.plot(t[one] * ms, np.asarray(ef.V)[one], "b-")
     ax.plot([0.5], [0.0], "ko")
     ax.annotate("ellipse centre (0.5 ms, 0 V)", (0.5, 0), (0.8, 8))
@@ -312,7 +325,7 @@ def make_figures(rep: Reproduction, out_dir) -> list[Path]:
     ax.grid(alpha=0.3)
     save(fig, "fig8a_voltage.png")
 
-    fig, ax = plt.subplots(figsize=(5, 3.4))
+    fig, ax = _figure()
     e0 = tr[("none", "ellipse_forward")]
     ax.plot(np.asarray(e0.t) * ms, np.asarray(e0.x1) * um, "k-", label="without hysteresis")
     ax.plot(t * ms, np.asarray(ef.x1) * um, "r--", label="with hysteresis")
@@ -327,7 +340,7 @@ def make_figures(rep: Reproduction, out_dir) -> list[Path]:
     last2 = t >= t[-1] - 2 * T - 1e-12
     V = np.asarray(ef.V)
     Fp_eff = np.asarray(ef.F_p) - float(p.k_p) * np.asarray(ef.h)
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(8, 3.4))
+    fig, (ax, ax2) = _figure(1, 2, figsize=(8, 3.4))
     ax.plot(V[last2], np.asarray(ef.F_p)[last2], "k:", label=r"$F_p = k_p d_{33} V$")
     ax.plot(V[last2], Fp_eff[last2], "r-", label=r"$F_p - k_p h$")
     ax.set(xlabel="V [V]", ylabel="force [N]", title="Fig. 8c: PE force vs voltage")
@@ -338,7 +351,7 @@ def make_figures(rep: Reproduction, out_dir) -> list[Path]:
     ax2.grid(alpha=0.3)
     save(fig, "fig8c_hysteresis_loop.png")
 
-    fig, ax = plt.subplots(figsize=(5, 3.4))
+    fig, ax = _figure()
     ax.plot(t[last2] * ms, np.asarray(ef.F_f)[last2], "b-", lw=0.8)
     ax.axhline(float(p.F_s), color="k", ls=":", lw=0.8)
     ax.axhline(-float(p.F_s), color="k", ls=":", lw=0.8, label=r"$\pm F_s$")
@@ -351,7 +364,7 @@ def make_figures(rep: Reproduction, out_dir) -> list[Path]:
         e = tr[("chosen", f"ellipse_{direction}")]
         r = tr[("chosen", f"triangle_{direction}")]
         te = np.asarray(e.t)
-        fig, ax = plt.subplots(figsize=(5, 3.4))
+        fig, ax = _figure()
         ax.plot(te[one] * ms, np.asarray(e.V)[one], "b-", label="ellipse")
         ax.plot(te[one] * ms, np.asarray(r.V)[one], "g--", label="triangle")
         ax.set(xlabel="t [ms]", ylabel="V [V]", title=f"Fig. {fa}: {direction} drives")
@@ -359,7 +372,7 @@ def make_figures(rep: Reproduction, out_dir) -> list[Path]:
         ax.grid(alpha=0.3)
         save(fig, f"fig{fa}_{direction}_voltages.png")
 
-        fig, ax = plt.subplots(figsize=(5, 3.4))
+        fig, ax = _figure()
         se = rep.summary["step_per_cycle_um"][f"ellipse_{direction}"]
         sr = rep.summary["step_per_cycle_um"][f"triangle_{direction}"]
         ax.plot(te * ms, np.asarray(e.x1) * um, "b-", label=f"ellipse ({se:+.3f} um/cycle)")
@@ -369,7 +382,7 @@ def make_figures(rep: Reproduction, out_dir) -> list[Path]:
         ax.grid(alpha=0.3)
         save(fig, f"fig{fb}_{direction}_displacements.png")
 
-    fig, ax = plt.subplots(figsize=(5, 3.4))
+    fig, ax = _figure()
     tl = tr[("literal", "ellipse_forward")]
     ax.plot(np.asarray(e0.t) * ms, np.asarray(e0.x1) * um, "k-", label="no hysteresis")
     ax.plot(t * ms, np.asarray(ef.x1) * um, "r--", label="chosen (9.4 % loss)")
@@ -379,6 +392,18 @@ def make_figures(rep: Reproduction, out_dir) -> list[Path]:
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     save(fig, "defect3_literal_bouc_wen.png")
+    return figs
+
+
+def make_figures(rep: Reproduction, out_dir) -> list[Path]:
+    """Write the PNGs of :data:`FIGURES` into `out_dir`; returns their paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, fig in figures(rep).items():
+        path = out_dir / name
+        fig.savefig(path, dpi=110)
+        written.append(path)
     return written
 
 
@@ -481,11 +506,16 @@ def existing_outputs(out_dir) -> list[Path]:
 
 def write_reproduction(out_dir, force: bool = False, cycles: int = 10, n_per_cycle: int = 300,
                        target_loss: float = PAPER_LOSS_PERCENT,
-                       compensator: bool = True) -> Reproduction:
+                       compensator: bool = True,
+                       progress: Callable[[str], None] | None = None,
+                       meta: dict | None = None) -> Reproduction:
     """Run the reproduction and write the PNGs, ``reproduction.json`` and ``reproduction.md``.
 
     Refuses (``FileExistsError``) to overwrite any of those files unless `force`.
+    `progress` (a callable taking a line) hears what is being done; `meta` (e.g. the
+    package version and the command line) is merged into ``reproduction.json``.
     """
+    say = _quiet if progress is None else progress
     out_dir = Path(out_dir)
     clash = existing_outputs(out_dir)
     if clash and not force:
@@ -495,12 +525,17 @@ def write_reproduction(out_dir, force: bool = False, cycles: int = 10, n_per_cyc
             f"choose another directory)"
         )
     out_dir.mkdir(parents=True, exist_ok=True)
-    rep = run_reproduction(cycles=cycles, n_per_cycle=n_per_cycle, target_loss=target_loss)
+    rep = run_reproduction(cycles=cycles, n_per_cycle=n_per_cycle, target_loss=target_loss,
+                           progress=progress)
+    say(f"drawing the figures into {out_dir}")
     make_figures(rep, out_dir)
     if compensator:
+        say("the feedforward compensator (Fig. 10)")
         extra = compensator_entry(rep.params["chosen"], out_dir)
         if extra:
             rep.summary.update(extra)
+    if meta:
+        rep.summary.update(meta)
     (out_dir / "reproduction.json").write_text(
         json.dumps(_clean(rep.summary), indent=2, default=_json_default) + "\n")
     (out_dir / "reproduction.md").write_text(_markdown(rep.summary))
@@ -515,6 +550,7 @@ __all__ = [
     "WAVEFORM_KEYS",
     "bouc_wen_scaled",
     "drive",
+    "figures",
     "make_figures",
     "run_reproduction",
     "step_per_cycle",

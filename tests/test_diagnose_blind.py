@@ -72,7 +72,8 @@ def test_cli_writes_exactly_the_report_keys_and_never_overwrites(blind, tmp_path
     out = tmp_path / "report.json"
     assert idm_main(["diagnose", str(folder), "--report", str(out), "--quiet"]) == 0
     rep = json.loads(out.read_text())
-    assert tuple(rep) == REPORT_KEYS
+    assert tuple(rep) == REPORT_KEYS + ("idm_jax_version", "command")  # + how it was made
+    assert rep["command"] == f"idm diagnose {folder} --report {out} --quiet"
     assert set(rep["baseline"]) == {"rmse", "params"}
     assert set(rep["final"]) == {"rmse"}
     for e in rep["located"]:

@@ -2,20 +2,29 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 from . import CLIError
+from ._common import (
+    check_out_dir,
+    check_out_path,
+    report_meta,
+    save_figures,
+    start_work,
+    write_json,
+)
 
 
 def add_parser(sub):
     p = sub.add_parser(
-        "diagnose", help="find where the paper's model misses a case and name the missing physics",
+        "diagnose",
+        help="find where the paper's model misses a case and name the missing physics",
         description="Fit the paper's model to every recording of a case (DATA.md), locate the "
                     "residual (recording, drive phase, stick/slip), rank the effects of the "
                     "library by a score test, refit the best, select by BIC and held-out error, "
-                    "and write DATA.md's diagnosis report.")
+                    "and write the diagnosis report (plus the keys idm_jax_version and "
+                    "command).")
     p.add_argument("case", type=Path, metavar="CASE_DIR", help="a case folder holding case.json")
     p.add_argument("--report", type=Path, required=True, metavar="REPORT.json",
                    help="where to write the report (refuses to overwrite without --force)")
@@ -28,7 +37,8 @@ def add_parser(sub):
     p.add_argument("--no-learn", action="store_true",
                    help="when the residual is unmodelled, do not fit a learned (neural) term")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.add_argument("--force", action="store_true", help="overwrite --report if it exists")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite --report and the plots if they exist (never an input file)")
     p.set_defaults(run=run_diagnose)
 
 
@@ -38,46 +48,40 @@ def _inputs(case) -> set[Path]:
     return files
 
 
+LEARNED_PLOT = "learned_term.png"
+
+
 def run_diagnose(args):
     from .. import effects as E
-    from ..diagnose import diagnose, plot
+    from ..diagnose import PLOT_FILES, diagnose, plot
     from ..io import read_case
 
-    case = read_case(args.case)
-    inputs = _inputs(case)
-    report = Path(args.report)
-    if report.resolve() in inputs:
-        raise CLIError(f"--report {report} is an input of the case: refusing to overwrite it")
-    if report.exists() and not args.force:
-        raise FileExistsError(f"{report} exists: refusing to overwrite it (pass --force or "
-                              f"choose another path)")
-    if args.plots is not None:
-        pdir = Path(args.plots)
-        if pdir.exists() and not pdir.is_dir():
-            raise CLIError(f"--plots {pdir} exists and is not a folder")
-        for name in ("fits_and_residuals.png", "location_and_spectrum.png"):
-            q = (pdir / name).resolve()
-            if q in inputs:
-                raise CLIError(f"--plots would overwrite the input {q}")
-            if q.exists() and not args.force:
-                raise FileExistsError(f"{q} exists: refusing to overwrite it (pass --force)")
+    if args.max_effects < 0:
+        raise CLIError("--max-effects must be >= 0")
     cands = None
     if args.effects:
         cands = [c.strip() for c in args.effects.split(",") if c.strip()]
         for c in cands:
             E.get_effect(c)  # a clear error for an unknown name
-    if args.max_effects < 0:
-        raise CLIError("--max-effects must be >= 0")
-    learn_opts = ({"plot_path": Path(args.plots) / "learned_term.png"}
-                  if args.plots is not None else {})
+    case = read_case(args.case)
+    inputs = _inputs(case)
+    report = check_out_path(args.report, args.force, inputs, option="--report")
+    learn_opts = {}
+    if args.plots is not None:
+        names = PLOT_FILES + (() if args.no_learn else (LEARNED_PLOT,))
+        pdir = check_out_dir(args.plots, names, args.force, inputs)
+        if not args.no_learn:
+            learn_opts = {"plot_path": pdir / LEARNED_PLOT}
+    start_work(args)
     d = diagnose(case, candidates=cands, max_effects=args.max_effects,
                  progress=not args.quiet, learn=not args.no_learn, learn_options=learn_opts)
-    report.parent.mkdir(parents=True, exist_ok=True)
-    report.write_text(json.dumps(d.report(), indent=2) + "\n")
+    write_json(report, {**d.report(), **report_meta(args)})
     print(d.verdict())
     print(f"report: {report}  ({d.time_s:.0f} s)")
     if args.plots is not None:
-        files = plot(d, args.plots)
+        files = save_figures(plot(d), args.plots)
+        if (args.plots / LEARNED_PLOT).exists() and learn_opts:
+            files.append(args.plots / LEARNED_PLOT)
         print("plots: " + ", ".join(str(f) for f in files))
     sys.stdout.flush()
     return 0

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
-import json
 import sys
 import warnings
 from pathlib import Path
 
-import numpy as np
-
-from ._common import add_set_option, check_out_path, params_from_args, write_csv
+from ._common import (
+    add_set_option,
+    check_distinct,
+    check_out_path,
+    params_from_args,
+    report_meta,
+    start_work,
+    write_csv,
+    write_json,
+)
 
 
 def add_parser(sub):
@@ -69,6 +75,7 @@ def one_period_samples(waveform, n: int = 2000):
     the corners included, ending at t = T with V = V(0) (a periodic table)."""
     import jax
     import jax.numpy as jnp
+    import numpy as np
 
     from ..design import _tau_span
 
@@ -84,27 +91,32 @@ def one_period_samples(waveform, n: int = 2000):
 
 
 def _check_args(args):
+    from . import CLIError
+
     if args.steps < 0:
-        raise ValueError(f"--steps must be >= 0, got {args.steps}")
+        raise CLIError(f"--steps must be >= 0, got {args.steps}")
     if not 0 <= args.skip < args.cycles:
-        raise ValueError(f"need 0 <= --skip < --cycles, got {args.skip} and {args.cycles}")
+        raise CLIError(f"need 0 <= --skip < --cycles, got {args.skip} and {args.cycles}")
     if args.final_cycles < 2:
-        raise ValueError(f"--final-cycles must be >= 2, got {args.final_cycles}")
+        raise CLIError(f"--final-cycles must be >= 2, got {args.final_cycles}")
     if args.samples < 100:
-        raise ValueError(f"--samples must be >= 100 to replay the waveform, got {args.samples}")
+        raise CLIError(f"--samples must be >= 100 to replay the waveform, got {args.samples}")
     if args.harmonics < 1:
-        raise ValueError(f"--harmonics must be >= 1, got {args.harmonics}")
-    if args.out.resolve() == args.report.resolve():
-        raise ValueError("--out and --report must be different files")
+        raise CLIError(f"--harmonics must be >= 1, got {args.harmonics}")
+    if args.family == "freeform" and args.mirrored:
+        raise CLIError("--mirrored applies to --family superellipse only")
+    check_distinct(out=args.out, report=args.report)
 
 
 def run_optimize(args):
-    from .. import design as D
-    from ..cli._common import read_waveform_csv
-
     _check_args(args)
     out = check_out_path(args.out, args.force)
-    report = check_out_path(args.report, args.force)
+    report = check_out_path(args.report, args.force, option="--report")
+    import numpy as np
+
+    from .. import design as D
+    from ._common import read_waveform_csv
+
     params = params_from_args(args)
     period = None if args.free_period else (args.period if args.period is not None else 3e-3)
     cons = D.Constraints(v_limit=args.amplitude_limit, v_min=args.v_min,
@@ -112,8 +124,6 @@ def run_optimize(args):
                          period_bounds=tuple(args.period_bounds))
     if args.family == "freeform":
         kw = {"K": args.harmonics}
-        if args.mirrored:
-            raise ValueError("--mirrored applies to --family superellipse only")
     else:
         kw = {"mirrored": True, "start": (0.5, 0.45, 100.0, 3e-3)} if args.mirrored else {}
     notes = []
@@ -124,6 +134,7 @@ def run_optimize(args):
         notes.append(str(w.message))
         print(f"note: {w.message}", file=sys.stderr)
 
+    start_work(args)
     log = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     log(f"optimising a {args.direction} {args.family} drive: {args.steps} adam steps, "
         f"{args.cycles} cycles per evaluation (first call compiles, ~30 s)")
@@ -151,6 +162,7 @@ def run_optimize(args):
     start_w = family.waveform(family.init())
     start = D.step_per_cycle(params, start_w, args.final_cycles, skip_final)
     rep = {
+        **report_meta(args),
         "family": args.family,
         "direction": args.direction,
         "constraints": {"amplitude_limit": cons.v_limit, "v_min": cons.v_min,
@@ -182,7 +194,7 @@ def run_optimize(args):
         "csv": {"file": str(out), "samples": int(t.size)},
         "notes": notes,
     }
-    report.write_text(json.dumps(rep, indent=2, default=float) + "\n")
+    write_json(report, rep, default=float)
     log(f"start : {start['step_per_cycle'] * 1e6:+.5f} um/cycle")
     log(f"final : {final['step_per_cycle'] * 1e6:+.5f} um/cycle "
         f"({final['mean_velocity'] * 1e3:+.5f} mm/s); replayed from {out.name}: "
@@ -192,6 +204,8 @@ def run_optimize(args):
 
 
 def _describe(family, theta):
+    import numpy as np
+
     d = family.describe(theta)
     return {k: (float(v) if isinstance(v, (int, float, np.floating)) else v) for k, v in d.items()}
 

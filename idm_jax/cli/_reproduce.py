@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import sys
+import time
 from pathlib import Path
+
+from ._common import report_meta, start_work
 
 
 def add_parser(sub):
@@ -10,11 +14,12 @@ def add_parser(sub):
         "reproduce",
         help="reproduce the paper's Section 6: Figs. 8a-d, 9a-d, reproduction.json/.md",
         description=(
-            "Simulate the paper's Section 6 with MODEL.md's model: Figs. 8a-d (voltage, x1 with "
+            "Simulate the paper's Section 6 with the model: Figs. 8a-d (voltage, x1 with "
             "and without hysteresis, force-voltage loop, friction force) and 9a-d (ellipse vs "
             "triangle, forward and backward) as PNGs, DIR/reproduction.json and "
-            "DIR/reproduction.md (each claim of the paper confirmed or refuted, MODEL.md's "
-            "defect 3: the literal Bouc-Wen values and the ones that give the 9.4 %% loss)."
+            "DIR/reproduction.md (each claim of the paper confirmed or refuted, the model's "
+            "defect 3: the literal Bouc-Wen values and the ones that give the 9.4 % loss). "
+            "Takes one to two minutes; progress goes to stderr."
         ),
     )
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="output directory")
@@ -26,11 +31,11 @@ def add_parser(sub):
                         "paper's 9.4)")
     p.add_argument("--no-compensator", action="store_true",
                    help="skip idm_jax.compensator's entry (Fig. 10) even if it is installed")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(run=run_reproduce)
 
 
 def run_reproduce(args):
-    from ..reproduce import write_reproduction
     from . import CLIError
 
     if args.cycles < 4:
@@ -40,8 +45,24 @@ def run_reproduce(args):
         raise CLIError(f"--target-loss must be between 0 and 100 percent, got {args.target_loss}")
     if args.out.exists() and not args.out.is_dir():
         raise CLIError(f"--out {args.out} is a file, not a directory")
+    from ..reproduce import existing_outputs, write_reproduction
+
+    clash = existing_outputs(args.out)
+    if clash and not args.force:
+        raise CLIError(f"{args.out} already holds {', '.join(p.name for p in clash[:3])}"
+                       f"{' ...' if len(clash) > 3 else ''}: refusing to overwrite (pass "
+                       f"--force or choose another directory)")
+    t0 = time.perf_counter()
+
+    def progress(line):
+        if not args.quiet:
+            print(f"[{time.perf_counter() - t0:5.1f} s] {line}", file=sys.stderr, flush=True)
+
+    start_work(args)
     rep = write_reproduction(args.out, force=args.force, cycles=args.cycles,
-                             target_loss=args.target_loss, compensator=not args.no_compensator)
+                             target_loss=args.target_loss, compensator=not args.no_compensator,
+                             progress=progress, meta=report_meta(args))
+    progress("done")
     s = rep.summary
     st, s0 = s["step_per_cycle_um"], s["step_per_cycle_um_no_hysteresis"]
     print("step per cycle [um]     no hysteresis   with hysteresis (chosen)")
@@ -55,8 +76,8 @@ def run_reproduce(args):
           f"{lit['step_per_cycle_um']['ellipse_forward']:+.3f} um/cycle forward ellipse "
           f"(k_p h up to {lit['max_kp_h_over_max_Fp']:.1f} x F_p)")
     if "compensated_displacement_loss_percent" in s:
-        print(f"compensated displacement loss: {s['compensated_displacement_loss_percent']:.3f} % "
-              "(paper 0.15 %)")
+        print(f"compensated displacement loss: "
+              f"{s['compensated_displacement_loss_percent']:.3f} % (paper 0.15 %)")
     for c in s["claims"]:
         print(f"  [{'confirmed' if c['confirmed'] else 'refuted'}] {c['claim']}")
     print(f"wrote {args.out}/reproduction.json, reproduction.md and the figures")

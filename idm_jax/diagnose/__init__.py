@@ -32,6 +32,11 @@ from ._name import (
     probe_columns as probe_columns,
     score_tests as score_tests,
 )
-from ._report import make_report as make_report, plot as plot, verdict as verdict
+from ._report import (
+    PLOT_FILES as PLOT_FILES,
+    make_report as make_report,
+    plot as plot,
+    verdict as verdict,
+)
 
 REPORT_KEYS = ("baseline", "located", "detected", "unmodelled", "final")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 from ._locate import trend_phrases
 
@@ -102,19 +101,23 @@ def verdict(d) -> str:
     return "\n".join(lines)
 
 
-def plot(d, out_dir) -> list[Path]:
-    """Before/after fits, residuals, where the residual lives, its spectrum."""
-    import matplotlib
+#: the file names of :func:`plot`'s figures, as ``idm diagnose --plots DIR`` writes them
+PLOT_FILES = ("fits_and_residuals.png", "location_and_spectrum.png")
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
+def plot(d) -> dict:
+    """Before/after fits, residuals, where the residual lives, its spectrum.
+
+    Returns ``{file name: matplotlib.figure.Figure}`` (the names of :data:`PLOT_FILES`);
+    the figures are not registered with pyplot: save them with ``fig.savefig(path)``.
+    """
+    from matplotlib.figure import Figure
+
+    figs = {}
     recs = d.case.recordings
     nr = len(recs)
-    fig, axes = plt.subplots(nr, 2, figsize=(12, 2.6 * nr), squeeze=False)
+    fig = Figure(figsize=(12, 2.6 * nr), layout="tight")
+    axes = fig.subplots(nr, 2, squeeze=False)
     for i, rec in enumerate(recs):
         t = (rec.t - rec.t[0]) * 1e3
         ax = axes[i, 0]
@@ -134,13 +137,10 @@ def plot(d, out_dir) -> list[Path]:
         ax.legend(fontsize=7, loc="best")
     for ax in axes[-1]:
         ax.set_xlabel("t [ms]")
-    fig.tight_layout()
-    p = out / "fits_and_residuals.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    files.append(p)
+    figs[PLOT_FILES[0]] = fig
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 3.6))
+    fig = Figure(figsize=(12, 3.6), layout="tight")
+    a1, a2 = fig.subplots(1, 2)
     ent = d.location.located[:12]
     a1.barh([f"{e['recording']}\n{e['phase']}" for e in ent][::-1],
             [100 * e["share"] for e in ent][::-1])
@@ -153,9 +153,5 @@ def plot(d, out_dir) -> list[Path]:
     a2.set_ylabel("residual power")
     a2.legend(fontsize=6)
     a2.set_title("residual spectrum (paper's model)")
-    fig.tight_layout()
-    p = out / "location_and_spectrum.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    files.append(p)
-    return files
+    figs[PLOT_FILES[1]] = fig
+    return figs

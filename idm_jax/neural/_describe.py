@@ -290,20 +290,24 @@ def describe(fit, recordings=None, *, plot_path=None, analysis=None) -> dict:
                                f"what a play of half-width {_fmt(b * 1e9)} nm withholds from "
                                f"the PE's spring (c / k_p).")
     if plot_path is not None:
-        learned["plot"] = str(plot_term(U, f, idx, term, main, recs, plot_path))
+        plot_term(U, f, idx, term, main, recs, plot_path)
+        learned["plot"] = str(plot_path)
     return learned
 
 
-def plot_term(U, f, idx, term, main, recs, path):
-    """The term against its main argument, one colour per recording (PNG)."""
-    import matplotlib
+def plot_term(U, f, idx, term, main, recs, path=None):
+    """The term against its main argument, one colour per recording.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Returns the :class:`matplotlib.figure.Figure` (not registered with pyplot); with a
+    `path`, also saves it there as PNG.
+    """
     from pathlib import Path
 
+    from matplotlib.figure import Figure
+
     j = list(term.input_names).index(main)
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    fig = Figure(figsize=(5.5, 3.6), layout="tight")
+    ax = fig.subplots()
     for i, rec in enumerate(recs):
         m = idx == i
         ax.plot(U[j, m], f[m], ".", ms=2, label=rec.name)
@@ -311,9 +315,8 @@ def plot_term(U, f, idx, term, main, recs, path):
     ax.set_ylabel(f"learned term [{OUT_UNITS[term.placement]}]")
     ax.set_title(f"learned {PLACEMENT_PHRASE[term.placement]}", fontsize=9)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    if path is not None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+    return fig
