@@ -21,10 +21,27 @@ and the fix):
 | `V` below 0.25 V peak (kilovolts written as volts) | `DataError` "looks like kilovolts" |
 | `V` beyond the amplifier's +-200 V | `DataError` "beyond the amplifier's +-200 V" |
 | `x` outside the sensor's +-25 um | :class:`SensorRangeWarning` naming the rows |
+| a file that is not UTF-8 text, or holds NUL bytes | `DataError` "not a UTF-8 text file" / "is not CSV text" |
 | `case.json` missing, malformed, not an object, no recordings | `DataError` |
 | a recording file that does not exist / lies outside the case folder | `DataError` "does not exist" / "outside the case folder; refusing" |
 | an unknown `experiment`, an unknown parameter, a bad `drive` object | `DataError` |
+| a parameter or a limit that is not a finite number; an unknown key in `limits` | `DataError` |
 | writing onto an existing file or an input file | `DataError` "refusing to overwrite" / "refusing to write over an input file" |
+
+Any input either loads or raises :class:`DataError` (never another exception), and
+reading never writes anything.
+
+**Limits of another rig.** The checks of the amplifier's +-200 V and the sensor's
++-25 um are those of the paper's rig. A case of a different rig states its own in
+``case.json``, and :func:`read_case` checks its recordings against them::
+
+    {"recordings": [...], "limits": {"V_max": 300.0, "x_max": 5e-5}}
+
+``V_max`` [V] is the largest |V| the amplifier gives (beyond it: `DataError`),
+``x_max`` [m] the sensor's range (beyond it: :class:`SensorRangeWarning`; the
+"micrometres written as metres" check then starts at ``max(1 mm, x_max)``). Either
+key may be left out (the paper's value is used). :func:`read_recording` takes the
+same limits as ``v_limit=`` and ``sensor_range=``.
 """
 
 from __future__ import annotations
@@ -40,18 +57,21 @@ from typing import Any
 
 import numpy as np
 
+from ._errors import IDMError
+
 SENSOR_RANGE = 25e-6  # +-25 um capacitive gap sensor (Section 4)
 V_LIMIT = 200.0  # amplifier output range +-200 V
 EXPERIMENTS = ("stepping", "fixed_body")
 REQUIRED = ("t", "V", "x")
+LIMIT_KEYS = {"V_max": "v_limit", "x_max": "sensor_range"}  # case.json "limits" -> keyword
 
 
-class DataError(ValueError):
+class DataError(IDMError, ValueError):
     """A recording or case is malformed; the message names the file, the row and the fix."""
 
 
-class SensorRangeWarning(UserWarning):
-    """A recording leaves the sensor's +-25 um range."""
+class SensorRangeWarning(IDMError, UserWarning):
+    """A recording leaves the sensor's range (+-25 um unless the case says otherwise)."""
 
 
 @dataclasses.dataclass
@@ -121,6 +141,8 @@ class Case:
     description: str
     parameters: dict[str, float]
     recordings: list[Recording]
+    #: the rig's limits from case.json ("V_max", "x_max"); empty: the paper's rig
+    limits: dict[str, float] = dataclasses.field(default_factory=dict)
 
     def by_experiment(self, experiment: str) -> list[Recording]:
         return [r for r in self.recordings if r.experiment == experiment]
@@ -131,15 +153,38 @@ def _fail(path, msg, row=None) -> DataError:
     return DataError(f"{where}: {msg}")
 
 
+def _read_text(path: Path) -> str:
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            return fh.read()
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not a UTF-8 text file (byte {exc.start}): save it as "
+                        f"UTF-8 CSV text") from None
+    except OSError as exc:
+        raise DataError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+
+
+def _csv_row(path, line: str, row: int) -> list[str]:
+    try:
+        return next(csv.reader([line]))
+    except (csv.Error, StopIteration) as exc:
+        raise _fail(path, f"is not CSV text ({exc or 'an empty row'})", row) from None
+
+
 def read_recording(path, experiment: str = "stepping", drive: dict | None = None,
-                   check_units: bool = True) -> Recording:
-    """Read and validate one recording CSV (see the module docstring)."""
+                   check_units: bool = True, v_limit: float = V_LIMIT,
+                   sensor_range: float = SENSOR_RANGE) -> Recording:
+    """Read and validate one recording CSV (see the module docstring).
+
+    `v_limit` [V] and `sensor_range` [m] are the rig's limits (default: the paper's
+    +-200 V amplifier and +-25 um sensor); ``check_units=False`` skips the unit and
+    amplifier checks altogether.
+    """
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: no such file")
     comments: list[str] = []
-    with open(path, newline="") as fh:
-        lines = fh.read().splitlines()
+    lines = _read_text(path).splitlines()
     i = 0
     while i < len(lines) and (lines[i].startswith("#") or not lines[i].strip()):
         if lines[i].startswith("#"):
@@ -148,7 +193,7 @@ def read_recording(path, experiment: str = "stepping", drive: dict | None = None
     if i >= len(lines):
         raise _fail(path, "the file is empty (no header row): it needs a header t,V,x and samples")
     header_row = i + 1
-    header = [h.strip() for h in next(csv.reader([lines[i]]))]
+    header = [h.strip() for h in _csv_row(path, lines[i], header_row)]
     dups = sorted({h for h in header if header.count(h) > 1})
     if dups:
         raise _fail(path, f"column(s) {', '.join(dups)} appear twice in the header "
@@ -178,7 +223,7 @@ def read_recording(path, experiment: str = "stepping", drive: dict | None = None
     cols = {h: [] for h in header}
     for k, ln in enumerate(body):
         row = header_row + 1 + k
-        vals = next(csv.reader([ln]))
+        vals = _csv_row(path, ln, row)
         if len(vals) != len(header):
             raise _fail(path, f"expected {len(header)} values, found {len(vals)}", row)
         for h, v in zip(header, vals):
@@ -204,11 +249,13 @@ def read_recording(path, experiment: str = "stepping", drive: dict | None = None
         drive=drive, comments=comments,
         extra={h: a for h, a in arrays.items() if h not in REQUIRED},
     )
-    validate_recording(rec, path=path, header_row=header_row, check_units=check_units)
+    validate_recording(rec, path=path, header_row=header_row, check_units=check_units,
+                       v_limit=v_limit, sensor_range=sensor_range)
     return rec
 
 
-def validate_recording(rec: Recording, path=None, header_row: int = 1, check_units=True):
+def validate_recording(rec: Recording, path=None, header_row: int = 1, check_units=True,
+                       v_limit: float = V_LIMIT, sensor_range: float = SENSOR_RANGE):
     """Check a recording's content; raise :class:`DataError` or warn with the fix."""
     path = path or rec.name
     if rec.t.size < 2:
@@ -226,7 +273,7 @@ def validate_recording(rec: Recording, path=None, header_row: int = 1, check_uni
         raise _fail(path, f"unknown experiment {rec.experiment!r}: use one of {EXPERIMENTS}")
     if check_units:
         xmax = float(np.max(np.abs(rec.x)))
-        if xmax > 1e-3:
+        if xmax > max(1e-3, sensor_range):
             raise _fail(
                 path,
                 f"x reaches {xmax:.4g}, which looks like micrometres (or another unit) "
@@ -238,19 +285,21 @@ def validate_recording(rec: Recording, path=None, header_row: int = 1, check_uni
                 path,
                 f"V spans only {vmax:.4g}: it looks like kilovolts; V must be in volts",
             )
-        if vmax > V_LIMIT:
-            j = int(np.argmax(np.abs(rec.V) > V_LIMIT))
+        if vmax > v_limit:
+            j = int(np.argmax(np.abs(rec.V) > v_limit))
             raise _fail(
                 path,
-                f"V reaches {vmax:.4g} V, beyond the amplifier's +-{V_LIMIT:g} V "
-                f"(is V in volts?)",
+                f"V reaches {vmax:.4g} V, beyond the amplifier's +-{v_limit:g} V "
+                f"(is V in volts? another rig: give its limits in case.json, "
+                f'"limits": {{"V_max": ...}})',
                 header_row + 1 + j,
             )
-    out = np.abs(rec.x) > SENSOR_RANGE
+    out = np.abs(rec.x) > sensor_range
     if out.any():
         idx = np.flatnonzero(out)
         warnings.warn(
-            f"{path}: {idx.size} sample(s) of x leave the sensor's +-25 um range "
+            f"{path}: {idx.size} sample(s) of x leave the sensor's +-{sensor_range * 1e6:g} "
+            f"um range "
             f"(rows {header_row + 1 + idx[0]}..{header_row + 1 + idx[-1]}); a real sensor "
             f"would clip them",
             SensorRangeWarning,
@@ -286,18 +335,52 @@ def _check_writable(path: Path, overwrite: bool, protect=()):
         )
 
 
+def _number(x) -> bool:
+    """A finite JSON number (not a bool)."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(x))
+    except OverflowError:  # an integer beyond float
+        return False
+
+
+def _read_limits(cj: Path, meta: dict) -> dict[str, float]:
+    limits = meta.get("limits", {})
+    if limits is None:
+        return {}
+    if not isinstance(limits, dict):
+        raise DataError(f"{cj}: 'limits' must be an object such as "
+                        f'{{"V_max": 300.0, "x_max": 5e-5}}')
+    unknown = sorted(str(k) for k in limits if k not in LIMIT_KEYS)
+    if unknown:
+        raise DataError(f"{cj}: unknown limit(s) {unknown}; use V_max [V] and x_max [m]")
+    for k, v in limits.items():
+        if not _number(v) or not float(v) > 0:
+            raise DataError(f"{cj}: limits.{k} must be a positive number, got {v!r}")
+    return {k: float(v) for k, v in limits.items()}
+
+
 def read_case(path) -> Case:
-    """Read and validate a case folder (``case.json`` plus its recordings)."""
+    """Read and validate a case folder (``case.json`` plus its recordings).
+
+    Any input either loads or raises :class:`DataError`; ``case.json``'s optional
+    ``limits`` (``V_max`` [V], ``x_max`` [m]) replace the paper's rig limits in the
+    checks of every recording (see the module docstring).
+    """
     path = Path(path)
     cj = path / "case.json"
     if not path.is_dir():
         raise DataError(f"{path}: not a folder; a case is a folder holding case.json")
     if not cj.is_file():
-        raise DataError(f"{path}: no case.json in the folder (see DATA.md for its format)")
+        raise DataError(f"{path}: no case.json in the folder (see the data format documentation)")
     try:
-        meta = json.loads(cj.read_text())
+        meta = json.loads(_read_text(cj))
     except json.JSONDecodeError as exc:
-        raise DataError(f"{cj}: malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
+        raise DataError(f"{cj}: malformed JSON at line {exc.lineno}, column {exc.colno}: "
+                        f"{exc.msg}") from None
+    except RecursionError:
+        raise DataError(f"{cj}: nested too deeply to be a case.json") from None
     if not isinstance(meta, dict):
         raise DataError(f"{cj}: the top level must be an object with 'recordings'")
     recs = meta.get("recordings")
@@ -310,22 +393,36 @@ def read_case(path) -> Case:
 
     unknown = [k for k in params if k not in PARAMETER_TABLE]
     if unknown:
-        raise DataError(f"{cj}: unknown parameter(s) {unknown}; use MODEL.md's symbols")
+        raise DataError(f"{cj}: unknown parameter(s) {unknown}; use the model's symbols")
+    bad = [k for k, v in params.items() if not _number(v)]
+    if bad:
+        raise DataError(f"{cj}: parameter(s) {bad} must be finite numbers, got "
+                        f"{[params[k] for k in bad]}")
+    limits = _read_limits(cj, meta)
+    kw = {LIMIT_KEYS[k]: v for k, v in limits.items()}
     root = path.resolve()
     out = []
     for j, item in enumerate(recs):
         if not isinstance(item, dict) or "file" not in item:
             raise DataError(f"{cj}: recordings[{j}] needs a 'file'")
-        f = (path / item["file"]).resolve()
-        if root not in f.parents:
+        name = item["file"]
+        if not isinstance(name, str) or not name.strip():
+            raise DataError(f"{cj}: recordings[{j}].file must be a file name, got {name!r}")
+        try:
+            f = (path / name).resolve()
+            inside, exists = root in f.parents, f.is_file()
+        except (OSError, ValueError) as exc:  # a NUL byte, a name too long, ...
+            raise DataError(f"{cj}: recordings[{j}] names {name!r}, which cannot be a "
+                            f"file ({exc})") from None
+        if not inside:
             raise DataError(
-                f"{cj}: recordings[{j}] names {item['file']!r}, outside the case folder; "
+                f"{cj}: recordings[{j}] names {name!r}, outside the case folder; "
                 f"refusing to read it (copy the file into the case)"
             )
-        if not f.is_file():
-            raise DataError(f"{cj}: recordings[{j}] names {item['file']!r}, which does not exist")
+        if not exists:
+            raise DataError(f"{cj}: recordings[{j}] names {name!r}, which does not exist")
         exp = item.get("experiment", "stepping")
-        if exp not in EXPERIMENTS:
+        if not isinstance(exp, str) or exp not in EXPERIMENTS:
             raise DataError(
                 f"{cj}: recordings[{j}] has unknown experiment {exp!r}; use 'stepping' or "
                 f"'fixed_body'"
@@ -336,22 +433,34 @@ def read_case(path) -> Case:
         if drive is not None:
             try:
                 drive_to_waveform(drive)
-            except (DataError, ValueError, TypeError) as exc:
+            except (ValueError, TypeError, KeyError, ArithmeticError) as exc:
                 raise DataError(f"{cj}: recordings[{j}].drive is invalid: {exc}") from None
         names = [r.name for r in out]
-        if item["file"] in names:
-            raise DataError(f"{cj}: recordings[{j}] names {item['file']!r} a second time")
-        out.append(read_recording(f, experiment=exp, drive=drive))
-        out[-1].name = item["file"]
+        if name in names:
+            raise DataError(f"{cj}: recordings[{j}] names {name!r} a second time")
+        out.append(read_recording(f, experiment=exp, drive=drive, **kw))
+        out[-1].name = name
     return Case(path=path, description=str(meta.get("description", "")),
-                parameters={k: float(v) for k, v in params.items()}, recordings=out)
+                parameters={k: float(v) for k, v in params.items()}, recordings=out,
+                limits=limits)
 
 
 def write_case(path, recordings: list[Recording], description: str = "",
                parameters: dict[str, float] | None = None, overwrite: bool = False,
-               extra_meta: dict[str, Any] | None = None) -> Path:
-    """Write a case folder: the recordings as CSV files and ``case.json``."""
+               extra_meta: dict[str, Any] | None = None,
+               limits: dict[str, float] | None = None) -> Path:
+    """Write a case folder: the recordings as CSV files and ``case.json``.
+
+    Every target is checked before anything is written (no half-written case);
+    `limits` (``V_max``, ``x_max``) are written to ``case.json`` for a rig other than
+    the paper's.
+    """
     path = Path(path)
+    cj = path / "case.json"
+    for target in [path / rec.name for rec in recordings] + [cj]:
+        _check_writable(target, overwrite)
+    if limits:
+        _read_limits(cj, {"limits": limits})
     path.mkdir(parents=True, exist_ok=True)
     items = []
     for rec in recordings:
@@ -361,9 +470,9 @@ def write_case(path, recordings: list[Recording], description: str = "",
             item["drive"] = rec.drive
         items.append(item)
     meta = {"description": description, "parameters": parameters or {}, "recordings": items}
+    if limits:
+        meta["limits"] = dict(limits)
     if extra_meta:
         meta.update(extra_meta)
-    cj = path / "case.json"
-    _check_writable(cj, overwrite)
     cj.write_text(json.dumps(meta, indent=2) + "\n")
     return path
