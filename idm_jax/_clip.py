@@ -120,7 +120,7 @@ def corner_clip(controller, waveform, cycles: int) -> diffrax.ClipStepSizeContro
     """`controller` (e.g. a ``diffrax.PIDController``) stepping onto `waveform`'s corners
     over `cycles`: :class:`PeriodicCornerClip` for a periodic drive (its
     ``corner_pattern()``), else :class:`CornerClipController` on the corner table."""
-    pattern = waveform.corner_pattern() if hasattr(waveform, "corner_pattern") else None
+    pattern = waveform.corner_pattern()
     if pattern is not None:
         return PeriodicCornerClip(controller, *pattern)
     return CornerClipController(controller, jump_ts=waveform.corners(cycles))

@@ -14,8 +14,10 @@ import os
 
 import jax
 
+from ._errors import IDMError
 
-class X64Error(RuntimeError):
+
+class X64Error(IDMError, RuntimeError):
     """Raised when idm_jax is called while JAX runs in float32."""
 
 

@@ -9,10 +9,12 @@ parameters, which makes the extended models nested.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from ._params import IDMParams
@@ -25,6 +27,16 @@ class AbstractEffect(eqx.Module):
 
     Override only the hooks the effect needs; every default is the identity. `y` is
     the core state $(x_1, v_1, x_2, v_2, h, z)$, `ye` this effect's own states.
+
+    **The fitting contract** (read by :func:`idm_jax.fit.fit` and
+    :func:`idm_jax.diagnose.diagnose`), declared here with defaults so that callers
+    never probe for it: `param_info` (field -> (``"log"`` | ``"linear"``, typical
+    scale): how the fitter parametrises the field), `probe` (field -> step from the
+    null value for the score test's finite difference), `fit_fields` (the fields freed
+    in a refit; empty: those of `probe`), `units` (field or derived quantity -> unit)
+    and :meth:`report` (the values the diagnosis report gives). An effect that
+    declares none of them still simulates; it is just not a candidate of the score
+    test.
     """
 
     name: ClassVar[str] = "effect"
@@ -33,6 +45,22 @@ class AbstractEffect(eqx.Module):
     # Whether the effect also acts in the fixed-body rig (eq. 6): effects of the PE, the
     # amplifier and the sensor do; effects on the main body or the track do not.
     acts_on_fixed_body: ClassVar[bool] = False
+    param_info: ClassVar[dict[str, tuple[str, float]]] = {}
+    probe: ClassVar[dict[str, float]] = {}
+    fit_fields: ClassVar[tuple[str, ...]] = ()
+    units: ClassVar[dict[str, str]] = {}
+
+    def report(self) -> dict[str, float]:
+        """The effect's values as the diagnosis report gives them, derived ones (e.g. a
+        corner frequency) included. Default: every scalar numeric field."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) or eqx.is_array(v)):
+                continue
+            if np.ndim(v) == 0:
+                out[f.name] = float(v)
+        return out
 
     def initial_state(self, params: IDMParams) -> Float[Array, " n"]:
         return jnp.zeros(self.n_states)

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from ._errors import IDMError
 from ._clip import corner_clip
 from ._config import require_x64
 from ._fold import fold_args, guard, with_folds
@@ -31,7 +32,7 @@ from ._params import IDMParams
 from .waveforms import AbstractWaveform
 
 
-class SimulationError(RuntimeError):
+class SimulationError(IDMError, RuntimeError):
     """The ODE solver failed (step limit, step size collapse, non-finite state)."""
 
 

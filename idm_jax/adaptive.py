@@ -68,6 +68,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._errors import IDMError
 from ._params import IDMParams
 from .io import Recording
 
@@ -75,7 +76,7 @@ from .io import Recording
 PHI_MAX = 2.0
 
 
-class AdaptiveError(ValueError):
+class AdaptiveError(IDMError, ValueError):
     """Bad input to the adaptive identification."""
 
 

@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._errors import IDMError
 from ._clip import corner_clip
 from ._config import require_x64
 from ._hysteresis import bouc_wen_rate
@@ -46,13 +47,12 @@ from ._params import IDMParams
 from .waveforms import V_AMPLIFIER, AbstractWaveform, Drive, WaveformError
 
 
-class CompensatorClipWarning(UserWarning):
+class CompensatorClipWarning(IDMError, UserWarning):
     """The compensated voltage left the amplifier's range and was clipped."""
 
 
 def _tau_span(w, cycles):
-    span = getattr(w, "tau_span", None)
-    return span(cycles) if span is not None else w.duration(cycles)
+    return w.tau_span(cycles)
 
 
 def _compensated_rates(h, d: Drive, p: IDMParams, v_lo, v_hi):

@@ -43,26 +43,23 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ._clip import corner_clip
+from ._errors import IDMError
 from ._config import require_x64
 from ._freeform import Fourier, fourier_fit
 from ._model import IDM
 from ._params import IDMParams
-from . import _simulate
-from ._simulate import DEFAULT_SOLVER, SimulationError, SolverConfig
+from ._simulate import DEFAULT_SOLVER, FAST_SOLVER, SimulationError, SolverConfig, _run
 from .waveforms import V_AMPLIFIER, AbstractWaveform, Superellipse
 
-_run = getattr(_simulate, "_run", None)
-_tree_norm = getattr(getattr(optax, "tree", None), "norm", None) or optax.global_norm
+_tree_norm = optax.tree.norm
 
-# The inner-loop solver: looser than the default (1e-8); against it the mean velocity
-# of 4 ellipse cycles differs by ~1e-4 relative.
-FAST_SOLVER = getattr(_simulate, "FAST_SOLVER", SolverConfig(rtol=1e-6, atol=1e-6))
+# The inner-loop solver (FAST_SOLVER, from _simulate): looser than the default (1e-8);
+# against it the mean velocity of 4 ellipse cycles differs by ~1e-4 relative.
 
 Direction = Literal["forward", "backward"]
 
 
-class DesignError(ValueError):
+class DesignError(IDMError, ValueError):
     """A design constraint or option is inconsistent."""
 
 
@@ -94,8 +91,7 @@ def _model(params) -> IDM:
 def _tau_span(waveform, cycles: int):
     # Phase time at the end of `cycles` periods: equal to physical time for most
     # waveforms; counted in cycles for the superellipse (corners fixed in phase time).
-    span = getattr(waveform, "tau_span", None)
-    return span(cycles) if span is not None else waveform.duration(cycles)
+    return waveform.tau_span(cycles)
 
 
 @eqx.filter_jit
@@ -109,11 +105,7 @@ def _boundary_x1(model: IDM, waveform, cycles: int, ts, config: SolverConfig, ma
         m, w = args
         return m.rates(tau, u * scale, w.drive(tau)) / scale
 
-    if hasattr(config, "controller"):
-        controller = config.controller(waveform, cycles)
-    else:
-        controller = corner_clip(diffrax.PIDController(rtol=config.rtol, atol=config.atol),
-                                 waveform, cycles)
+    controller = config.controller(waveform, cycles)
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(field_),
         config.solver,
@@ -153,12 +145,10 @@ def boundary_positions(params, waveform: AbstractWaveform, cycles: int,
             T_max = 3e-3
     model = _model(params)
     max_steps = _max_steps(int(cycles), config, max(T_max, 3e-3))
-    if _run is not None:
-        # The core's rule (see SolverConfig): forward-mode sensitivities, and under
-        # jax.grad a reverse rule assembled from them (diffrax's reverse adjoints
-        # disagree with finite differences on this model).
-        return _run(_boundary_x1, model, waveform, int(cycles), None, config, max_steps)
-    return _boundary_x1(model, waveform, int(cycles), None, config, max_steps)
+    # The core's rule (see SolverConfig): forward-mode sensitivities, and under
+    # jax.grad a reverse rule assembled from them (diffrax's reverse adjoints
+    # disagree with finite differences on this model).
+    return _run(_boundary_x1, model, waveform, int(cycles), None, config, max_steps)
 
 
 def mean_velocity(params, waveform: AbstractWaveform, cycles: int = 4, skip: int = 2,

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._errors import IDMError
 from ._params import PARAMETER_TABLE, IDMParams, ParameterError
 
 WAVEFORM_KEYS = ("shape", "direction", "amplitude", "period", "rise", "p")
@@ -42,7 +43,7 @@ _WAVE_DEFAULTS = {"shape": "ellipse", "direction": "forward", "amplitude": 100.0
 _SOLVER_KEYS = ("rtol", "atol", "pcoeff", "icoeff", "max_steps_per_ms")
 
 
-class GridError(ValueError):
+class GridError(IDMError, ValueError):
     """The grid file is malformed (says which key and how to fix it)."""
 
 

@@ -15,7 +15,6 @@ Strengths, device parameters, noise and seeds are drawn at random from ranges
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 from typing import ClassVar
@@ -145,9 +144,7 @@ def make_case(out, effects=(), *, device=None, size="full", noise=None, fs=None,
 
 
 def _effect_params(e) -> dict[str, float]:
-    if hasattr(e, "report"):
-        return {k: float(v) for k, v in e.report().items()}
-    return {f.name: float(getattr(e, f.name)) for f in dataclasses.fields(e)}
+    return {k: float(v) for k, v in e.report().items()}
 
 
 #: the cases of a suite: name -> list of effects (names)

@@ -97,7 +97,7 @@ def read_waveform_csv(path: Path):
 def waveform_from_args(args):
     from .. import waveforms
 
-    if getattr(args, "waveform_file", None) is not None:
+    if args.waveform_file is not None:
         return read_waveform_csv(args.waveform_file)
     p = {"ellipse": 2.0, "triangle": 1.0}.get(args.waveform, 2.0)
     if args.p is not None:

@@ -38,7 +38,7 @@ BASELINE_FREE = ("d33", "alpha", "beta", "gamma", "mu_s", "mu_k", "sigma0")
 
 def fit_fields(cls) -> tuple[str, ...]:
     """The effect fields freed in a refit (`fit_fields` ClassVar, else its probes)."""
-    return tuple(getattr(cls, "fit_fields", None) or cls.probe)
+    return tuple(cls.fit_fields or cls.probe)
 
 
 def predict(model: IDM, recordings) -> list[np.ndarray] | None:

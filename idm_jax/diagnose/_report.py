@@ -41,7 +41,7 @@ def make_report(d) -> dict:
 
 def _learned(d) -> dict:
     """The ``learned`` section (idm_jax.neural) when the diagnosis fitted one."""
-    if getattr(d, "learned", None) is None:
+    if d.learned is None:
         return {}
     from ..neural import report_section
 
@@ -93,7 +93,7 @@ def verdict(d) -> str:
                      f"({f.rmse_total / d.noise:.1f}x the noise)"
                      + (f"; tried and rejected: {rej}" if rej else "")
                      + ". Physics outside the library is missing (see `unmodelled`).")
-        if getattr(d, "learned", None):
+        if d.learned:
             from ..neural import verdict_line
 
             lines.append(verdict_line(d.learned))

@@ -37,7 +37,7 @@ class MountCompliance(AbstractEffect):
     param_info: ClassVar[dict] = {"C": ("log", 1e-7), "m_t": ("log", 0.2), "zeta": ("log", 0.1)}
     probe: ClassVar[dict] = {"C": 3e-8}
     fit_fields: ClassVar[tuple] = ("C", "m_t")
-    units: ClassVar[dict] = {"C": "m/N", "m_t": "kg", "zeta": "-"}
+    units: ClassVar[dict] = {"C": "m/N", "k_t": "N/m", "m_t": "kg", "zeta": "-"}
 
     def __init__(self, C=0.0, m_t=0.2, zeta=0.1):
         self.C = jnp.asarray(C, dtype=float)

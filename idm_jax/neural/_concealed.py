@@ -16,7 +16,6 @@ one** (a drive at another amplitude), which the neural fit never sees.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import ClassVar
 
 import jax.numpy as jnp
@@ -135,8 +134,7 @@ def make_unmodelled_case(out, effect: str | AbstractEffect, *, size: str = "shor
         recs.append(r)
     write_case(out, recs, description="IDM recordings (the last one is held out)",
                parameters={"m1": 0.17575, "m2": 0.015}, overwrite=overwrite)
-    params = (eff.report() if hasattr(eff, "report")
-              else {f.name: float(getattr(eff, f.name)) for f in dataclasses.fields(eff)})
+    params = eff.report()
     return {"effect": eff.name, "params": params, "dependence": dependence,
             "device": device, "noise": noise,
             "noise_floor": float(np.sqrt(noise**2 + SENSOR_QUANTUM**2 / 12)),

@@ -42,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from .._errors import IDMError
 from .._model import IDM
 from .._fold import with_folds
 from .._simulate import SolverConfig, _simulate_jit, simulate, step_budget
@@ -55,7 +56,7 @@ JOINT_FREE = ("d33", "alpha", "beta", "gamma", "mu_s", "mu_k", "sigma0")
 FAILED = 1e-3
 
 
-class NeuralError(ValueError):
+class NeuralError(IDMError, ValueError):
     """A neural fit was set up wrongly (no stepping recording, bad placement, ...)."""
 
 
