@@ -18,11 +18,10 @@ on without a loop: O(1) per step, no inner while loops.
 from __future__ import annotations
 
 import diffrax
-import equinox.internal as eqxi
 import jax.numpy as jnp
 
-# diffrax 0.7.2's helpers of ClipStepSizeController (private names: pinned version)
-from diffrax._step_size_controller.clip import _bump_next_t0, _clip_t, _ClipState
+# diffrax's helpers of ClipStepSizeController (guarded: see idm_jax._compat)
+from ._compat import bump_next_t0, clip_t, nextafter, prevbefore
 
 
 def _advance(t, ts, i):
@@ -55,7 +54,8 @@ class CornerClipController(diffrax.ClipStepSizeController):
         # the corner table stays a constant of the loop (read from `self`), not a part of
         # the loop's state: only the index is carried
         i, _ = state.jump_info
-        return t1, _ClipState(None, (i, None), None, state.inner_state)
+        # (diffrax's state class, from the state its own init built: not imported)
+        return t1, type(state)(None, (i, None), None, state.inner_state)
 
     def adapt_step_size(self, t0, t1, y0, y1_candidate, args, y_error, error_order,
                         controller_state):
@@ -67,11 +67,11 @@ class CornerClipController(diffrax.ClipStepSizeController):
         n = ts.shape[0]
         # the step ended at most at prevbefore(ts[i]); look at ts[i-1 .. i+1] only
         near = ts[jnp.clip(i + jnp.arange(-1, 2), 0, n - 1)]
-        next_t0, jumped = _bump_next_t0(next_t0, near)
-        next_t1 = jnp.maximum(eqxi.nextafter(next_t0), next_t1)
+        next_t0, jumped = bump_next_t0(next_t0, near)
+        next_t1 = jnp.maximum(nextafter(next_t0), next_t1)
         i = _advance(next_t0, ts, i)
-        next_t1 = _clip_t(next_t1, i, ts, True)
-        state = _ClipState(None, (i, None), None, inner)
+        next_t1 = clip_t(next_t1, i, ts, True)
+        state = type(controller_state)(None, (i, None), None, inner)
         return keep, next_t0, next_t1, made_jump | jumped, state, result
 
 
@@ -102,17 +102,17 @@ class PeriodicCornerClip(diffrax.ClipStepSizeController):
     def init(self, terms, t0, t1, y0, dt0, args, func, error_order):
         t1, inner = self.controller.init(terms, t0, t1, y0, dt0, args, func, error_order)
         c = _next_corner(t0, self.period, self.offsets)
-        return jnp.minimum(t1, eqxi.prevbefore(c)), (c, inner)
+        return jnp.minimum(t1, prevbefore(c)), (c, inner)
 
     def adapt_step_size(self, t0, t1, y0, y1_candidate, args, y_error, error_order,
                         controller_state):
         c, inner = controller_state
         keep, next_t0, next_t1, made_jump, inner, result = self.controller.adapt_step_size(
             t0, t1, y0, y1_candidate, args, y_error, error_order, inner)
-        next_t0, jumped = _bump_next_t0(next_t0, c[None])
-        next_t1 = jnp.maximum(eqxi.nextafter(next_t0), next_t1)
+        next_t0, jumped = bump_next_t0(next_t0, c[None])
+        next_t1 = jnp.maximum(nextafter(next_t0), next_t1)
         c = _next_corner(next_t0, self.period, self.offsets)
-        next_t1 = jnp.minimum(next_t1, eqxi.prevbefore(c))
+        next_t1 = jnp.minimum(next_t1, prevbefore(c))
         return keep, next_t0, next_t1, made_jump | jumped, (c, inner), result
 
 

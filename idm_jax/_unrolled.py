@@ -25,14 +25,10 @@ from __future__ import annotations
 from typing import ClassVar
 
 import diffrax
-import equinox.internal as eqxi
 import jax
 import jax.numpy as jnp
 
-# diffrax 0.7.2's own coefficients and interpolants (private names: pinned version)
-from diffrax._solver.dopri5 import _Dopri5Interpolation
-from diffrax._solver.dopri8 import _Dopri8Interpolation
-from diffrax._solver.tsit5 import _Tsit5Interpolation
+from ._compat import unvmap_any
 
 
 def _coefficients(tableau):
@@ -74,7 +70,7 @@ class _UnrolledRK(diffrax.AbstractAdaptiveSolver):
         # after a jump (a corner of the drive) or on the first step the stored field is
         # stale; the cond's predicate is unbatched so that a vmapped solve evaluates
         # the extra field only when some lane needs it
-        f0 = jax.lax.cond(eqxi.unvmap_any(need),
+        f0 = jax.lax.cond(unvmap_any(need),
                           lambda: jnp.where(need, terms.vf(t0, y0, args), f0),
                           lambda: f0)
         h = terms.contr(t0, t1)
@@ -97,7 +93,7 @@ class UnrolledTsit5(_UnrolledRK):
     Agrees with ``diffrax.Tsit5()`` step for step up to rounding (the same tableau in
     another summation order)."""
 
-    interpolation_cls: ClassVar = _Tsit5Interpolation
+    interpolation_cls: ClassVar = diffrax.Tsit5.interpolation_cls  # diffrax's own interpolant
     _coeffs: ClassVar[tuple] = _coefficients(diffrax.Tsit5.tableau)
     _order: ClassVar[int] = 5
 
@@ -109,7 +105,7 @@ class UnrolledDopri5(_UnrolledRK):
     it keeps x1 within 1 nm over 100 cycles where Tsit5 needs 1e-7 (584 against 934
     steps per cycle, benchmarks/RESULTS.md)."""
 
-    interpolation_cls: ClassVar = _Dopri5Interpolation
+    interpolation_cls: ClassVar = diffrax.Dopri5.interpolation_cls  # diffrax's own interpolant
     _coeffs: ClassVar[tuple] = _coefficients(diffrax.Dopri5.tableau)
     _order: ClassVar[int] = 5
 
@@ -119,6 +115,6 @@ class UnrolledDopri8(_UnrolledRK):
     ``diffrax.Dopri8()`` step for step. Fewest steps at a given accuracy (~380 per IDM
     cycle at 1e-6 for 0.1 nm after 100 cycles); its compile inlines the field 14 times."""
 
-    interpolation_cls: ClassVar = _Dopri8Interpolation
+    interpolation_cls: ClassVar = diffrax.Dopri8.interpolation_cls  # diffrax's own interpolant
     _coeffs: ClassVar[tuple] = _coefficients(diffrax.Dopri8.tableau)
     _order: ClassVar[int] = 8

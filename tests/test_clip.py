@@ -75,3 +75,26 @@ def test_refuses_what_it_does_not_implement():
         CornerClipController(pid)
     with pytest.raises(ValueError, match="jump_ts only"):
         CornerClipController(pid, jump_ts=[1.0], step_ts=[0.5])
+
+
+def test_the_guarded_private_helpers_agree_with_their_public_fallbacks():
+    # idm_jax._compat: diffrax's/equinox's private helpers, and the local equivalents
+    # used if they move; the controllers must step the same with either
+    import jax.numpy as jnp
+
+    from idm_jax import _compat as C
+
+    ts = jnp.asarray([0.0, 1e-3, 1.5e-3, 3e-3])
+    for x in (0.0, 1e-3, 2.2e-3, -1.0, 3e-3):
+        x = jnp.asarray(x)
+        assert C.public_nextafter(x) == C.nextafter(x)
+        assert C.public_prevbefore(x) == C.prevbefore(x)
+        for t0 in (x, C.prevbefore(x), C.nextafter(x)):
+            a, b = C.bump_next_t0(t0, ts), C.public_bump_next_t0(t0, ts)
+            assert a[0] == b[0] and bool(a[1]) == bool(b[1])
+        for i in range(5):
+            for pb in (True, False):
+                assert C.clip_t(x + 1.0, jnp.asarray(i), ts, pb) == \
+                    C.public_clip_t(x + 1.0, jnp.asarray(i), ts, pb)
+    need = jnp.asarray([False, True])
+    assert bool(C.unvmap_any(need)) == bool(C.public_unvmap_any(need))

@@ -1,11 +1,16 @@
 """Compile once: no recompilation across calls with the same shapes, and the CLI's
-persistent compilation cache makes the second `idm simulate` skip compiling."""
+persistent compilation cache makes the second `idm simulate` skip compiling.
 
+Counted, never timed: compilations are counted through ``jax.monitoring`` events and
+the jitted functions' cache sizes, cache use through the persistent cache's hit and
+miss events and its directory (a faster or slower machine gives the same counts)."""
+
+import contextlib
 import os
 import subprocess
 import sys
-import time
 
+import jax
 import numpy as np
 
 import idm_jax as I
@@ -13,6 +18,23 @@ from idm_jax import waveforms as W
 from idm_jax._simulate import _simulate_final_jit, _simulate_jit
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BACKEND_COMPILE = "/jax/core/compile/backend_compile_duration"
+
+
+@contextlib.contextmanager
+def count_compiles():
+    """How many XLA compilations run inside the block (jax.monitoring events)."""
+    n = {"compiles": 0}
+
+    def on(event, secs, **kw):
+        if event == BACKEND_COMPILE:
+            n["compiles"] += 1
+
+    jax.monitoring.register_event_duration_secs_listener(on)
+    try:
+        yield n
+    finally:
+        jax.monitoring.unregister_event_duration_listener(on)
 
 
 def test_simulate_compiles_once_for_new_parameter_and_waveform_values():
@@ -42,53 +64,52 @@ def test_batched_simulation_compiles_once_per_batch_shape():
     from idm_jax._sharding import _run_sharded
 
     ps = [I.IDMParams(alpha=0.0, sigma0=s) for s in (8e5, 1e6, 1.2e6)]
-    I.simulate_batch(ps, W.ellipse(), 1)
+    with count_compiles() as first:
+        I.simulate_batch(ps, W.ellipse(), 1)
     n0 = _run_sharded._cached._cache_size() if hasattr(_run_sharded, "_cached") else None
-    t0 = time.perf_counter()
-    I.simulate_batch([p.replace(alpha=0.2) for p in ps], W.ellipse(V_max=80.0), 1)
-    warm = time.perf_counter() - t0
+    with count_compiles() as warm:
+        I.simulate_batch([p.replace(alpha=0.2) for p in ps], W.ellipse(V_max=80.0), 1)
     if n0 is not None:
         assert _run_sharded._cached._cache_size() == n0
-    assert warm < 5.0  # a warm call runs, it does not compile (compiling takes ~5-10 s)
+    # a warm call with new values of the same shapes runs, it compiles nothing (the
+    # first call compiled the solve, unless another test had)
+    assert warm["compiles"] == 0, f"the warm call compiled {warm['compiles']} time(s)"
+    assert first["compiles"] >= warm["compiles"]
 
 
 def _cli(cache_dir, out):
-    env = {**os.environ, "IDM_JAX_CACHE_DIR": str(cache_dir)}
+    # every compilation is written to the cache (no minimum compile time: what is
+    # cached does not depend on how fast this machine compiles)
+    env = {**os.environ, "IDM_JAX_CACHE_DIR": str(cache_dir),
+           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
     code = (
-        "import sys, time, jax\n"
-        "from jax._src import monitoring\n"
-        "n = {'compile': 0, 'hit': 0}\n"
+        "import sys, jax\n"
+        "n = {'request': 0, 'hit': 0, 'miss': 0}\n"
         "def on(event, *a, **k):\n"
         "    if event == '/jax/compilation_cache/cache_hits': n['hit'] += 1\n"
-        "    if event == '/jax/compilation_cache/compile_requests_use_cache': n['compile'] += 1\n"
-        "monitoring.register_event_listener(on)\n"
-        "d = [0.0]\n"
-        "def dur(event, secs, **k):\n"
-        "    if 'backend_compile' in event: d[0] = max(d[0], secs)\n"
-        "monitoring.register_event_duration_secs_listener(dur)\n"
+        "    if event == '/jax/compilation_cache/cache_misses': n['miss'] += 1\n"
+        "    if event == '/jax/compilation_cache/compile_requests_use_cache': n['request'] += 1\n"
+        "jax.monitoring.register_event_listener(on)\n"
         "from idm_jax.cli import main\n"
-        "t0 = time.perf_counter()\n"
         f"rc = main(['simulate', '--cycles', '2', '--set', 'alpha=0', '--out', {str(out)!r}])\n"
-        "print('RESULT', rc, n['compile'], n['hit'], time.perf_counter() - t0, d[0])\n"
+        "print('RESULT', rc, n['request'], n['hit'], n['miss'])\n"
     )
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                        cwd=ROOT, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT")][-1].split()
-    return int(line[1]), int(line[2]), int(line[3]), float(line[4]), float(line[5])
+    return tuple(int(v) for v in line[1:])
 
 
 def test_second_cli_simulate_loads_compiled_code_from_the_persistent_cache(tmp_path):
     cache = tmp_path / "cache"
-    rc1, req1, hit1, t1, c1 = _cli(cache, tmp_path / "a.csv")
-    assert rc1 == 0 and hit1 == 0 and req1 > 0
-    # the first run compiles the solve; the cache keeps whatever took >= 0.1 s
-    assert any(cache.iterdir())  # ... and writes it to the persistent cache
-    rc2, req2, hit2, t2, c2 = _cli(cache, tmp_path / "b.csv")
-    assert rc2 == 0 and hit2 >= 1
-    # the second run loads the solve: what it still compiles are tiny helper kernels
-    # below the cache's 0.1 s threshold (no absolute bound on the first run's compile:
-    # a faster machine compiles faster, CI measured 0.96 s)
-    assert c2 < 0.5 * c1, f"the second run still compiled for {c2:.2f} s (first {c1:.2f} s)"
-    assert c2 < 0.25, f"the second run still compiled for {c2:.2f} s"
-    assert t2 < t1
+    rc1, req1, hit1, miss1 = _cli(cache, tmp_path / "a.csv")
+    assert rc1 == 0 and req1 > 0 and hit1 == 0 and miss1 == req1
+    # the first run compiles and writes what it compiled to the persistent cache
+    entries = sorted(p.name for p in cache.iterdir())
+    assert entries
+    rc2, req2, hit2, miss2 = _cli(cache, tmp_path / "b.csv")
+    # the second run compiles nothing: every request is a hit (none holds a host
+    # callback, which JAX would not cache: the CLI runs equinox's checks in "nan" mode)
+    assert rc2 == 0 and req2 == req1 and hit2 == req2 and miss2 == 0
+    assert sorted(p.name for p in cache.iterdir()) == entries  # nothing new written

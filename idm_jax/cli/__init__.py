@@ -71,7 +71,8 @@ def _enable_compile_cache() -> None:
 
     Configured through JAX's and equinox's environment variables when they are not
     imported yet (the usual case: the commands import them lazily), else through
-    ``jax.config``.
+    ``jax.config``. JAX's own variables (``JAX_COMPILATION_CACHE_DIR``,
+    ``JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS``, ...) set by the user win.
     """
     d = os.environ.get("IDM_JAX_CACHE_DIR", str(Path.home() / ".cache" / "idm_jax" / "jax"))
     if d.lower() in ("", "0", "off", "none"):
@@ -85,14 +86,14 @@ def _enable_compile_cache() -> None:
         "jax_persistent_cache_min_compile_time_secs": "0.1",
         "jax_persistent_cache_min_entry_size_bytes": "0",
     }
+    settings = {k: v for k, v in settings.items() if k.upper() not in os.environ}  # user's win
     if "jax" in sys.modules:
         import jax
 
         for k, v in settings.items():
             jax.config.update(k, v if k.endswith("_dir") else float(v) if "." in v else int(v))
     else:
-        for k, v in settings.items():
-            os.environ.setdefault(k.upper(), v)
+        os.environ.update({k.upper(): v for k, v in settings.items()})
     # JAX never caches an executable that holds a host callback, and equinox's runtime
     # checks (eqx.error_if, e.g. diffrax's "ts must be increasing") are host callbacks
     # in their default "raise" mode. The CLI checks every result itself (SimulationError
