@@ -13,10 +13,8 @@ of step counts.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
-
 from _common import I, W, machine, save_json, table, timeit
 
 
@@ -30,7 +28,8 @@ def batch(n, seed=0):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cycles", type=int, default=2)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 256, 1024])
     ap.add_argument("--long", action="store_true", help="add the 4096-lane batch")

@@ -67,13 +67,12 @@ def main(argv=None):
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
     import equinox as eqx
     import jax
+    from _common import machine, save_json  # noqa: E402  (imports jax: after XLA_FLAGS)
     from scipy.optimize import least_squares
 
     import idm_jax as I
     from idm_jax import synth
     from idm_jax.fit import fit, fit_batch, residual_function
-
-    from _common import machine, save_json  # noqa: E402  (imports jax: after XLA_FLAGS)
 
     TRUE = I.IDMParams(alpha=0.5, beta=0.01, gamma=0.002)
     START = I.IDMParams(alpha=0.4, beta=0.012, gamma=0.001)

@@ -21,7 +21,6 @@ import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
-
 from _common import I, W, machine, save_json, table, timeit
 
 ORDER = ["sigma0", "alpha", "c_p", "mu_k", "sigma1", "mu_s", "k_p", "m1", "m2", "d33",
@@ -29,7 +28,8 @@ ORDER = ["sigma0", "alpha", "c_p", "mu_k", "sigma1", "mu_s", "k_p", "m1", "m2", 
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cycles", type=int, default=2)
     ap.add_argument("--counts", type=int, nargs="+", default=[1, 5, 20])
     ap.add_argument("--repeats", type=int, default=2)

@@ -26,9 +26,20 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from _common import (ROOT, I, W, block, c_floor, c_rk4_x1, machine, reference_x1, save_json,
-                     scipy_x1, table, time_min, timeit)
+from _common import (
+    ROOT,
+    I,
+    W,
+    c_floor,
+    c_rk4_x1,
+    machine,
+    reference_x1,
+    save_json,
+    scipy_x1,
+    table,
+    time_min,
+    timeit,
+)
 
 _U = I.UnrolledTsit5()  # diffrax's Tsit5 with its stages unrolled (idm_jax._unrolled)
 _PI = dict(pcoeff=0.4, icoeff=0.3)
@@ -87,7 +98,8 @@ def bench_cycles(p, cycles, target, repeats, radau, start):
     res["jax"] = dict(setting=name, s=best, err_nm=err * 1e9, steps=steps,
                       tried=[(t[0], t[2] * 1e9, t[3]) for t in tried])
     rows.append(["**idm_jax simulate_final (fastest within the target)**", name, f"{best:.4f}",
-                 f"{best / cycles * 1e3:.3f}", f"{err * 1e9:.3f}", f"{steps / cycles:.0f} steps/cycle"])
+                 f"{best / cycles * 1e3:.3f}", f"{err * 1e9:.3f}",
+                 f"{steps / cycles:.0f} steps/cycle"])
     # the same setting with diffrax's own solver (stages in an inner while loop), in
     # this run: what unrolling the stages saves per step
     import diffrax
@@ -184,7 +196,8 @@ def compile_times():
         times = []
         for k in range(2):
             t0 = time.perf_counter()
-            subprocess.run(idm + ["simulate", "--cycles", "10", "--out", str(Path(d) / f"o{k}.csv")],
+            subprocess.run(idm + ["simulate", "--cycles", "10",
+                                  "--out", str(Path(d) / f"o{k}.csv")],
                            check=True, env=env, capture_output=True, cwd=ROOT)
             times.append(time.perf_counter() - t0)
         env["IDM_JAX_CACHE_DIR"] = "off"
@@ -200,7 +213,8 @@ def compile_times():
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--long", action="store_true", help="add 1000 cycles, and Radau at 100")
     ap.add_argument("--target-nm", type=float, default=1.0, help="final-x1 accuracy to match")
     ap.add_argument("--alpha", type=float, default=0.0, help="Bouc-Wen alpha (default 0: off)")

@@ -191,9 +191,9 @@ def check(argv_ps=CHECK_P + EXTRA_P) -> bool:
                 o, n = (np.asarray(fns[k][i](th, tau)) for k in ("old", "new"))
                 scale = np.max(np.abs(o), axis=0, keepdims=True)
                 if i == 2:  # d/dtau: also floored by the value's own scale (tau is O(1))
-                    scale = np.maximum(scale, vscale)
+                    scale = np.maximum(scale, vscale)  # noqa: F821  (set at i == 0)
                 else:
-                    vscale = scale.reshape(-1)[:4] if i == 0 else vscale
+                    vscale = scale.reshape(-1)[:4] if i == 0 else vscale  # noqa: F821, F841
                 floor = 1e-6 if i == 1 else 1e-12
                 errs.append(float(np.max(np.abs(n - o) / (np.abs(o) + floor * scale + 1e-300))))
                 if i == 1:  # and against the largest |derivative|: round-off level?

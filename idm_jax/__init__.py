@@ -63,9 +63,10 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
         "SensorGain", "SensorLowpass",
     ),
 }
-#: public submodules, reachable as attributes (``idm_jax.waveforms``, ...)
+#: public submodules, reachable as attributes (``idm_jax.waveforms``, ...; ``idm_jax.fit``
+#: is the function, see _Package below: ``import idm_jax.fit`` reaches the module)
 _SUBMODULES = (
-    "waveforms", "io", "fit", "adaptive", "sweep", "design", "compensator", "reproduce",
+    "waveforms", "io", "adaptive", "sweep", "design", "compensator", "reproduce",
     "effects", "diagnose", "synth", "synth_cases", "neural",
 )
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
@@ -123,7 +124,6 @@ if TYPE_CHECKING:  # what static tools (mypy, mkdocstrings) see
         design as design,
         diagnose as diagnose,
         effects as effects,
-        fit as fit,
         io as io,
         neural as neural,
         reproduce as reproduce,
@@ -140,7 +140,7 @@ if TYPE_CHECKING:  # what static tools (mypy, mkdocstrings) see
         stribeck as stribeck,
     )
     from ._hysteresis import bouc_wen_rate as bouc_wen_rate
-    from ._model import AbstractEffect as AbstractEffect, FixedBody as FixedBody, IDM as IDM
+    from ._model import IDM as IDM, AbstractEffect as AbstractEffect, FixedBody as FixedBody
     from ._params import (
         PARAMETER_TABLE as PARAMETER_TABLE,
         IDMParams as IDMParams,

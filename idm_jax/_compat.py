@@ -71,8 +71,7 @@ except ImportError:  # pragma: no cover - a future equinox
     nextafter, prevbefore, unvmap_any = public_nextafter, public_prevbefore, public_unvmap_any
 
 try:  # ClipStepSizeController's own helpers (tested: diffrax 0.7)
-    from diffrax._step_size_controller.clip import _bump_next_t0 as bump_next_t0
-    from diffrax._step_size_controller.clip import _clip_t as clip_t
+    from diffrax._step_size_controller.clip import _bump_next_t0 as bump_next_t0, _clip_t as clip_t
 except ImportError:  # pragma: no cover - a future diffrax
     bump_next_t0, clip_t = public_bump_next_t0, public_clip_t
 

@@ -177,8 +177,8 @@ def simulate_batch(params, waveforms, cycles: int, *, ts=None, config=None,
     a failed lane raises :class:`SimulationError` naming the lane; otherwise inspect
     ``traj.result``.
     """
-    from ._model import IDM
     from ._fold import with_folds
+    from ._model import IDM
     from ._params import IDMParams
     from ._simulate import DEFAULT_SOLVER, SimulationError, _as_model, step_budget
 

@@ -22,9 +22,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._errors import IDMError
 from ._clip import corner_clip
 from ._config import require_x64
+from ._errors import IDMError
 from ._fold import fold_args, guard, with_folds
 from ._friction import leuven_bristle_rate
 from ._model import IDM, FixedBody
@@ -60,7 +60,8 @@ class Trajectory(eqx.Module):
         return self.x1[..., -1] - self.x1[..., 0]
 
     def columns(self) -> dict[str, np.ndarray]:
-        return {k: np.asarray(getattr(self, k)) for k in ("t", "V", "x1", "v1", "x2", "v2", "h", "z")}
+        return {k: np.asarray(getattr(self, k))
+                for k in ("t", "V", "x1", "v1", "x2", "v2", "h", "z")}
 
 
 class FixedBodyTrajectory(eqx.Module):
@@ -198,8 +199,8 @@ def _check(result, num_steps, cycles, ys):
     """Raise a clear error at the boundary (or inside jit via eqx.error_if)."""
     msg = (
         "the IDM solve failed ({what}) over {cycles} cycle(s): raise max_steps_per_ms "
-        "(or max_steps) in SolverConfig, or loosen rtol/atol; check the parameters for non-physical "
-        "values (a negative stiffness, a zero mass)"
+        "(or max_steps) in SolverConfig, or loosen rtol/atol; check the parameters for "
+        "non-physical values (a negative stiffness, a zero mass)"
     )
     traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves((result, ys)))
     if traced:  # under the caller's jit/vmap/grad: fail inside the computation

@@ -39,9 +39,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._errors import IDMError
 from ._clip import corner_clip
 from ._config import require_x64
+from ._errors import IDMError
 from ._hysteresis import bouc_wen_rate
 from ._params import IDMParams
 from .waveforms import V_AMPLIFIER, AbstractWaveform, Drive, WaveformError
@@ -221,7 +221,8 @@ def compensate(params: IDMParams | None, desired: AbstractWaveform, cycles: int 
     w = L / L.sum()
     clip_frac = float(np.sum(w * np.asarray(clip)))
     noninv = float(np.sum(w * ~np.asarray(inv)))
-    V_raw = np.asarray(jax.vmap(desired.drive)(jnp.asarray(knots)).V) + np.asarray(h) / float(params.d33)
+    V_raw = (np.asarray(jax.vmap(desired.drive)(jnp.asarray(knots)).V)
+             + np.asarray(h) / float(params.d33))
     info = {"clipped_fraction": clip_frac, "non_invertible_fraction": noninv,
             "V_raw_min": float(V_raw.min()), "V_raw_max": float(V_raw.max()),
             "v_limit": float(v_limit)}
@@ -263,7 +264,8 @@ def effective_stroke(params: IDMParams, waveform: AbstractWaveform, cycles: int 
     ts = np.maximum.accumulate(ts)
     ts = np.unique(ts)
     tr = simulate_fixed_body(params, waveform, cycles, ts=ts)
-    return np.asarray(tr.t), np.asarray(tr.V), float(params.d33) * np.asarray(tr.V) - np.asarray(tr.h)
+    stroke = float(params.d33) * np.asarray(tr.V) - np.asarray(tr.h)
+    return np.asarray(tr.t), np.asarray(tr.V), stroke
 
 
 # ----------------------------------------------------------------------------------

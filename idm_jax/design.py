@@ -43,8 +43,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ._errors import IDMError
 from ._config import require_x64
+from ._errors import IDMError
 from ._freeform import Fourier, fourier_fit
 from ._model import IDM
 from ._params import IDMParams
@@ -326,7 +326,8 @@ class SuperellipseFamily(AbstractFamily):
     p_bounds: tuple[float, float] = eqx.field(static=True, default=(0.25, 8.0))
     rise_bounds: tuple[float, float] = eqx.field(static=True, default=(0.02, 0.98))
     fixed: tuple[str, ...] = eqx.field(static=True, default=())
-    start: tuple[float, float, float, float] = eqx.field(static=True, default=(2.0, 1 / 6, 100.0, 3e-3))
+    start: tuple[float, float, float, float] = eqx.field(static=True,
+                                                         default=(2.0, 1 / 6, 100.0, 3e-3))
     # The superellipse's own orientation: the design direction's (False), or the
     # opposite one (True): a "backward" superellipse with p < 1 steps *forward*, and
     # further than any forward-oriented member (see the map, docs/sections/design.md).

@@ -9,24 +9,29 @@ an existing file unless told to (``overwrite=True``), and never an input file.
 Bad input and what it raises (each message names the file, the row where there is one,
 and the fix):
 
-| input | error |
-|---|---|
-| file missing / empty / header only / one sample | `DataError` "no such file" / "the file is empty" / "holds no data" / "at least two samples" |
-| a required column missing, or a header typo (`T`, `volt`, ...) | `DataError` "missing column(s) ..." with the closest header names ("did you mean") |
-| a column named twice | `DataError` "column ... appears twice" |
-| a row with too few/many values, a non-number | `DataError` "expected N values" / "is not a number" |
-| `t` not strictly increasing | `DataError` "t is not strictly increasing" |
-| NaN or inf in `t`, `V` or `x` | `DataError` "holds NaN or inf" |
-| `x` above 1 mm (micrometres written as metres) | `DataError` "looks like micrometres" |
-| `V` below 0.25 V peak (kilovolts written as volts) | `DataError` "looks like kilovolts" |
-| `V` beyond the amplifier's +-200 V | `DataError` "beyond the amplifier's +-200 V" |
-| `x` outside the sensor's +-25 um | :class:`SensorRangeWarning` naming the rows |
-| a file that is not UTF-8 text, or holds NUL bytes | `DataError` "not a UTF-8 text file" / "is not CSV text" |
-| `case.json` missing, malformed, not an object, no recordings | `DataError` |
-| a recording file that does not exist / lies outside the case folder | `DataError` "does not exist" / "outside the case folder; refusing" |
-| an unknown `experiment`, an unknown parameter, a bad `drive` object | `DataError` |
-| a parameter or a limit that is not a finite number; an unknown key in `limits` | `DataError` |
-| writing onto an existing file or an input file | `DataError` "refusing to overwrite" / "refusing to write over an input file" |
+- file missing / empty / header only / one sample: `DataError` "no such file" /
+  "the file is empty" / "holds no data" / "at least two samples";
+- a required column missing, or a header typo (`T`, `volt`, ...): `DataError`
+  "missing column(s) ..." with the closest header names ("did you mean");
+- a column named twice: `DataError` "column ... appears twice";
+- a row with too few/many values, a non-number: `DataError` "expected N values" /
+  "is not a number";
+- `t` not strictly increasing: `DataError` "t is not strictly increasing";
+- NaN or inf in `t`, `V` or `x`: `DataError` "holds NaN or inf";
+- `x` above 1 mm (micrometres written as metres): `DataError` "looks like micrometres";
+- `V` below 0.25 V peak (kilovolts written as volts): `DataError` "looks like kilovolts";
+- `V` beyond the amplifier's +-200 V: `DataError` "beyond the amplifier's +-200 V";
+- `x` outside the sensor's +-25 um: :class:`SensorRangeWarning` naming the rows;
+- a file that is not UTF-8 text, or holds NUL bytes: `DataError` "not a UTF-8 text
+  file" / "is not CSV text";
+- `case.json` missing, malformed, not an object, no recordings: `DataError`;
+- a recording file that does not exist / lies outside the case folder: `DataError`
+  "does not exist" / "outside the case folder; refusing";
+- an unknown `experiment`, an unknown parameter, a bad `drive` object: `DataError`;
+- a parameter or a limit that is not a finite number, an unknown key in `limits`:
+  `DataError`;
+- writing onto an existing file or an input file: `DataError` "refusing to
+  overwrite" / "refusing to write over an input file".
 
 Any input either loads or raises :class:`DataError` (never another exception), and
 reading never writes anything.
@@ -47,8 +52,8 @@ same limits as ``v_limit=`` and ``sensor_range=``.
 from __future__ import annotations
 
 import csv
-import difflib
 import dataclasses
+import difflib
 import json
 import math
 import warnings

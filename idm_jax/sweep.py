@@ -163,7 +163,8 @@ def run_sweep(grid, *, mesh=None) -> list[dict]:
             rows[i] = {**points[i],
                        "step_per_cycle_um": net / cycles * 1e6 if ok[j] else float("nan"),
                        "net_displacement_um": net * 1e6 if ok[j] else float("nan"),
-                       "velocity_mm_per_s": net / (cycles * float(T)) * 1e3 if ok[j] else float("nan"),
+                       "velocity_mm_per_s": (net / (cycles * float(T)) * 1e3 if ok[j]
+                                             else float("nan")),
                        "h_final_um": h[j, -1] * 1e6 if ok[j] else float("nan"),
                        "num_steps": int(steps[j]), "success": bool(ok[j])}
     return rows

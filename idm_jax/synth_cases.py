@@ -23,8 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from . import effects as E
-from . import waveforms as W
+from . import effects as E, waveforms as W
 from ._model import IDM, AbstractEffect, FixedBody
 from ._params import IDMParams
 from .io import write_case

@@ -28,8 +28,7 @@ import jax
 import numpy as np
 
 import idm_jax as I
-from idm_jax import design as D
-from idm_jax import waveforms as W
+from idm_jax import design as D, waveforms as W
 
 CYCLES, SKIP = 12, 2  # final check: default tolerance
 
@@ -74,7 +73,8 @@ def main(argv=None):
     for direction in ("forward", "backward"):
         for p, name in ((2.0, "ellipse"), (1.0, "triangle")):
             w = W.superellipse(p=p, direction=direction)
-            rows.append(row(f"{name} (paper, t_r = 0.5 ms)", name, direction, w, params, se_desc(w)))
+            rows.append(row(f"{name} (paper, t_r = 0.5 ms)", name, direction, w, params,
+                            se_desc(w)))
         for fixed, name in ((("p", "V_max"), "ellipse"), (("V_max",), "superellipse")):
             fam = D.SuperellipseFamily(constraints=cons, direction=direction, fixed=fixed,
                                        start=(2.0, 1 / 6, 100.0, 3e-3))

@@ -55,8 +55,8 @@ def row(name, truth, rep):
 
 
 def markdown(rows, size):
-    out = [f"| case | concealed | detected | unmodelled | baseline RMSE [nm] | final RMSE [nm] "
-           f"| noise floor [nm] | final / floor | correct | time [s] |",
+    out = ["| case | concealed | detected | unmodelled | baseline RMSE [nm] | final RMSE [nm] "
+           "| noise floor [nm] | final / floor | correct | time [s] |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(f"| {r['case']} | {', '.join(r['concealed']) or '-'} | "

@@ -13,7 +13,8 @@ import argparse
 
 from idm_jax.synth_cases import make_suite
 
-ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap = argparse.ArgumentParser(description=__doc__,
+                             formatter_class=argparse.RawDescriptionHelpFormatter)
 ap.add_argument("out")
 ap.add_argument("--size", choices=["full", "short"], default="full")
 ap.add_argument("--seed", type=int, default=0)

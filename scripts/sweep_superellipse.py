@@ -5,7 +5,8 @@ solver tolerance and record the mean step per cycle after the start-up transient
 Writes a CSV (p, rise_fraction, step_per_cycle_um, mean_velocity_mm_s) and a PNG.
 
     python scripts/sweep_superellipse.py --direction forward \
-        --out docs/design/superellipse_map_forward.csv --png docs/design/superellipse_map_forward.png
+        --out docs/design/superellipse_map_forward.csv \
+        --png docs/design/superellipse_map_forward.png
 
 Hysteresis is off by default (``--set alpha=...`` to turn it on); V_max = 100 V,
 T = 3 ms. About 1 minute for the default 12 x 12 grid on 2 cores.
@@ -20,8 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import idm_jax as I
-from idm_jax import design as D
-from idm_jax import waveforms as W
+from idm_jax import design as D, waveforms as W
 from idm_jax.cli._common import parse_sets
 
 

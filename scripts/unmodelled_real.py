@@ -1,5 +1,6 @@
 #!/usr/bin/env python
-"""What the paper's Bouc-Wen rig model leaves out of real piezo records (docs/sections/unmodelled.md).
+"""What the paper's Bouc-Wen rig model leaves out of real piezo records
+(docs/sections/unmodelled.md).
 
 For every case under data/real/ and every recording in it: fit the quasi-static rig model
 x = x0 + d33 V - h (Bouc-Wen h) on the case's fit window (case.json's ``fit_split``),

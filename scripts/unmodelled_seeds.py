@@ -11,8 +11,9 @@ candidate fitted. Usage:
         [--top 4] [--steps 24] [--size short|full] [--no-library] [--progress]
 
 `--table ROWS.jsonl` prints the markdown table of docs/sections/unmodelled.md from the
-JSON lines of earlier runs (no fitting). `--size full`: the full plan (training forward 100 V, backward 100 V, forward 70 V at
-500 Hz, 8 cycles at 50 kHz; held out forward 85 V), ~10 min per case on 2 cores.
+JSON lines of earlier runs (no fitting). `--size full`: the full plan (training forward
+100 V, backward 100 V, forward 70 V at 500 Hz, 8 cycles at 50 kHz; held out forward
+85 V), ~10 min per case on 2 cores.
 """
 
 import argparse

@@ -19,9 +19,10 @@ from scipy.integrate import solve_ivp
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
+from reference import DEFAULTS, rhs_stepping  # noqa: E402
+
 import idm_jax as I  # noqa: E402
 from idm_jax import design as D  # noqa: E402
-from reference import DEFAULTS, rhs_stepping  # noqa: E402
 
 
 def main(argv=None):
@@ -31,7 +32,8 @@ def main(argv=None):
     ap.add_argument("--direction", default="forward")
     args = ap.parse_args(argv)
     rows = json.loads(args.json.read_text())["rows"]
-    d = next(r for r in rows if r["family"] == "freeform" and r["direction"] == args.direction)["waveform"]
+    d = next(r for r in rows
+             if r["family"] == "freeform" and r["direction"] == args.direction)["waveform"]
     w = I.Fourier(d["a0"], d["a"], d["b"], d["T"])
     T = d["T"]
     P = {**DEFAULTS, "alpha": 0.0, "beta": 0.0, "gamma": 0.0}

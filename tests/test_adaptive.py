@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 import idm_jax as I
-from idm_jax import adaptive as A
-from idm_jax import synth
+from idm_jax import adaptive as A, synth
 
 TRUE = dict(alpha=0.3, beta=0.02, gamma=0.005)
 P = I.IDMParams(**TRUE)

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 import idm_jax as I
-from idm_jax import compensator as C
-from idm_jax import waveforms as W
+from idm_jax import compensator as C, waveforms as W
 
 # A realistic hysteresis: the paper's ratios scaled by 1/100 (about 10 % stroke loss).
 REAL = I.IDMParams(alpha=0.1, beta=6e-4, gamma=-6e-4)

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 import idm_jax as I
-from idm_jax import design as D
-from idm_jax import waveforms as W
+from idm_jax import design as D, waveforms as W
 from idm_jax.cli import main as cli_main
 
 NO_HYST = I.IDMParams(alpha=0.0, beta=0.0, gamma=0.0)
@@ -168,8 +167,12 @@ def test_freeform_gradient_matches_central_differences():
     u = {k: jnp.asarray(rng.standard_normal(np.shape(x))) for k, x in theta.items()}
     u["amp"] = jnp.asarray(0.0)
     h = 1e-3
-    lp = float(D.objective({k: theta[k] + h * u[k] for k in theta}, fam, NO_HYST, CYC, SKIP, TIGHT)[0])
-    lm = float(D.objective({k: theta[k] - h * u[k] for k in theta}, fam, NO_HYST, CYC, SKIP, TIGHT)[0])
+
+    def at(s):
+        return float(D.objective({k: theta[k] + s * h * u[k] for k in theta}, fam, NO_HYST,
+                                 CYC, SKIP, TIGHT)[0])
+
+    lp, lm = at(1.0), at(-1.0)
     ad = sum(float(jnp.vdot(g[k], u[k])) for k in theta)
     assert ad == pytest.approx((lp - lm) / (2 * h), rel=0.08)
 

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 import idm_jax as I
-from idm_jax import effects as E
-from idm_jax import waveforms as W
+from idm_jax import effects as E, waveforms as W
 from idm_jax._vector_field import idm_rates
 from idm_jax.waveforms import Drive
 

@@ -27,8 +27,7 @@ import numpy as np
 import pytest
 
 import idm_jax as I
-from idm_jax import _simulate
-from idm_jax import waveforms as W
+from idm_jax import _simulate, waveforms as W
 
 SCALED = dict(alpha=0.0625, beta=3.75e-4, gamma=-3.75e-4)
 CYCLES = 2

@@ -12,7 +12,12 @@ import pytest
 import idm_jax as I
 from idm_jax import IDM, IDMParams, effects as E, io, waveforms as W
 from idm_jax.neural import (
-    PLACEMENTS, make_term, make_unmodelled_case, split_heldout, stlsq, spectrum,
+    PLACEMENTS,
+    make_term,
+    make_unmodelled_case,
+    spectrum,
+    split_heldout,
+    stlsq,
 )
 from idm_jax.neural._describe import describe
 from idm_jax.neural._rig import close_gap_rig

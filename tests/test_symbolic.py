@@ -9,7 +9,12 @@ import pytest
 import idm_jax as I
 from idm_jax import IDM, IDMParams, io, waveforms as W
 from idm_jax.neural import (
-    D33Drift, NeuralFit, library_columns, make_symbolic_term, make_term, refit_symbolic,
+    D33Drift,
+    NeuralFit,
+    library_columns,
+    make_symbolic_term,
+    make_term,
+    refit_symbolic,
 )
 from idm_jax.neural._term import INPUTS
 from idm_jax.synth import SENSOR_QUANTUM, measure

@@ -49,8 +49,7 @@ class CLIFailure(IDMError):
 
 def version() -> str:
     """The installed idm_jax's version (the package metadata, else ``idm_jax.__version__``)."""
-    from importlib.metadata import PackageNotFoundError
-    from importlib.metadata import version as _meta_version
+    from importlib.metadata import PackageNotFoundError, version as _meta_version
 
     try:
         return _meta_version("idm_jax")

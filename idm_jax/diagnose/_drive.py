@@ -14,7 +14,6 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import least_squares
 
-
 LSB = 400.0 / 4096  # 12-bit over +-200 V
 
 

@@ -3,11 +3,14 @@ r"""Cases with physics *outside* the effects library concealed in them.
 The proof of :func:`idm_jax.neural.close_gap`: three mechanisms that no effect of
 :mod:`idm_jax.effects` models, each with a known kind of dependence:
 
-| name | physics | dependence the description must name |
-|---|---|---|
-| ``quadratic_drag`` | $F_1 = -c_d v_1 \lvert v_1\rvert$ on the main body (``idm_jax.synth_cases.QuadraticDrag``) | velocity |
-| ``d33_drift`` | the stack warms up: $d_{33}(t) = d_{33}(1 + \kappa t)$ | slow drift in time |
-| ``mount_backlash`` | play of half-width $b$ in the PE-weight link: the link transmits $k_p(\delta - b\tanh(\delta/b))$ instead of $k_p\delta$ | position (the PE's compression $\delta$) |
+- ``quadratic_drag``: $F_1 = -c_d v_1 \lvert v_1\rvert$ on the main body
+  (``idm_jax.synth_cases.QuadraticDrag``); the description must name a dependence on
+  velocity;
+- ``d33_drift``: the stack warms up, $d_{33}(t) = d_{33}(1 + \kappa t)$; a slow
+  drift in time;
+- ``mount_backlash``: play of half-width $b$ in the PE-weight link, which transmits
+  $k_p(\delta - b\tanh(\delta/b))$ instead of $k_p\delta$; a dependence on position
+  (the PE's compression $\delta$).
 
 :func:`make_unmodelled_case` writes a DATA.md case (the truth is returned, never written
 into the case folder) with stepping recordings; the **last recording is the held-out

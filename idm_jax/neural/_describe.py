@@ -159,7 +159,8 @@ def _hint(placement, dependence, coefs, sens):
     if dependence == "voltage":
         return f"{where} that depends on the voltage: a nonlinear stroke or an asymmetry?"
     if dependence == "voltage_rate":
-        return f"{where} that depends on the voltage rate: rate-dependent hysteresis or the amplifier?"
+        return (f"{where} that depends on the voltage rate: rate-dependent hysteresis or "
+                f"the amplifier?")
     if dependence == "hysteresis":
         return f"{where} that follows the hysteresis state: a hysteresis shape Bouc-Wen lacks?"
     if dependence == "periodic_time":

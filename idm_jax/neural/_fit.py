@@ -43,8 +43,8 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from .._errors import IDMError
-from .._model import IDM
 from .._fold import with_folds
+from .._model import IDM
 from .._simulate import SolverConfig, _simulate_jit, simulate, step_budget
 from ..fit import FIT_SOLVER, RESIDUAL_SCALE
 from ..io import Recording

@@ -15,8 +15,7 @@ from ..io import Case
 from ._describe import analyse, describe
 from ._fit import JOINT_FREE, NeuralError, choose, fit_gap
 from ._library import library_scan, scan_key
-from ._symbolic import (SYMBOLIC_R2, SYMBOLIC_RHO, SYMBOLIC_TOP, formula_variants,
-                        refit_symbolic)
+from ._symbolic import SYMBOLIC_R2, SYMBOLIC_RHO, SYMBOLIC_TOP, formula_variants, refit_symbolic
 from ._term import PLACEMENTS
 
 
@@ -116,7 +115,7 @@ def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
                 # the one-column variant only when the whole formula stops short of the
                 # noise (read off the MLP fit's own residuals: `noise` may be an estimate
                 # from the unrefitted model's)
-                if j and s.rmse_train <= SYMBOLIC_RHO * noise_floor(
+                if j and s.rmse_train <= SYMBOLIC_RHO * noise_floor(  # noqa: F821  (s: j - 1)
                         [f.residuals[r.name] for r in train]):
                     break
                 s = refit_symbolic(f, a, train, held, terms=terms, prior=g.baseline_values,

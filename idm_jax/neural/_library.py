@@ -38,8 +38,7 @@ from jax.flatten_util import ravel_pytree
 from .._model import IDM
 from ..fit import RESIDUAL_SCALE
 from ._describe import term_along
-from ._fit import (NeuralFit, _jacobian, _lm, _orth, _problem, _residuals, evaluate_fit,
-                   trajectories)
+from ._fit import NeuralFit, _jacobian, _lm, _orth, _problem, _residuals, evaluate_fit, trajectories
 from ._symbolic import SYMBOLIC_CLASSES, library_columns, make_symbolic_term
 from ._term import PLACEMENTS, input_stats
 

@@ -1,9 +1,10 @@
 r"""Real fixed-body recordings: the paper's rig model, a learned stroke term, validated
 on the rest of the record.
 
-The identification rig of MODEL.md (eq. 6), $m_p\ddot x_p + c_p\dot x_p + k_p x_p = k_p(d_{33}V - h)$,
-driven at 1 Hz is quasi-static: $m_p\omega^2/k_p \approx 10^{-9}$ and $c_p\omega/k_p \approx 10^{-6}$,
-so $x_p = d_{33}V - h$ to within far less than the sensor's resolution. The real records
+The identification rig of MODEL.md (eq. 6),
+$m_p\ddot x_p + c_p\dot x_p + k_p x_p = k_p(d_{33}V - h)$, driven at 1 Hz is
+quasi-static: $m_p\omega^2/k_p \approx 10^{-9}$ and $c_p\omega/k_p \approx 10^{-6}$, so
+$x_p = d_{33}V - h$ to within far less than the sensor's resolution. The real records
 are therefore fitted with
 
 $$\hat x_k = x_0 + d_{33}V_k - h_k + S_k,\qquad S_k = s\,f_w(u_k),$$

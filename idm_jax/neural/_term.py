@@ -7,8 +7,11 @@ few normalised inputs $u$, acting at one of four places (DATA.md's "where"):
 |---|---|---|---|
 | ``main_force`` | :class:`NeuralMainForce` | a force [N] on the main body | t, x1, v1 |
 | ``weight_force`` | :class:`NeuralWeightForce` | a force [N] on the weight | t, delta, V, dV/dt |
-| ``stroke`` | :class:`NeuralStroke` | an extra free stroke [m] of the PE (equal and opposite forces $k_p f$ on both ends) | t, V, dV/dt, h |
-| ``measurement`` | :class:`NeuralMeasurement` | an additive correction [m] of the sensor reading | t, x, v, h |
+| ``stroke`` | :class:`NeuralStroke` | an extra free stroke [m] of the PE | t, V, dV/dt, h |
+| ``measurement`` | :class:`NeuralMeasurement` | a correction [m] of the reading | t, x, v, h |
+
+(The stroke acts as equal and opposite forces $k_p f$ on both ends of the PE; the
+measurement term is added to the reading.)
 
 Each placement sees the inputs a mechanism *at that place* can depend on: a force on
 the main body, its own state (track position, velocity) and time; a force on the
