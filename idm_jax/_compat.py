@@ -68,11 +68,12 @@ def public_bump_next_t0(next_t0, ts):
 try:  # the helpers diffrax itself steps with (tested: equinox 0.13)
     from equinox.internal import nextafter, prevbefore, unvmap_any
 except ImportError:  # pragma: no cover - a future equinox
-    nextafter, prevbefore, unvmap_any = public_nextafter, public_prevbefore, public_unvmap_any
+    nextafter, prevbefore, unvmap_any = (  # type: ignore[assignment]
+        public_nextafter, public_prevbefore, public_unvmap_any)
 
 try:  # ClipStepSizeController's own helpers (tested: diffrax 0.7)
     from diffrax._step_size_controller.clip import _bump_next_t0 as bump_next_t0, _clip_t as clip_t
 except ImportError:  # pragma: no cover - a future diffrax
-    bump_next_t0, clip_t = public_bump_next_t0, public_clip_t
+    bump_next_t0, clip_t = public_bump_next_t0, public_clip_t  # type: ignore[assignment]
 
 __all__ = ["bump_next_t0", "clip_t", "nextafter", "prevbefore", "unvmap_any"]

@@ -68,7 +68,7 @@ SENSOR_RANGE = 25e-6  # +-25 um capacitive gap sensor (Section 4)
 V_LIMIT = 200.0  # amplifier output range +-200 V
 EXPERIMENTS = ("stepping", "fixed_body")
 REQUIRED = ("t", "V", "x")
-LIMIT_KEYS = {"V_max": "v_limit", "x_max": "sensor_range"}  # case.json "limits" -> keyword
+LIMIT_KEYS = ("V_max", "x_max")  # case.json "limits": the amplifier's |V|, the sensor's |x|
 
 
 class DataError(IDMError, ValueError):
@@ -225,7 +225,7 @@ def read_recording(path, experiment: str = "stepping", drive: dict | None = None
     body = [ln for ln in lines[i + 1 :] if ln.strip()]
     if not body:
         raise _fail(path, "the header has no samples below it: the file holds no data")
-    cols = {h: [] for h in header}
+    cols: dict[str, list[float]] = {h: [] for h in header}
     for k, ln in enumerate(body):
         row = header_row + 1 + k
         vals = _csv_row(path, ln, row)
@@ -404,9 +404,9 @@ def read_case(path) -> Case:
         raise DataError(f"{cj}: parameter(s) {bad} must be finite numbers, got "
                         f"{[params[k] for k in bad]}")
     limits = _read_limits(cj, meta)
-    kw = {LIMIT_KEYS[k]: v for k, v in limits.items()}
+    v_limit, sensor_range = limits.get("V_max", V_LIMIT), limits.get("x_max", SENSOR_RANGE)
     root = path.resolve()
-    out = []
+    out: list[Recording] = []
     for j, item in enumerate(recs):
         if not isinstance(item, dict) or "file" not in item:
             raise DataError(f"{cj}: recordings[{j}] needs a 'file'")
@@ -443,7 +443,8 @@ def read_case(path) -> Case:
         names = [r.name for r in out]
         if name in names:
             raise DataError(f"{cj}: recordings[{j}] names {name!r} a second time")
-        out.append(read_recording(f, experiment=exp, drive=drive, **kw))
+        out.append(read_recording(f, experiment=exp, drive=drive, v_limit=v_limit,
+                                  sensor_range=sensor_range))
         out[-1].name = name
     return Case(path=path, description=str(meta.get("description", "")),
                 parameters={k: float(v) for k, v in params.items()}, recordings=out,
@@ -470,11 +471,12 @@ def write_case(path, recordings: list[Recording], description: str = "",
     items = []
     for rec in recordings:
         write_recording(path / rec.name, rec, overwrite=overwrite)
-        item = {"file": rec.name, "experiment": rec.experiment}
+        item: dict[str, Any] = {"file": rec.name, "experiment": rec.experiment}
         if rec.drive:
             item["drive"] = rec.drive
         items.append(item)
-    meta = {"description": description, "parameters": parameters or {}, "recordings": items}
+    meta: dict[str, Any] = {"description": description, "parameters": parameters or {},
+                            "recordings": items}
     if limits:
         meta["limits"] = dict(limits)
     if extra_meta:

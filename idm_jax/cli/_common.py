@@ -38,7 +38,8 @@ def add_drive_options(p: argparse.ArgumentParser) -> None:
 
 def add_set_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="override a parameter of MODEL.md's table, e.g. --set alpha=0 (repeatable)")
+                   help="override a model parameter (by its symbol in the documentation's "
+                        "parameter table), e.g. --set alpha=0 (repeatable)")
 
 
 def parse_sets(items) -> dict[str, float]:

@@ -20,7 +20,7 @@ def add_parser(sub):
     p = sub.add_parser(
         "diagnose",
         help="find where the paper's model misses a case and name the missing physics",
-        description="Fit the paper's model to every recording of a case (DATA.md), locate the "
+        description="Fit the paper's model to every recording of a case folder, locate the "
                     "residual (recording, drive phase, stick/slip), rank the effects of the "
                     "library by a score test, refit the best, select by BIC and held-out error, "
                     "and write the diagnosis report (plus the keys idm_jax_version and "
