@@ -191,7 +191,7 @@ def test_optimize_checks_both_outputs_before_optimising(tmp_path, capsys, monkey
 @pytest.fixture(scope="module")
 def small_case(tmp_path_factory):
     d = tmp_path_factory.mktemp("case")
-    rec = synth.measure(I.FixedBody(I.IDMParams()), I.waveforms.ellipse(V_max=30.0), 1, fs=5e3,
+    rec = synth.measure(I.FixedBody(I.IDMParams()), I.waveforms.ellipse(V_max=10.0), 1, fs=5e3,
                         noise=5e-9, experiment="fixed_body", seed=3, name="fixed.csv")
     io.write_case(d, [rec], description="a tiny case")
     return d

@@ -100,7 +100,8 @@ def _enable_compile_cache() -> None:
     # callback) with equinox's documented EQX_ON_ERROR variable: then the simulate
     # executables are cached. A value set by the user wins; once equinox is imported
     # (idm_jax.cli.main called from Python) the setting is left alone.
-    os.environ.setdefault("EQX_ON_ERROR", "nan")
+    if "equinox" not in sys.modules:
+        os.environ.setdefault("EQX_ON_ERROR", "nan")
 
 
 def build_parser() -> argparse.ArgumentParser:
