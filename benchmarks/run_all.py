@@ -27,6 +27,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args(argv)
     plan = [
+        ("bench_cli_startup", ["--repeat", "3"] if a.quick else []),
         ("bench_simulate", ["--long"] if a.long else []),
         ("bench_batch", ["--sizes", "1", "16", "256"] if a.quick else
          (["--long"] if a.long else [])),
