@@ -69,6 +69,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._errors import IDMError
 from ._params import IDMParams
 from .io import Recording
 
@@ -76,7 +77,7 @@ from .io import Recording
 PHI_MAX = 2.0
 
 
-class AdaptiveError(ValueError):
+class AdaptiveError(IDMError, ValueError):
     """Bad input to the adaptive identification."""
 
 

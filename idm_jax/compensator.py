@@ -41,18 +41,18 @@ from jaxtyping import Array, Float
 
 from ._clip import corner_clip
 from ._config import require_x64
+from ._errors import IDMError
 from ._hysteresis import bouc_wen_rate
 from ._params import IDMParams
 from .waveforms import V_AMPLIFIER, AbstractWaveform, Drive, WaveformError
 
 
-class CompensatorClipWarning(UserWarning):
+class CompensatorClipWarning(IDMError, UserWarning):
     """The compensated voltage left the amplifier's range and was clipped."""
 
 
 def _tau_span(w, cycles):
-    span = getattr(w, "tau_span", None)
-    return span(cycles) if span is not None else w.duration(cycles)
+    return w.tau_span(cycles)
 
 
 def _compensated_rates(h, d: Drive, p: IDMParams, v_lo, v_hi):
@@ -221,7 +221,8 @@ def compensate(params: IDMParams | None, desired: AbstractWaveform, cycles: int 
     w = L / L.sum()
     clip_frac = float(np.sum(w * np.asarray(clip)))
     noninv = float(np.sum(w * ~np.asarray(inv)))
-    V_raw = np.asarray(jax.vmap(desired.drive)(jnp.asarray(knots)).V) + np.asarray(h) / float(params.d33)
+    V_raw = (np.asarray(jax.vmap(desired.drive)(jnp.asarray(knots)).V)
+             + np.asarray(h) / float(params.d33))
     info = {"clipped_fraction": clip_frac, "non_invertible_fraction": noninv,
             "V_raw_min": float(V_raw.min()), "V_raw_max": float(V_raw.max()),
             "v_limit": float(v_limit)}
@@ -263,7 +264,8 @@ def effective_stroke(params: IDMParams, waveform: AbstractWaveform, cycles: int 
     ts = np.maximum.accumulate(ts)
     ts = np.unique(ts)
     tr = simulate_fixed_body(params, waveform, cycles, ts=ts)
-    return np.asarray(tr.t), np.asarray(tr.V), float(params.d33) * np.asarray(tr.V) - np.asarray(tr.h)
+    stroke = float(params.d33) * np.asarray(tr.V) - np.asarray(tr.h)
+    return np.asarray(tr.t), np.asarray(tr.V), stroke
 
 
 # ----------------------------------------------------------------------------------
@@ -319,17 +321,15 @@ def reproduction_entry(params: IDMParams, out_dir, cycles: int = 10, skip: int |
         "compensator_warnings": [str(w.message) for w in caught],
         "compensator_step_definition": f"mean x1 advance per period over cycles {skip}..{cycles}",
     }
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     trs = {
         "with compensator": simulate(params, comp, cycles, n_per_cycle=n_per_cycle),
         "without hysteresis": simulate(free, desired, cycles, n_per_cycle=n_per_cycle),
         "with hysteresis": simulate(params, desired, cycles, n_per_cycle=n_per_cycle),
     }
-    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig = Figure(figsize=(10, 3.8), layout="tight")
+    ax0, ax1 = fig.subplots(1, 2)
     styles = {"with compensator": "-", "without hysteresis": ":", "with hysteresis": "--"}
     for lab, tr in trs.items():
         ax1.plot(np.asarray(tr.t) * 1e3, np.asarray(tr.x1) * 1e6, styles[lab], label=lab)
@@ -345,9 +345,7 @@ def reproduction_entry(params: IDMParams, out_dir, cycles: int = 10, skip: int |
     ax0.set_ylabel("V [V]")
     ax0.set_title("Fig. 10a: the feedforward (inverse Bouc-Wen) drive")
     ax0.legend()
-    fig.tight_layout()
-    fig.savefig(out_dir / "fig10_compensator.png", dpi=120)
-    plt.close(fig)
+    fig.savefig(Path(out_dir) / "fig10_compensator.png", dpi=120)
     out["compensator_figure"] = "fig10_compensator.png"
     return out
 

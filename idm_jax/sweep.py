@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._errors import IDMError
 from ._params import PARAMETER_TABLE, IDMParams, ParameterError
 
 WAVEFORM_KEYS = ("shape", "direction", "amplitude", "period", "rise", "p")
@@ -42,7 +43,7 @@ _WAVE_DEFAULTS = {"shape": "ellipse", "direction": "forward", "amplitude": 100.0
 _SOLVER_KEYS = ("rtol", "atol", "pcoeff", "icoeff", "max_steps_per_ms")
 
 
-class GridError(ValueError):
+class GridError(IDMError, ValueError):
     """The grid file is malformed (says which key and how to fix it)."""
 
 
@@ -162,7 +163,8 @@ def run_sweep(grid, *, mesh=None) -> list[dict]:
             rows[i] = {**points[i],
                        "step_per_cycle_um": net / cycles * 1e6 if ok[j] else float("nan"),
                        "net_displacement_um": net * 1e6 if ok[j] else float("nan"),
-                       "velocity_mm_per_s": net / (cycles * float(T)) * 1e3 if ok[j] else float("nan"),
+                       "velocity_mm_per_s": (net / (cycles * float(T)) * 1e3 if ok[j]
+                                             else float("nan")),
                        "h_final_um": h[j, -1] * 1e6 if ok[j] else float("nan"),
                        "num_steps": int(steps[j]), "success": bool(ok[j])}
     return rows

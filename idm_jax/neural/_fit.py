@@ -42,8 +42,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from .._model import IDM
+from .._errors import IDMError
 from .._fold import with_folds
+from .._model import IDM
 from .._simulate import SolverConfig, _simulate_jit, simulate, step_budget
 from ..fit import FIT_SOLVER, RESIDUAL_SCALE
 from ..io import Recording
@@ -55,7 +56,7 @@ JOINT_FREE = ("d33", "alpha", "beta", "gamma", "mu_s", "mu_k", "sigma0")
 FAILED = 1e-3
 
 
-class NeuralError(ValueError):
+class NeuralError(IDMError, ValueError):
     """A neural fit was set up wrongly (no stepping recording, bad placement, ...)."""
 
 
