@@ -14,7 +14,6 @@ import importlib
 import importlib.util
 import os
 import sys
-import types
 from typing import TYPE_CHECKING, Any
 
 from ._errors import IDMError as IDMError
@@ -67,7 +66,8 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
 #: public submodules, reachable as attributes (``idm_jax.waveforms``, ``idm_jax.fit``: the
 #: fitting layer, whose function is ``idm_jax.fit.fit``, ...)
 _SUBMODULES = (
-    "waveforms", "io", "fit", "identification", "adaptive", "sweep", "design", "compensator", "reproduce",
+    "waveforms", "io", "fit", "identification", "adaptive", "sweep", "design", "compensator",
+    "reproduce",
     "effects", "diagnose", "synth", "synth_cases", "neural",
 )
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
@@ -110,6 +110,8 @@ if TYPE_CHECKING:  # what static tools (mypy, mkdocstrings) see
         design as design,
         diagnose as diagnose,
         effects as effects,
+        fit as fit,
+        identification as identification,
         io as io,
         neural as neural,
         reproduce as reproduce,
@@ -196,7 +198,6 @@ if TYPE_CHECKING:  # what static tools (mypy, mkdocstrings) see
         SensorGain as SensorGain,
         SensorLowpass as SensorLowpass,
     )
-    from . import fit as fit, identification as identification
     from .fit import (
         FitError as FitError,
         FitResult as FitResult,

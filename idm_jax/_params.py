@@ -1,4 +1,4 @@
-"""Parameters of the IDM (MODEL.md, Table 2 of the paper, plus the assumed values)."""
+"""Parameters of the IDM (docs/model.md: Table 2 of the paper, plus the assumed values)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
+
+from ._errors import IDMError
 
 # name -> (default, unit, description, assumed?)
 PARAMETER_TABLE: dict[str, tuple[float, str, str, bool]] = {
@@ -28,19 +30,29 @@ PARAMETER_TABLE: dict[str, tuple[float, str, str, bool]] = {
     "v_s": (1e-3, "m/s", "Stribeck velocity; assumed, not given in the paper", True),
     "sigma1": (300.0, "N s/m", "micro-viscous (bristle damping) coefficient", False),
     "sigma2": (1.0, "N s/m", "viscous friction coefficient", False),
-    "alpha": (10.0, "-", "Bouc-Wen alpha (paper's identified value, see MODEL.md defects)", False),
-    "beta": (0.06, "1/V", "Bouc-Wen beta (paper's identified value)", False),
-    "gamma": (-0.06, "1/V", "Bouc-Wen gamma (paper's identified value)", False),
+    "alpha": (0.06253, "-", "Bouc-Wen alpha (the paper's values scaled to its 9.4 % loss)", False),
+    "beta": (3.752e-4, "1/V", "Bouc-Wen beta (the paper's values scaled to its 9.4 % loss)",
+             False),
+    "gamma": (-3.752e-4, "1/V", "Bouc-Wen gamma (the paper's values scaled to its 9.4 % loss)",
+              False),
     "M_theta": (3.0, "-", "projection radius of the adaptation law (Table 1)", False),
     "beta0": (1000.0, "-", "adaptation-law constant beta0 (Table 1)", False),
     "gamma0": (25.0, "-", "adaptation-law constant gamma0 (Table 1)", False),
 }
 
+#: The paper's identified Bouc-Wen values read literally (h in metres, V in volts): they
+#: make k_p h about nine times F_p and the drive step *backwards* (docs/model.md, defect
+#: 3). ``IDMParams(**LITERAL_BOUC_WEN)`` or ``idm simulate --literal-bouc-wen``.
+LITERAL_BOUC_WEN = {"alpha": 10.0, "beta": 0.06, "gamma": -0.06}
+#: The defaults: the literal values divided by one common regressor scaling, chosen so
+#: that the forward ellipse loses the paper's 9.4 % of its step (``idm reproduce``).
+CHOSEN_BOUC_WEN = {"alpha": 0.06253, "beta": 3.752e-4, "gamma": -3.752e-4}
+
 POSITIVE = ("A_p", "E_p", "k_p", "l", "m1", "m2", "m_p", "n", "N", "sigma0", "v_s")
 NON_NEGATIVE = ("c_p", "mu_s", "mu_k", "sigma1", "sigma2")
 
 
-class ParameterError(ValueError):
+class ParameterError(IDMError, ValueError):
     """A parameter is missing, unknown or outside its physical range."""
 
 
@@ -55,7 +67,7 @@ def _is_concrete(x) -> bool:
 class IDMParams(eqx.Module):
     r"""All constants of the IDM, in SI units, as a pytree of float64 scalars.
 
-    Keyword arguments named as MODEL.md's symbols override the defaults::
+    Keyword arguments named as the model's symbols (docs/model.md) override the defaults::
 
         IDMParams(alpha=0.0, sigma0=2e6)
 
@@ -96,7 +108,7 @@ class IDMParams(eqx.Module):
         if unknown:
             raise ParameterError(
                 f"unknown parameter(s) {', '.join(unknown)}; known symbols are "
-                f"{', '.join(PARAMETER_TABLE)} (MODEL.md's table)"
+                f"{', '.join(PARAMETER_TABLE)} (docs/model.md)"
             )
         for name, (default, *_rest) in PARAMETER_TABLE.items():
             value = overrides.get(name, default)
@@ -130,7 +142,7 @@ class IDMParams(eqx.Module):
         return self.mu_k * self.N
 
     def replace(self, **changes) -> IDMParams:
-        """A copy with some parameters changed (names as in MODEL.md)."""
+        """A copy with some parameters changed (names as in docs/model.md)."""
         return IDMParams(**{**self.to_dict(), **changes})
 
     def to_dict(self) -> dict[str, Array]:
@@ -144,4 +156,5 @@ def parameter_names() -> tuple[str, ...]:
     return tuple(PARAMETER_TABLE)
 
 
-__all__ = ["IDMParams", "ParameterError", "PARAMETER_TABLE", "parameter_names"]
+__all__ = ["CHOSEN_BOUC_WEN", "IDMParams", "LITERAL_BOUC_WEN", "ParameterError",
+           "PARAMETER_TABLE", "parameter_names"]

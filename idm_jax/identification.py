@@ -214,13 +214,23 @@ def _screen_costs(Y, problem):
             b += jnp.sum(w * p * p)
             c += jnp.sum(w * x * x)
         b = jnp.maximum(b, 1e-300)
-        return (jnp.where(bad, jnp.inf, ssr), jnp.where(bad, jnp.inf, c - a * a / b), a / b)
+        scaled = jnp.where(a > 0, c - a * a / b, c)  # d33 > 0: at best 0 if a <= 0
+        return (jnp.where(bad, jnp.inf, ssr), jnp.where(bad, jnp.inf, scaled), a / b)
 
     return jax.lax.map(one, Y)
 
 
 def _ys(problem_specs, starts: list[dict]):
     return jnp.asarray([[s.to_y(float(d[s.name])) for s in problem_specs] for d in starts])
+
+
+def _with_extra(starts: list[dict], extra, names) -> list[dict]:
+    """`starts` plus the user's points (their values of `names` over the first start)."""
+    out = list(starts)
+    for e in extra:
+        if any(n in e for n in names):
+            out.append({**starts[0], **{n: float(e[n]) for n in names if n in e}})
+    return out
 
 
 def _screen(params, recs, free, starts, *, drive, scale_d33):
@@ -239,26 +249,41 @@ def _screen(params, recs, free, starts, *, drive, scale_d33):
     return out, key[order]
 
 
+def _explained(res: FitResult) -> bool:
+    """Whether every recording's residual is within NOISE_TOLERANCE of its noise."""
+    return all(res.rmse[k] <= NOISE_TOLERANCE * res.noise[k] for k in res.rmse)
+
+
 def _stage(name, params, recs, free, starts, *, sources, refine, max_steps, progress,
            scale_d33, solver):
-    """Screen `starts` by simulation (with every drive source in `sources`: the one whose
-    best start fits better is kept), then refine the best `refine` by batched LM."""
+    """Screen `starts` by simulation, refine the best `refine` by batched LM.
+
+    With several drive sources, the starts are screened under each, and the sources are
+    refined in the order of their best screened residual until one explains the data to
+    within its noise (the better fit is kept if none does)."""
     t0 = time.perf_counter()
     screened = {src: _screen(params, recs, free, starts, drive=src, scale_d33=scale_d33)
                 for src in sources}
-    drive = min(screened, key=lambda src: screened[src][1][0])
-    picked = screened[drive][0][:refine]
-    if progress:
-        best = ", ".join(f"{src} {np.sqrt(c[1][0] / sum(len(r) for r in recs)) * 1e9:.3g} nm"
-                         for src, c in screened.items())
-        print(f"identify {name}: screened {len(starts)} starts (best: {best}); refining "
-              f"{len(picked)} with the {drive!r} drive", flush=True, file=sys.stderr)
-    res = fit_batch(params, [recs] * len(picked), free, starts=picked, drive=drive,
-                    max_steps=max_steps, progress=progress, label=f"identify {name}",
-                    solver=solver)
-    top = min(res, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
+    order = sorted(screened, key=lambda src: screened[src][1][0])
+    n_data = sum(len(r) for r in recs)
+    top, drive, refined = None, order[0], 0
+    for src in order:
+        picked = screened[src][0][:refine]
+        if progress:
+            rms = np.sqrt(screened[src][1][0] / n_data) * 1e9
+            print(f"identify {name}: screened {len(starts)} starts with the {src!r} drive "
+                  f"(best {rms:.3g} nm); refining {len(picked)}", flush=True, file=sys.stderr)
+        res = fit_batch(params, [recs] * len(picked), free, starts=picked, drive=src,
+                        max_steps=max_steps, progress=progress, label=f"identify {name}",
+                        solver=solver, until="best")
+        refined += len(picked)
+        best = min(res, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
+        if top is None or best.cost < top.cost:
+            top, drive = best, src
+        if _explained(best):
+            break
     st = Stage(name=name, free=tuple(free), recordings=tuple(r.name for r in recs),
-               starts=len(starts) * len(sources), refined=len(picked),
+               starts=len(starts) * len(sources), refined=refined,
                best_rmse=top.rmse_total, time_s=time.perf_counter() - t0, drive=drive)
     return top, st
 
@@ -289,7 +314,8 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
              free: Sequence[str] | None = None, known: dict | None = None,
              n_starts: int = 32, refine: int = 3, screen_cycles: int = 5,
              drive: str = "auto", max_steps: int = 60, seed: int = 0,
-             solver=None, progress: bool = False) -> Identification:
+             solver=None, extra_starts: Sequence[dict] = (),
+             progress: bool = False) -> Identification:
     """Identify the IDM's parameters from recordings, with no start values needed.
 
     **Arguments:**
@@ -307,6 +333,8 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
     - `drive`: ``"auto"`` (decided by the data, see the module docstring) or a source
       of :meth:`~idm_jax.io.Recording.waveform`.
     - `max_steps`: step limit of each Levenberg-Marquardt run; `seed`: of the starts.
+    - `extra_starts`: start points of the user's (dicts name -> value) screened beside
+      the drawn ones (missing names take the drawn point's values).
     - `progress`: stage and step messages on stderr.
 
     **Returns:** an :class:`Identification`.
@@ -342,7 +370,7 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
     fric = [n for n in free if n in FRICTION]
     chosen = candidates[0]
     if fixed and hyst:
-        starts = _draw(hyst, n_starts, rng, base)
+        starts = _with_extra(_draw(hyst, n_starts, rng, base), extra_starts, hyst)
         top, st = _stage("hysteresis", current, fixed, hyst, starts, sources=candidates,
                          refine=refine, max_steps=max_steps, progress=progress,
                          scale_d33="d33" in hyst, solver=solver)
@@ -357,8 +385,9 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
         stage2_free = hyst + fric
     if stepping and stage2_free:
         short = [_shorten(r, screen_cycles) for r in stepping]
-        starts = _draw(stage2_free, n_starts * (2 if len(stage2_free) > 6 else 1), rng,
-                       current.to_floats())
+        starts = _with_extra(_draw(stage2_free, n_starts * (2 if len(stage2_free) > 6
+                                                              else 1), rng,
+                                   current.to_floats()), extra_starts, stage2_free)
         top, st = _stage("friction" if fixed and hyst else "joint-screen", current, short,
                          stage2_free, starts, sources=candidates, refine=refine,
                          max_steps=max_steps, progress=progress, scale_d33=False,
@@ -377,11 +406,16 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
                         recordings=tuple(r.name for r in recordings), starts=1, refined=1,
                         best_rmse=final.rmse_total, time_s=time.perf_counter() - t3,
                         drive=chosen))
-    return _finish(final, stages, n_tried + 1, chosen, time.perf_counter() - t_start)
+    notes = []
+    if not stepping:
+        notes.append("the recordings hold no stepping run: the friction parameters "
+                     "(mu_s, mu_k, sigma0, sigma1, sigma2, v_s) do not act on a fixed body "
+                     "and were not fitted")
+    return _finish(final, stages, n_tried + 1, chosen, time.perf_counter() - t_start, notes)
 
 
-def _finish(final: FitResult, stages, n_tried, drive, t_el) -> Identification:
-    warnings = list(final.warnings)
+def _finish(final: FitResult, stages, n_tried, drive, t_el, notes=()) -> Identification:
+    warnings = list(notes) + list(final.warnings)
     noise = {k: float(v) for k, v in final.noise.items()}
     bad = {k: final.rmse[k] / noise[k] for k in final.rmse
            if not (noise[k] > 0 and final.rmse[k] <= NOISE_TOLERANCE * noise[k])}

@@ -1,4 +1,4 @@
-"""Recordings and cases in the format of DATA.md: read, validate, write.
+"""Recordings and cases in the format of docs/data-formats.md: read, validate, write.
 
 A recording is a CSV with columns ``t`` [s], ``V`` [V], ``x`` [m] (extra columns are
 kept in :attr:`Recording.extra`); ``#`` lines before the header are comments. A case is
@@ -116,7 +116,7 @@ class Recording:
         if source == "drive" and not self.drive:
             raise DataError(f"{self.name}: no 'drive' object to simulate from; use the V "
                             f"column (source 'held' or 'linear')")
-        if source == "drive" or (source == "auto" and self.drive):
+        if self.drive and source in ("drive", "auto"):
             return drive_to_waveform(self.drive)
         if source == "held":
             return waveforms.held(self.t, self.V)
@@ -133,7 +133,7 @@ class Recording:
 
 
 def drive_to_waveform(drive: dict):
-    """A DATA.md ``drive`` object -> :class:`idm_jax.waveforms.Superellipse`."""
+    """A ``drive`` object (docs/data-formats.md) -> :class:`idm_jax.waveforms.Superellipse`."""
     from . import waveforms
 
     shape = drive.get("shape", "ellipse")
@@ -155,7 +155,8 @@ def drive_to_waveform(drive: dict):
 
 @dataclasses.dataclass
 class Case:
-    """A folder of recordings of one device (DATA.md), with the parameters the user knows."""
+    """A folder of recordings of one device (docs/data-formats.md), with the parameters
+    the user knows."""
 
     path: Path
     description: str

@@ -41,12 +41,11 @@ from typing import Callable
 import numpy as np
 
 from . import waveforms
-from ._params import IDMParams
+from ._params import LITERAL_BOUC_WEN, IDMParams
 from ._simulate import Trajectory, simulate
 
 PAPER_LOSS_PERCENT = 9.4
 PAPER_COMPENSATED_LOSS_PERCENT = 0.15
-LITERAL_BOUC_WEN = {"alpha": 10.0, "beta": 0.06, "gamma": -0.06}
 WAVEFORM_KEYS = ("ellipse_forward", "triangle_forward", "ellipse_backward", "triangle_backward")
 FIGURES = {
     "fig8a_voltage.png": "Fig. 8a: the designed (ellipse) input voltage",
@@ -416,7 +415,7 @@ def _markdown(summary: dict) -> str:
     lines = [
         "# Reproduction of Section 6 (Figs. 8 and 9)",
         "",
-        f"Model: MODEL.md with the chosen Bouc-Wen values alpha = {ch['alpha']:.5g}, "
+        f"Model: docs/model.md with the chosen Bouc-Wen values alpha = {ch['alpha']:.5g}, "
         f"beta = {ch['beta']:.4g} 1/V, gamma = {ch['gamma']:.4g} 1/V; drive 100 V, T = 3 ms, "
         f"t_r = 0.5 ms; {summary['method']['cycles']} cycles, step per cycle = "
         f"{summary['method']['step_per_cycle']}.",
@@ -446,7 +445,8 @@ def _markdown(summary: dict) -> str:
         "",
         f"Chosen: {ch['rule']}. The search gives scale = {ch['scale_of_literal']:.6g}, i.e. "
         f"alpha = {ch['alpha']:.5g}, beta = {ch['beta']:.4g}, gamma = {ch['gamma']:.4g}, and a "
-        f"loss of {ch['hysteresis_displacement_loss_percent']:.3f} %. Why: MODEL.md's defect 2 "
+        f"loss of {ch['hysteresis_displacement_loss_percent']:.3f} %. Why: defect 2 of "
+        f"docs/model.md "
         f"shows the paper's identification cannot have used the SI regressor, and a common "
         f"factor on the regressor rescales all three identified values together, so the "
         f"paper's ratios are kept and one number is fitted to the one number the paper gives.",

@@ -83,7 +83,7 @@ def load_grid(source) -> dict:
         if k not in WAVEFORM_KEYS and k not in PARAMETER_TABLE:
             raise GridError(
                 f"grid key {k!r} is neither a waveform option ({', '.join(WAVEFORM_KEYS)}) "
-                f"nor a MODEL.md symbol ({', '.join(PARAMETER_TABLE)})"
+                f"nor a model parameter symbol ({', '.join(PARAMETER_TABLE)})"
             )
         if not isinstance(vals, list) or not vals:
             raise GridError(f"grid[{k!r}] must be a non-empty list of values")

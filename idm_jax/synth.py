@@ -65,7 +65,7 @@ def sensor(x, *, noise: float = 2e-9, quantum: float = SENSOR_QUANTUM, seed: int
 
 
 def drive_dict(waveform: W.Superellipse, cycles: int) -> dict:
-    """The DATA.md ``drive`` object of a superellipse waveform."""
+    """The ``drive`` object (docs/data-formats.md) of a superellipse waveform."""
     p = float(waveform.p)
     shape = "ellipse" if p == 2.0 else "triangle" if p == 1.0 else "superellipse"
     d = {"shape": shape, "direction": waveform.direction, "V_max": float(waveform.V_max),

@@ -247,7 +247,7 @@ class AbstractWaveform(eqx.Module):
 
 
 class Superellipse(AbstractWaveform):
-    r"""The superellipse drive of MODEL.md: a linear rise in $t_r$ and the fall
+    r"""The superellipse drive (docs/model.md): a linear rise in $t_r$ and the fall
     $V_{max}(1 - s^p)^{1/p}$ (forward), or its voltage mirror (backward).
 
     `V_max` [V], `T` [s], `t_r` [s] and `p` [-] are differentiable leaves;

@@ -10,7 +10,7 @@ from idm_jax import compensator as C, waveforms as W
 
 # A realistic hysteresis: the paper's ratios scaled by 1/100 (about 10 % stroke loss).
 REAL = I.IDMParams(alpha=0.1, beta=6e-4, gamma=-6e-4)
-LITERAL = I.IDMParams()  # alpha = 10: the effective stroke decreases with V
+LITERAL = I.IDMParams(alpha=10.0, beta=0.06, gamma=-0.06)  # the stroke decreases with V
 
 
 def _stroke_error(params, desired, cycles=2):

@@ -17,8 +17,7 @@ import idm_jax as I
 from idm_jax import effects as E
 
 PKG = Path(I.__file__).resolve().parent
-# the lead's files of this change (he edits them; their checks are marked below)
-LEAD = {"fit.py", "_params.py", "waveforms.py", "synth.py", "cli/_identify.py"}
+EXEMPT: set[str] = set()  # modules whose checks are waived (none)
 
 
 def _modules():
@@ -49,8 +48,6 @@ def test_every_error_and_warning_derives_from_IDMError(cls):
         assert issubclass(cls, (ValueError, RuntimeError, UserWarning))
 
 
-@pytest.mark.xfail(reason="FitError, ParameterError, WaveformError live in files being "
-                          "rewritten; their IDMError base is added there", strict=False)
 @pytest.mark.parametrize("name", ["FitError", "ParameterError", "WaveformError"])
 def test_the_rewritten_modules_errors_derive_from_IDMError(name):
     assert issubclass(getattr(I, name), I.IDMError)
@@ -61,7 +58,7 @@ def test_no_error_class_is_left_outside_the_hierarchy():
     outside = []
     for rel, src in _modules():
         for name, bases in pattern.findall(src):
-            if "IDMError" in bases or rel in LEAD or rel == "_errors.py":
+            if "IDMError" in bases or rel in EXEMPT or rel == "_errors.py":
                 continue
             # a subclass of another of the project's errors inherits the base
             if not re.search(r"(Error|Warning)\b", bases.replace("ValueError", "")
@@ -112,7 +109,7 @@ def test_every_library_effect_fills_the_contract(name):
 def test_no_hasattr_probes_of_the_effect_contract():
     contract = ("param_info", "probe", "fit_fields", "units", "report")
     probe = re.compile(r"(hasattr|getattr)\([^)]*[\"'](%s)[\"']" % "|".join(contract))
-    found = [f"{rel}: {m.group(0)}" for rel, src in _modules() if rel not in LEAD
+    found = [f"{rel}: {m.group(0)}" for rel, src in _modules() if rel not in EXEMPT
              for m in probe.finditer(src)]
     assert not found
 
@@ -123,7 +120,7 @@ def test_no_hasattr_probes_of_the_effect_contract():
 def test_no_backend_switch_or_pyplot_in_library_code():
     bad = []
     for rel, src in _modules():
-        if rel in LEAD:
+        if rel in EXEMPT:
             continue
         for node in ast.walk(ast.parse(src)):
             if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "use" and \

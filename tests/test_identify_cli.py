@@ -33,8 +33,13 @@ def report(case, tmp_path_factory):
 
 def test_report_has_the_contract_keys_and_recovers_the_parameters(report):
     rep, out = report
-    assert set(rep) >= {"params", "rmse", "warnings"}
-    assert set(rep["params"]) == {"alpha", "beta", "gamma"}  # no friction on a fixed body
+    assert set(rep) >= {"params", "rmse", "warnings", "noise", "success", "starts",
+                        "determined"}
+    # every parameter a fixed body excites, no friction
+    assert set(rep["params"]) == {"d33", "c_p", "alpha", "beta", "gamma"}
+    assert rep["success"] is True and rep["starts"] > 1
+    assert set(rep["determined"]) <= set(rep["params"]) and "alpha" in rep["determined"]
+    assert 0.8 < rep["rmse"]["fixed_100V.csv"] / rep["noise"]["fixed_100V.csv"] < 1.2
     for n, d in rep["params"].items():
         assert set(d) >= {"value", "stderr"}
         true = float(getattr(TRUE, n))

@@ -40,6 +40,10 @@ def add_set_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a model parameter (by its symbol in the documentation's "
                         "parameter table), e.g. --set alpha=0 (repeatable)")
+    p.add_argument("--literal-bouc-wen", action="store_true",
+                   help="the paper's Bouc-Wen values read literally (alpha=10, beta=0.06, "
+                        "gamma=-0.06: the drive then steps backwards, docs/model.md defect "
+                        "3) instead of the defaults scaled to its 9.4 %% loss")
 
 
 def parse_sets(items) -> dict[str, float]:
@@ -63,9 +67,10 @@ def parse_sets(items) -> dict[str, float]:
 
 
 def params_from_args(args) -> IDMParams:
-    from .._params import IDMParams
+    from .._params import LITERAL_BOUC_WEN, IDMParams
 
-    return IDMParams(**parse_sets(args.set))
+    base = dict(LITERAL_BOUC_WEN) if getattr(args, "literal_bouc_wen", False) else {}
+    return IDMParams(**{**base, **parse_sets(args.set)})
 
 
 def read_waveform_csv(path: Path):

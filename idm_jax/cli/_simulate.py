@@ -93,13 +93,19 @@ def run_simulate(args):
 
     tr = simulate(params, w, args.cycles, ts=ts)
     write_csv(out, tr.columns())
-    x1 = np.asarray(tr.x1)
+    x1, t = np.asarray(tr.x1), np.asarray(tr.t)
     net = float(x1[-1] - x1[0])
     print(f"net displacement: {net * 1e6:.6f} um over {args.cycles} cycles")
-    print(f"mean step per cycle: {net / args.cycles * 1e6:.6f} um")
-    _write_report(report, args, params, {"net_displacement_m": net, "cycles": args.cycles,
-                                         "step_per_cycle_m": net / args.cycles,
-                                         "samples": len(ts)})
+    print(f"mean step per cycle: {net / args.cycles * 1e6:.6f} um (over all {args.cycles} "
+          f"cycles: the start-up transient from rest is included)")
+    summary = {"net_displacement_m": net, "cycles": args.cycles,
+               "step_per_cycle_m": net / args.cycles, "samples": len(ts)}
+    if args.cycles >= 2:  # the last period alone: the steady step, without the start-up
+        T = float(w.duration(args.cycles)) / args.cycles
+        last = float(np.interp(t[-1], t, x1) - np.interp(t[-1] - T, t, x1))
+        print(f"last-cycle step: {last * 1e6:.6f} um (steady state, no start-up transient)")
+        summary["last_cycle_step_m"] = last
+    _write_report(report, args, params, summary)
     print(f"wrote {out} ({len(ts)} samples)" + (f" and {report}" if report else ""))
     return 0
 

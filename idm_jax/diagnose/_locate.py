@@ -32,8 +32,7 @@ DRIVE_LABELS = ("rapid_extension", "slow_contraction", "slow_extension", "rapid_
 MOTION_LABELS = ("stick", "slip")
 
 
-from ..fit._stats import (  # noqa: E402  (one noise estimator for the package)
-    NOISE_BLOCK, NOISE_MIN_BIAS, NOISE_Q25, NOISE_TILE_CAL, noise_floor)
+from ..fit._stats import noise_floor  # noqa: E402  (one noise estimator for the package)
 
 
 def _period(rec: Recording) -> float:

@@ -13,8 +13,7 @@ from .._fold import common_folds
 from ..io import Recording
 from ._problem import FAILED_PREDICTION, RESIDUAL_SCALE, build_problem
 from ._progress import Progress
-from ._solve import (MAX_STEPS_CODE, check_solver, default_solver, result_message,
-                     solve_batch, stack)
+from ._solve import MAX_STEPS_CODE, check_solver, default_solver, result_message, solve_batch, stack
 from ._specs import FitError, from_idm, start_vector
 from ._stats import determined, noise_floor, uncertainty
 
@@ -186,7 +185,8 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
               max_steps: int = 50, rtol: float = 1e-8, progress: bool = False,
               throw: bool = False, mesh=None, atol: float | None = None, solver=None,
               drive: str = "auto", weights=None, floor=None, models=None,
-              stretch=None, label: str | None = None) -> list[FitResult]:
+              stretch=None, until: str = "all", label: str | None = None
+              ) -> list[FitResult]:
     """Fit many independent problems in ONE vmapped, compiled solver loop.
 
     `recording_lists` is a list of B recording lists (one per fit), each with the same
@@ -197,12 +197,14 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
     `weights`/`floor` as in :func:`fit`, one per fit. `stretch` (k values, optional)
     preconditions the solver: it steps in y / stretch, y the transformed parameters (a
     Levenberg-Marquardt damping that is isotropic in that variable; give each parameter
-    the inverse of its Jacobian column's norm to make the damping Marquardt's). Every lane runs its own solver
+    the inverse of its Jacobian column's norm to make the damping Marquardt's). Every
+    lane runs its own solver
     state; the loop stops when every lane has stopped. The batch is split over `mesh`
     (default: every device JAX sees).
 
     **Returns:** a list of B :class:`FitResult` (in order); `time_s` of each is the wall
-    time of the whole batch.
+    time of the whole batch. ``until="best"`` (for a multi-start) stops the loop once the
+    lowest-residual lane has converged.
     """
     recording_lists = [[rl] if isinstance(rl, Recording) else list(rl)
                        for rl in recording_lists]
@@ -249,7 +251,7 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
     name = label or (f"fit_batch ({B} fits)" if B > 1 else "fit")
     with Progress(name, max_steps, enabled=progress) as bar:
         out = solve_batch(Y0, batched, solver, max_steps=int(max_steps), floor=fl,
-                          progress=bar, mesh=mesh)
+                          progress=bar, mesh=mesh, until=until)
     t_el = time.perf_counter() - t0
     results = []
     for b, (p, _, rl, specs) in enumerate(built):

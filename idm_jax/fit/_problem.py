@@ -27,7 +27,7 @@ import numpy as np
 from .._fold import with_folds
 from .._model import IDM, FixedBody
 from .._simulate import SolverConfig, _simulate_fixed_jit, _simulate_jit, step_budget
-from ..io import EXPERIMENTS, DRIVE_SOURCES, Recording
+from ..io import DRIVE_SOURCES, EXPERIMENTS, Recording
 from ._specs import FitError, Spec, as_idm, from_idm, make_specs
 
 #: Residuals are divided by this [m] inside the solver (they are O(1) in micrometres).
@@ -220,7 +220,8 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
     cfg = with_folds(cfg, idm, [p[1] for p in per], exclude=tuple(sp.name for sp in specs))
     structural = tuple(dataclasses.replace(sp, scale=1.0) for sp in specs)
     problem = Problem(model=idm, scales=jnp.asarray([sp.scale for sp in specs], dtype=float),
-                      stretch=jnp.ones(len(specs)), waveforms=tuple(ws), ts=tuple(ts), xs=tuple(xs), weights=tuple(wts),
+                      stretch=jnp.ones(len(specs)), waveforms=tuple(ws), ts=tuple(ts),
+                      xs=tuple(xs), weights=tuple(wts),
                       specs=structural, kinds=tuple(kinds), cycles=tuple(cyc),
                       max_steps=tuple(ms), order=tuple(order), config=cfg)
     y0 = jnp.asarray([sp.to_y(sp.get(idm)) for sp in specs], dtype=float)

@@ -148,11 +148,15 @@ class LoopResult:
 
 
 def solve_batch(Y0, problems: Problem, solver, *, max_steps: int, floor=None,
-                progress: Progress | None = None, mesh=None) -> LoopResult:
+                progress: Progress | None = None, mesh=None, until: str = "all"
+                ) -> LoopResult:
     """Run `solver` on a batch of problems (leading axis B on `Y0` and every data leaf).
 
     `floor` (B,) optional residual sums of squares [um^2] at which a lane stops (its
     noise floor reached: a counted success); `mesh` splits the batch over devices.
+    `until`: ``"all"`` runs until every lane has stopped; ``"best"`` (a multi-start)
+    stops the batch once the lane with the lowest residual has stopped (the others,
+    still above it, are left where they are, with the max-steps code).
     """
     Y0 = jnp.asarray(Y0, dtype=float) / problems.stretch  # the solver's variable
     B = int(Y0.shape[0])
@@ -177,8 +181,11 @@ def solve_batch(Y0, problems: Problem, solver, *, max_steps: int, floor=None,
     done = term | (code != 0)
     steps = np.zeros(n, dtype=int)
     at_floor = np.zeros(n, dtype=bool)
+    last = np.full(n, np.inf)
     k = 0
     while k < max_steps and not done.all():
+        if until == "best" and k > 0 and done[int(np.argmin(last))]:
+            break
         Y, dyn, term, result, accepted, cost = _step_batch(Y, dyn, problems,
                                                            jnp.asarray(done), solver, holder)
         k += 1
@@ -186,12 +193,14 @@ def solve_batch(Y0, problems: Problem, solver, *, max_steps: int, floor=None,
         steps[live] += 1
         term, rcode, cost = np.asarray(term), np.asarray(result._value), np.asarray(cost)
         code = np.where(live, rcode, code)
+        last = np.where(live & np.isfinite(cost), cost, last)
         hit = live & (cost <= floor_arr)
         at_floor |= hit
         done = done | (live & (term | (rcode != 0))) | hit
-        if progress is not None:
-            acc = int(np.max(np.asarray(accepted)[:B]))
-            c = float(np.nanmax(cost[:B])) if np.isfinite(cost[:B]).any() else float("nan")
+        if progress is not None:  # the best lane's accepted steps and residual
+            i = int(np.argmin(last[:B]))
+            acc = int(np.asarray(accepted)[i])
+            c = float(last[i])
             progress.step(k, acc, float(np.sqrt(max(c, 0.0) / lane0.n_data)) * 1e-6)
     _SEEN.add(id(holder))
     code = np.where(done, np.where(at_floor, 0, code), MAX_STEPS_CODE)

@@ -124,7 +124,7 @@ def _effect_spec(idm: IDM, name: str) -> Spec:
         raise FitError(f"free parameter {name!r}: effect {ename!r} has no field {field!r} "
                        f"(fields: {fields})")
     start = concrete_float(getattr(eff, field), name)
-    info = getattr(type(eff), "param_info", {}) or {}
+    info = type(eff).param_info
     if field in info:
         transform, typical = info[field]
     else:
