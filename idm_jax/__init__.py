@@ -33,7 +33,9 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "_friction": ("leuven_bristle_rate", "leuven_force", "stribeck"),
     "_hysteresis": ("bouc_wen_rate",),
     "_model": ("AbstractEffect", "FixedBody", "IDM"),
-    "_params": ("PARAMETER_TABLE", "IDMParams", "ParameterError"),
+    "_params": (
+        "CHOSEN_BOUC_WEN", "LITERAL_BOUC_WEN", "PARAMETER_TABLE", "IDMParams", "ParameterError",
+    ),
     "_simulate": (
         "DEFAULT_SOLVER", "FAST_SOLVER", "FixedBodyTrajectory", "SimulationError",
         "SolverConfig", "Trajectory", "simulate", "simulate_fixed_body", "simulate_final",
@@ -130,6 +132,8 @@ if TYPE_CHECKING:  # what static tools (mypy, mkdocstrings) see
     from ._hysteresis import bouc_wen_rate as bouc_wen_rate
     from ._model import IDM as IDM, AbstractEffect as AbstractEffect, FixedBody as FixedBody
     from ._params import (
+        CHOSEN_BOUC_WEN as CHOSEN_BOUC_WEN,
+        LITERAL_BOUC_WEN as LITERAL_BOUC_WEN,
         PARAMETER_TABLE as PARAMETER_TABLE,
         IDMParams as IDMParams,
         ParameterError as ParameterError,

@@ -36,6 +36,7 @@ import sys
 import time
 from typing import Sequence
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -43,9 +44,11 @@ import numpy as np
 import optimistix as optx
 
 from ._params import PARAMETER_TABLE, IDMParams
+from ._simulate import SolverConfig
 from .fit import FitError, FitResult, fit_batch
 from .fit._problem import build_problem
 from .fit._solve import check_solver
+from .fit._solvers import GaussNewtonArmijo
 from .fit._specs import as_idm, make_specs
 from .io import Recording
 
@@ -70,6 +73,16 @@ SEARCH_BOX = {
 #: A recording counts as explained when its RMS residual is within this factor of its
 #: noise estimate.
 NOISE_TOLERANCE = 1.5
+#: A stage has converged when an accepted step gains less than this many residual
+#: variances of sum of squares (the parameters then lie within ~0.1 standard errors of
+#: the optimum along the step).
+CHI2_TOL = 0.01
+
+
+#: The ODE solves of an identification: Tsit5 at rtol = atol = 1e-7 on the scaled state
+#: (within 0.1 nm of an independent scipy integration over 15 held-drive cycles at
+#: 100 kHz, tests/test_identify_independent.py; 1.4x fewer steps than 1e-8).
+IDENTIFY_CONFIG = SolverConfig(rtol=1e-7, atol=1e-7, adjoint=diffrax.ForwardMode())
 
 
 def default_solver():
@@ -235,7 +248,7 @@ def _with_extra(starts: list[dict], extra, names) -> list[dict]:
 
 def _screen(params, recs, free, starts, *, drive, scale_d33):
     """Simulate every start once: (starts sorted best first, their costs [m^2])."""
-    problem, _, recs, specs = build_problem(params, recs, free, drive=drive)
+    problem, _, recs, specs = build_problem(params, recs, free, IDENTIFY_CONFIG, drive=drive)
     ssr, ssr_scaled, scale = (np.asarray(a) for a in _screen_costs(_ys(specs, starts), problem))
     key = ssr_scaled if scale_d33 else ssr
     key = np.where(np.isfinite(key), key, np.inf)
@@ -274,8 +287,9 @@ def _stage(name, params, recs, free, starts, *, sources, refine, max_steps, prog
             print(f"identify {name}: screened {len(starts)} starts with the {src!r} drive "
                   f"(best {rms:.3g} nm); refining {len(picked)}", flush=True, file=sys.stderr)
         res = fit_batch(params, [recs] * len(picked), free, starts=picked, drive=src,
+                        config=IDENTIFY_CONFIG,
                         max_steps=max_steps, progress=progress, label=f"identify {name}",
-                        solver=solver, until="best")
+                        solver=solver, until="best", chi2_tol=CHI2_TOL)
         refined += len(picked)
         best = min(res, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
         if top is None or best.cost < top.cost:
@@ -314,7 +328,7 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
              free: Sequence[str] | None = None, known: dict | None = None,
              n_starts: int = 32, refine: int = 3, screen_cycles: int = 5,
              drive: str = "auto", max_steps: int = 60, seed: int = 0,
-             solver=None, extra_starts: Sequence[dict] = (),
+             solver=None, joint_solver=None, extra_starts: Sequence[dict] = (),
              progress: bool = False) -> Identification:
     """Identify the IDM's parameters from recordings, with no start values needed.
 
@@ -332,7 +346,11 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
       stepping recording used by the friction stage.
     - `drive`: ``"auto"`` (decided by the data, see the module docstring) or a source
       of :meth:`~idm_jax.io.Recording.waveform`.
-    - `max_steps`: step limit of each Levenberg-Marquardt run; `seed`: of the starts.
+    - `max_steps`: step limit of each least-squares run; `seed`: of the starts.
+    - `solver`: the solver of the screened starts' refinement (default
+      :func:`default_solver`, Levenberg-Marquardt); `joint_solver`: the one of the last,
+      joint stage, which starts near the optimum (default
+      :class:`~idm_jax.fit.GaussNewtonArmijo`).
     - `extra_starts`: start points of the user's (dicts name -> value) screened beside
       the drawn ones (missing names take the drawn point's values).
     - `progress`: stage and step messages on stderr.
@@ -341,6 +359,8 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
     """
     t_start = time.perf_counter()
     solver = default_solver() if solver is None else check_solver(solver)
+    joint_solver = (GaussNewtonArmijo(rtol=1e-6, atol=1e-6) if joint_solver is None
+                    else check_solver(joint_solver))
     recordings = list(recordings)
     if not recordings:
         raise FitError("identify needs at least one recording")
@@ -400,7 +420,9 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
     # stage 3: everything, every recording, full length
     t3 = time.perf_counter()
     final = fit_batch(current, [recordings], list(free), drive=chosen, max_steps=max_steps,
-                      progress=progress, label="identify joint", solver=solver,
+                      config=IDENTIFY_CONFIG,
+                      progress=progress, label="identify joint",
+                      solver=joint_solver, chi2_tol=CHI2_TOL,
                       stretch=_stretch(free, current, stage_fits))[0]
     stages.append(Stage(name="joint", free=tuple(free),
                         recordings=tuple(r.name for r in recordings), starts=1, refined=1,

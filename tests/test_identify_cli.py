@@ -75,3 +75,28 @@ def test_bad_case_gives_a_one_line_error(tmp_path, capsys):
     assert main(["identify", str(tmp_path), "--report", str(tmp_path / "r.json")]) == 2
     err = capsys.readouterr().err
     assert "malformed JSON" in err and "Traceback" not in err
+
+
+def test_a_fit_stopped_short_of_the_noise_fails_unless_allowed(case, tmp_path, capsys):
+    rep_path = tmp_path / "short.json"
+    args = ["identify", str(case), "--report", str(rep_path), "--max-steps", "1",
+            "--starts", "4", "--quiet"]
+    assert main(args) == 1  # a runtime failure, not a usage error
+    rep = json.loads(rep_path.read_text())  # the report is written all the same
+    assert rep["success"] is False
+    assert any("noise" in w for w in rep["warnings"])
+    assert "did not converge" in capsys.readouterr().err
+    assert main(args + ["--force", "--allow-unconverged"]) == 0
+
+
+def test_plots_and_start_values_are_checked_before_any_fit(case, report, tmp_path, capsys):
+    _, out = report
+    # an existing plot: refused before fitting (no report written)
+    r = tmp_path / "r.json"
+    assert main(["identify", str(case), "--report", str(r), "--plots",
+                 str(out / "plots")]) == 2
+    assert not r.exists() and "exists" in capsys.readouterr().err
+    # a start value for a parameter that is not fitted is refused, not silently applied
+    assert main(["identify", str(case), "--report", str(r), "--free", "alpha,beta",
+                 "--start", "gamma=0.001"]) == 2
+    assert "not fitted" in capsys.readouterr().err and not r.exists()

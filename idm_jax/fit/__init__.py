@@ -39,6 +39,7 @@ from ._quasi_static import (
     fit_quasi_static as fit_quasi_static,
     quasi_static_bouc_wen as quasi_static_bouc_wen,
 )
+from ._solvers import GaussNewtonArmijo as GaussNewtonArmijo
 from ._specs import FitError as FitError
 from ._stats import bic as bic, noise_floor as noise_floor, uncertainty as uncertainty
 
@@ -46,6 +47,7 @@ __all__ = [
     "FIT_SOLVER",
     "FitError",
     "FitResult",
+    "GaussNewtonArmijo",
     "RESIDUAL_SCALE",
     "ResidualInfo",
     "bic",

@@ -185,8 +185,8 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
               max_steps: int = 50, rtol: float = 1e-8, progress: bool = False,
               throw: bool = False, mesh=None, atol: float | None = None, solver=None,
               drive: str = "auto", weights=None, floor=None, models=None,
-              stretch=None, until: str = "all", label: str | None = None
-              ) -> list[FitResult]:
+              stretch=None, until: str = "all", chi2_tol: float | None = None,
+              label: str | None = None) -> list[FitResult]:
     """Fit many independent problems in ONE vmapped, compiled solver loop.
 
     `recording_lists` is a list of B recording lists (one per fit), each with the same
@@ -204,7 +204,9 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
 
     **Returns:** a list of B :class:`FitResult` (in order); `time_s` of each is the wall
     time of the whole batch. ``until="best"`` (for a multi-start) stops the loop once the
-    lowest-residual lane has converged.
+    lowest-residual lane has converged. `chi2_tol` adds a statistical stopping test (an
+    accepted step gains less than `chi2_tol` times the residual variance:
+    :func:`idm_jax.fit._solve.solve_batch`).
     """
     recording_lists = [[rl] if isinstance(rl, Recording) else list(rl)
                        for rl in recording_lists]
@@ -251,7 +253,7 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
     name = label or (f"fit_batch ({B} fits)" if B > 1 else "fit")
     with Progress(name, max_steps, enabled=progress) as bar:
         out = solve_batch(Y0, batched, solver, max_steps=int(max_steps), floor=fl,
-                          progress=bar, mesh=mesh, until=until)
+                          progress=bar, mesh=mesh, until=until, chi2_tol=chi2_tol)
     t_el = time.perf_counter() - t0
     results = []
     for b, (p, _, rl, specs) in enumerate(built):

@@ -148,8 +148,8 @@ class LoopResult:
 
 
 def solve_batch(Y0, problems: Problem, solver, *, max_steps: int, floor=None,
-                progress: Progress | None = None, mesh=None, until: str = "all"
-                ) -> LoopResult:
+                progress: Progress | None = None, mesh=None, until: str = "all",
+                chi2_tol: float | None = None, stall: int = 4) -> LoopResult:
     """Run `solver` on a batch of problems (leading axis B on `Y0` and every data leaf).
 
     `floor` (B,) optional residual sums of squares [um^2] at which a lane stops (its
@@ -157,6 +157,12 @@ def solve_batch(Y0, problems: Problem, solver, *, max_steps: int, floor=None,
     `until`: ``"all"`` runs until every lane has stopped; ``"best"`` (a multi-start)
     stops the batch once the lane with the lowest residual has stopped (the others,
     still above it, are left where they are, with the max-steps code).
+
+    `chi2_tol` (optional) is a statistical convergence test: a lane has converged when
+    an accepted step lowers the sum of squares by less than `chi2_tol` times the
+    residual variance $SSR/n$ (the parameters then lie within about
+    $\\sqrt{\text{chi2\\_tol}}$ standard errors of the optimum along the step), or when
+    `stall` steps in a row were rejected after such a small gain.
     """
     Y0 = jnp.asarray(Y0, dtype=float) / problems.stretch  # the solver's variable
     B = int(Y0.shape[0])
@@ -182,6 +188,10 @@ def solve_batch(Y0, problems: Problem, solver, *, max_steps: int, floor=None,
     steps = np.zeros(n, dtype=int)
     at_floor = np.zeros(n, dtype=bool)
     last = np.full(n, np.inf)
+    acc_prev = np.zeros(n, dtype=int)
+    cost_acc = np.full(n, np.inf)  # cost at the last accepted step
+    since = np.zeros(n, dtype=int)  # steps since the last accepted one
+    n_data = lane0.n_data
     k = 0
     while k < max_steps and not done.all():
         if until == "best" and k > 0 and done[int(np.argmin(last))]:
@@ -196,7 +206,17 @@ def solve_batch(Y0, problems: Problem, solver, *, max_steps: int, floor=None,
         last = np.where(live & np.isfinite(cost), cost, last)
         hit = live & (cost <= floor_arr)
         at_floor |= hit
-        done = done | (live & (term | (rcode != 0))) | hit
+        small = np.zeros(n, dtype=bool)
+        if chi2_tol is not None:
+            acc = np.asarray(accepted)
+            new = live & (acc > acc_prev) & np.isfinite(cost)
+            gain = np.where(new, cost_acc - cost, np.inf)
+            tiny = new & (gain < chi2_tol * cost / n_data)
+            since = np.where(new, 0, since + 1)
+            small = tiny | (live & (since >= stall) & np.isfinite(cost_acc))
+            cost_acc = np.where(new, cost, cost_acc)
+            acc_prev = np.where(live, acc, acc_prev)
+        done = done | (live & (term | (rcode != 0))) | hit | small
         if progress is not None:  # the best lane's accepted steps and residual
             i = int(np.argmin(last[:B]))
             acc = int(np.asarray(accepted)[i])
