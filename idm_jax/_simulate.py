@@ -98,10 +98,15 @@ class SolverConfig(eqx.Module):
     # exact forward-mode sensitivities for jvp/jacfwd/Levenberg-Marquardt); under
     # jax.grad/vjp the reverse-mode rule is assembled from forward-mode sensitivities
     # (`_reverse_via_forward`). diffrax's reverse-mode adjoints are NOT used by default:
-    # with diffrax 0.7.2, Tsit5/Dopri5 and a PID controller, RecursiveCheckpointAdjoint
-    # and DirectAdjoint gradients of this model disagree with forward mode and with
-    # finite differences, and move away as the tolerance tightens (forward mode
-    # converges). Set an adjoint explicitly to override.
+    # with diffrax 0.7.2, Tsit5 and a PID controller, RecursiveCheckpointAdjoint
+    # gradients of this model disagree with forward mode and with finite differences
+    # (d x1/d t_r after one triangle cycle: wrong sign at rtol 1e-8, 40 % off at 1e-10)
+    # and change with the checkpoint layout; storing every step fixes them, which points
+    # at the recomputation of recursive checkpointing. Related upstream report, open:
+    # patrick-kidger/diffrax#499 ("Incorrect gradient in toy adaptive ODE"). Reproducer:
+    # scripts/diffrax_adaptive_grad.py; tests/test_upstream_diffrax.py's xfail test
+    # passes once upstream is fixed, and then this workaround can go. Set an adjoint
+    # explicitly to override.
     adjoint: diffrax.AbstractAdjoint | None = None
     # PID step-size control (diffrax.PIDController's coefficients; the default, pure
     # integral control, took the fewest steps at rtol = atol = 1e-8: see benchmarks/).

@@ -45,11 +45,12 @@ import optimistix as optx
 
 from ._params import PARAMETER_TABLE, IDMParams
 from ._simulate import SolverConfig
-from .fit import FitError, FitResult, fit_batch
+from .fit import ODE_FAILED, SOLVER_FAILED, FitError, FitResult, fit_batch
 from .fit._problem import build_problem
 from .fit._solve import check_solver
 from .fit._solvers import GaussNewtonArmijo
 from .fit._specs import as_idm, make_specs
+from .fit._stats import determined, robust_stderr
 from .io import Recording
 
 HYSTERESIS = ("d33", "c_p", "alpha", "beta", "gamma")
@@ -77,6 +78,9 @@ NOISE_TOLERANCE = 1.5
 #: variances of sum of squares (the parameters then lie within ~0.1 standard errors of
 #: the optimum along the step).
 CHI2_TOL = 0.01
+#: Rounds of refinement per stage: while no refined start explains the data to its
+#: noise, the next-best screened starts are refined.
+ROUNDS = 3
 
 
 #: The ODE solves of an identification: Tsit5 at rtol = atol = 1e-7 on the scaled state
@@ -281,20 +285,26 @@ def _stage(name, params, recs, free, starts, *, sources, refine, max_steps, prog
     n_data = sum(len(r) for r in recs)
     top, drive, refined = None, order[0], 0
     for src in order:
-        picked = screened[src][0][:refine]
-        if progress:
-            rms = np.sqrt(screened[src][1][0] / n_data) * 1e9
-            print(f"identify {name}: screened {len(starts)} starts with the {src!r} drive "
-                  f"(best {rms:.3g} nm); refining {len(picked)}", flush=True, file=sys.stderr)
-        res = fit_batch(params, [recs] * len(picked), free, starts=picked, drive=src,
-                        config=IDENTIFY_CONFIG,
-                        max_steps=max_steps, progress=progress, label=f"identify {name}",
-                        solver=solver, until="best", chi2_tol=CHI2_TOL)
-        refined += len(picked)
-        best = min(res, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
-        if top is None or best.cost < top.cost:
-            top, drive = best, src
-        if _explained(best):
+        for rnd in range(ROUNDS):  # the next-best screened starts while none explains
+            picked = screened[src][0][rnd * refine:(rnd + 1) * refine]
+            if not picked:
+                break
+            if progress:
+                rms = np.sqrt(screened[src][1][rnd * refine] / n_data) * 1e9
+                print(f"identify {name}: {len(starts)} starts screened with the {src!r} "
+                      f"drive; refining {len(picked)} (round {rnd + 1}, best screened "
+                      f"{rms:.3g} nm)", flush=True, file=sys.stderr)
+            res = fit_batch(params, [recs] * len(picked), free, starts=picked, drive=src,
+                            config=IDENTIFY_CONFIG, max_steps=max_steps, progress=progress,
+                            label=f"identify {name}", solver=solver, until="best",
+                            chi2_tol=CHI2_TOL)
+            refined += len(picked)
+            best = min(res, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
+            if top is None or best.cost < top.cost:
+                top, drive = best, src
+            if _explained(best):
+                break
+        if _explained(top):
             break
     st = Stage(name=name, free=tuple(free), recordings=tuple(r.name for r in recs),
                starts=len(starts) * len(sources), refined=refined,
@@ -424,6 +434,11 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
                       progress=progress, label="identify joint",
                       solver=joint_solver, chi2_tol=CHI2_TOL,
                       stretch=_stretch(free, current, stage_fits))[0]
+    if final.status in (SOLVER_FAILED, ODE_FAILED):  # Gauss-Newton left the region
+        final = fit_batch(current, [recordings], list(free), drive=chosen,
+                          max_steps=max_steps, config=IDENTIFY_CONFIG, progress=progress,
+                          label="identify joint (Levenberg-Marquardt)", solver=solver,
+                          chi2_tol=CHI2_TOL)[0]
     stages.append(Stage(name="joint", free=tuple(free),
                         recordings=tuple(r.name for r in recordings), starts=1, refined=1,
                         best_rmse=final.rmse_total, time_s=time.perf_counter() - t3,
@@ -433,10 +448,39 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
         notes.append("the recordings hold no stepping run: the friction parameters "
                      "(mu_s, mu_k, sigma0, sigma1, sigma2, v_s) do not act on a fixed body "
                      "and were not fitted")
-    return _finish(final, stages, n_tried + 1, chosen, time.perf_counter() - t_start, notes)
+    return _finish(final, stages, n_tried + 1, chosen, time.perf_counter() - t_start, notes,
+                   recordings)
 
 
-def _finish(final: FitResult, stages, n_tried, drive, t_el, notes=()) -> Identification:
+def _period_blocks(final: FitResult, recordings) -> list[np.ndarray]:
+    """Sample indices of every drive period of every recording (in the stacked order)."""
+    blocks, i = [], 0
+    for rec in recordings:
+        n = len(rec)
+        per = max(int(round(_period(rec) / rec.dt)), 8)
+        edges = list(range(0, n, per))
+        blocks += [np.arange(i + a, i + min(a + per, n)) for a in edges if n - a >= per // 2]
+        i += n
+    return blocks
+
+
+def _robust(final: FitResult, recordings) -> FitResult:
+    """`final` with standard errors that hold for coloured noise: the larger of the
+    white-noise ones and the period-block sandwich (:func:`idm_jax.fit._stats.robust_stderr`)."""
+    blocks = _period_blocks(final, recordings)
+    if len(blocks) <= 2 * len(final.names) or not np.all(np.isfinite(final.jacobian)):
+        return final
+    r = np.concatenate([final.residuals[rec.name] for rec in recordings])
+    rob = robust_stderr(final.jacobian, r, blocks)
+    stderr = {n: float(max(final.stderr[n], rob[i])) for i, n in enumerate(final.names)}
+    specs = make_specs(as_idm(final.model), final.names)
+    return dataclasses.replace(final, stderr=stderr,
+                               determined=determined(final.values, stderr, specs))
+
+
+def _finish(final: FitResult, stages, n_tried, drive, t_el, notes=(),
+            recordings=()) -> Identification:
+    final = _robust(final, recordings) if recordings else final
     warnings = list(notes) + list(final.warnings)
     noise = {k: float(v) for k, v in final.noise.items()}
     bad = {k: final.rmse[k] / noise[k] for k in final.rmse

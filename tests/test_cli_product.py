@@ -79,10 +79,12 @@ def test_the_lazy_exports_match_what_static_tools_see():
     assert static == lazy
     for name in sorted(lazy):
         assert getattr(I, name) is not None, name
-    assert callable(I.fit)  # the function, not the submodule idm_jax.fit
-    import idm_jax.fit  # noqa: F401  (binding the submodule does not replace it)
+    # idm_jax.fit is the fitting module (its function is idm_jax.fit.fit), the same
+    # object whether it was reached as an attribute or imported
+    import idm_jax.fit  # noqa: F401
 
-    assert callable(I.fit) and I.fit is sys.modules["idm_jax.fit"].fit
+    assert I.fit is sys.modules["idm_jax.fit"] and callable(I.fit.fit)
+    assert callable(I.identify) and I.identification.identify is I.identify
 
 
 def test_idm_alone_prints_the_help():

@@ -16,8 +16,9 @@ def _quiet(**_) -> None:
 class GaussNewtonArmijo(optx.AbstractGaussNewton):
     r"""Gauss-Newton with a backtracking Armijo line search.
 
-    Each step solves the linearised problem $\min_{\delta} \|J\delta + r\|$ (a QR
-    least-squares solve) and backtracks along $\delta$ until the sum of squares falls
+    Each step solves the linearised problem $\min_{\delta} \|J\delta + r\|$ (by an
+    SVD: the minimum-norm step, so a parameter the data do not see, e.g. one pushed to
+    its bound, leaves the solve finite) and backtracks along $\delta$ until the sum of squares falls
     by the Armijo fraction. The Gauss-Newton direction does not depend on how the
     parameters are scaled, so near an optimum it crosses the long, narrow valleys of
     this problem (`d33` against `alpha`, `sigma1` against `sigma2`: |correlation| >
@@ -34,7 +35,7 @@ class GaussNewtonArmijo(optx.AbstractGaussNewton):
     verbose: Callable[..., None]
 
     def __init__(self, rtol: float, atol: float, norm=optx.max_norm,
-                 linear_solver: lx.AbstractLinearSolver = lx.QR(),
+                 linear_solver: lx.AbstractLinearSolver = lx.SVD(),
                  decrease_factor: float = 0.5, slope: float = 0.1):
         self.rtol = rtol
         self.atol = atol

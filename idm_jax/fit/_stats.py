@@ -92,6 +92,34 @@ def uncertainty(J, r, values, specs, names):
     return {n_: float(x) for n_, x in zip(names, std)}, corr, cov, warn
 
 
+def robust_stderr(J, r, blocks, k_dof: int | None = None) -> np.ndarray:
+    r"""Standard errors that hold for correlated (coloured) noise: the sandwich
+    $(J^TJ)^{-1}\,(\sum_b g_b g_b^T)\,(J^TJ)^{-1}$ with $g_b = J_b^T r_b$ summed over
+    `blocks` (index arrays of samples, e.g. one drive period each: the residual may be
+    correlated within a block, not between blocks), scaled by $B/(B-k)$ for the `k`
+    fitted parameters. White noise gives the usual standard errors in expectation; 1/f
+    noise, whose slow part looks like a parameter change, gives larger ones.
+    """
+    J = np.asarray(J, float)
+    r = np.asarray(r, float)
+    n, k = J.shape
+    D = np.linalg.norm(J, axis=0)
+    D = np.where(D > 0, D, 1.0)
+    Jn = J / D
+    U, s, Vt = np.linalg.svd(Jn, full_matrices=False)
+    tiny = s <= (s[0] if s.size else 0.0) * 1e-13
+    s_inv = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, s))
+    bread = (Vt.T * s_inv**2) @ Vt
+    G = np.stack([Jn[b].T @ r[b] for b in blocks])
+    B = G.shape[0]
+    kk = k if k_dof is None else k_dof
+    meat = G.T @ G * (B / max(B - kk, 1))
+    cov = bread @ meat @ bread
+    out = np.sqrt(np.clip(np.diag(cov), 0.0, np.inf)) / D
+    out[np.any(np.abs(Vt[tiny]) > 1e-3, axis=0)] = np.inf
+    return out
+
+
 def determined(values: dict, stderr: dict, specs, typical: dict | None = None) -> list[str]:
     """Names whose standard error is below :data:`DETERMINED_REL` of their magnitude
     (for a signed parameter: of the larger of its value and its typical scale)."""
