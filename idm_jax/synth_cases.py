@@ -78,6 +78,10 @@ def random_device(rng) -> dict[str, float]:
     return {
         "d33": 1.24e-7 * rng.uniform(0.95, 1.05),
         "alpha": rng.uniform(0.2, 0.5),
+        # the saturating loop of the paper's beta, gamma (the diagnosis suite is
+        # calibrated on it)
+        "beta": 0.06,
+        "gamma": -0.06,
         "mu_s": mu_s,
         "mu_k": mu_s * rng.uniform(0.78, 0.86),
         "sigma0": _loguniform(rng, 7e5, 1.5e6),

@@ -8,8 +8,8 @@ from idm_jax import synth
 from idm_jax.fit import FitError, fit, fit_batch, residual_function
 
 # A cheap fixed-body problem: 2 ellipse cycles at 20 kHz (121 samples), Bouc-Wen values
-# whose hysteresis is a few percent of the stroke (the literal alpha = 10 is the paper's
-# defect 3, docs/model.md), 5 nm sensor noise and the sensor's 10 nm quantum.
+# whose hysteresis is a few percent of the stroke (the literal alpha = 10 is MODEL.md's
+# defect 3), 5 nm sensor noise and the sensor's 10 nm quantum.
 TRUE = I.IDMParams(alpha=0.5, beta=0.01, gamma=0.002)
 START = I.IDMParams(alpha=0.4, beta=0.012, gamma=0.001)
 FREE = ("alpha", "beta", "gamma")
@@ -127,11 +127,10 @@ def test_effect_parameters_are_addressed_by_effect_name_and_field():
     rec = synth.measure(TRUE, I.waveforms.ellipse(), 1, fs=20e3, name="s.csv")
     fn, y0, info = residual_function(model, [rec], ("alpha", "sensor_gain.gain"))
     assert info.names == ("alpha", "sensor_gain.gain")
-    # alpha linear over its typical scale 0.1, the gain in log space
-    np.testing.assert_allclose(np.asarray(y0), [float(START.alpha) / 0.1, np.log(1.02)])
+    np.testing.assert_allclose(np.asarray(y0), [1.0, np.log(1.02)])  # linear / log
     m = info.to_model(np.asarray([2.0, np.log(1.1)]))
     assert isinstance(m, I.IDM)
-    assert float(m.params.alpha) == pytest.approx(0.2)
+    assert float(m.params.alpha) == pytest.approx(0.8)
     assert float(m.effects[0].gain) == pytest.approx(1.1)
     with pytest.raises(FitError, match="has no field"):
         residual_function(model, [rec], ("sensor_gain.offset",))

@@ -47,7 +47,7 @@ def test_only_exact_concrete_values_are_folded():
 
 def test_folded_solve_equals_the_general_one():
     # (the triangle's closed form is checked against the general one above)
-    p = I.IDMParams(alpha=0.1)
+    p = I.IDMParams(alpha=0.1, beta=0.06, gamma=-0.06)
     w = W.ellipse()
     folded = I.simulate_final(p, w, 2)
     # under jit the waveform's p and the params' n are traced: the general program

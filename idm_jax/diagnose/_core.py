@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import effects as E
 from .._model import IDM
-from .._params import IDMParams
+from .._params import LITERAL_BOUC_WEN, IDMParams
 from ..fit import FitError, fit
 from ..io import Case
 from ._drive import infer_drive
@@ -116,6 +116,10 @@ def baseline_start(params: IDMParams, recordings, free) -> IDMParams:
     simulation only; the paper's literal alpha = 10 is far from most devices)."""
     if "alpha" not in free:
         return params
+    # beta, gamma start at the paper's values where they are fitted (the saturating
+    # loop that ALPHA_GRID's scan and the thresholds were calibrated with)
+    params = params.replace(**{k: v for k, v in LITERAL_BOUC_WEN.items()
+                               if k in free and k != "alpha"})
     best, best_ssr = params, math.inf
     for a in ALPHA_GRID:
         p = params.replace(alpha=a)

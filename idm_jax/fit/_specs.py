@@ -22,7 +22,8 @@ from .._params import PARAMETER_TABLE, IDMParams
 
 #: Bouc-Wen parameters may be signed: fitted linearly (all other symbols in log space).
 SIGNED_SYMBOLS = ("alpha", "beta", "gamma")
-#: Typical magnitudes of the signed symbols (the scale of their linear transform).
+#: Typical magnitudes of the signed symbols (the scale of their linear transform when
+#: they start at zero; otherwise the start's magnitude).
 SIGNED_SCALES = {"alpha": 0.1, "beta": 1e-3, "gamma": 1e-3}
 
 
@@ -101,7 +102,8 @@ def make_specs(idm: IDM, free: Sequence[str]) -> tuple[Spec, ...]:
             )
         start = concrete_float(getattr(idm.params, name), name)
         if name in SIGNED_SYMBOLS:
-            specs.append(new_spec(name, -1, name, "linear", SIGNED_SCALES[name], start))
+            scale = abs(start) or SIGNED_SCALES[name]  # the start's own magnitude
+            specs.append(new_spec(name, -1, name, "linear", scale, start))
         else:
             specs.append(new_spec(name, -1, name, "log", abs(PARAMETER_TABLE[name][0]), start))
     return tuple(specs)
