@@ -47,8 +47,10 @@ def machine() -> str:
         flags = "AVX-512" if "avx512f" in txt else ("AVX2" if "avx2" in txt else "")
     except OSError:
         pass
-    return (f"{cpu} ({flags}), {os.cpu_count()} cores, jax {jax.__version__} "
-            f"({jax.default_backend()}), Python {platform.python_version()}")
+    return (
+        f"{cpu} ({flags}), {os.cpu_count()} cores, jax {jax.__version__} "
+        f"({jax.default_backend()}), Python {platform.python_version()}"
+    )
 
 
 def block(x):
@@ -79,8 +81,9 @@ def time_min(fn, repeats=3):
 
 # -- reference ----------------------------------------------------------------------------
 
-REF_CONFIG = I.SolverConfig(solver=__import__("diffrax").Dopri8(), rtol=1e-12, atol=1e-12,
-                            max_steps_per_ms=3000)
+REF_CONFIG = I.SolverConfig(
+    solver=__import__("diffrax").Dopri8(), rtol=1e-12, atol=1e-12, max_steps_per_ms=3000
+)
 
 
 def reference_x1(params: I.IDMParams, shape: str, cycles: int) -> float:
@@ -111,13 +114,31 @@ def c_floor():
     if cc is None:
         return None
     so = Path(tempfile.mkdtemp(prefix="idm_rk4_")) / "rk4_floor.so"
-    cmd = [cc, "-O3", "-march=native", "-ffp-contract=fast", "-shared", "-fPIC",
-           str(HERE / "rk4_floor.c"), "-o", str(so), "-lm"]
+    cmd = [
+        cc,
+        "-O3",
+        "-march=native",
+        "-ffp-contract=fast",
+        "-shared",
+        "-fPIC",
+        str(HERE / "rk4_floor.c"),
+        "-o",
+        str(so),
+        "-lm",
+    ]
     subprocess.run(cmd, check=True)
     lib = ctypes.CDLL(str(so))
     dp = ctypes.POINTER(ctypes.c_double)
-    lib.idm_rk4.argtypes = [dp, ctypes.c_double, ctypes.c_double, ctypes.c_double,
-                            ctypes.c_int, ctypes.c_int, ctypes.c_int, dp]
+    lib.idm_rk4.argtypes = [
+        dp,
+        ctypes.c_double,
+        ctypes.c_double,
+        ctypes.c_double,
+        ctypes.c_int,
+        ctypes.c_int,
+        ctypes.c_int,
+        dp,
+    ]
     lib.idm_rk4.restype = None
     lib.cmd = " ".join(cmd[:5])
     _LIB = lib
@@ -126,9 +147,26 @@ def c_floor():
 
 def c_params(p: I.IDMParams) -> np.ndarray:
     f = p.to_floats()
-    return np.array([f["c_p"], f["d33"], f["k_p"], f["m1"], f["m2"], f["mu_s"] * f["N"],
-                     f["mu_k"] * f["N"], f["sigma0"], f["v_s"], f["sigma1"], f["sigma2"],
-                     f["n"], f["alpha"], f["beta"], f["gamma"]], dtype=float)
+    return np.array(
+        [
+            f["c_p"],
+            f["d33"],
+            f["k_p"],
+            f["m1"],
+            f["m2"],
+            f["mu_s"] * f["N"],
+            f["mu_k"] * f["N"],
+            f["sigma0"],
+            f["v_s"],
+            f["sigma1"],
+            f["sigma2"],
+            f["n"],
+            f["alpha"],
+            f["beta"],
+            f["gamma"],
+        ],
+        dtype=float,
+    )
 
 
 def c_rk4_x1(p: I.IDMParams, shape: str, cycles: int, n_per_cycle: int) -> float:
@@ -136,26 +174,56 @@ def c_rk4_x1(p: I.IDMParams, shape: str, cycles: int, n_per_cycle: int) -> float
     P = c_params(p)
     y = np.zeros(6)
     dp = ctypes.POINTER(ctypes.c_double)
-    lib.idm_rk4(P.ctypes.data_as(dp), 100.0, 3e-3, 5e-4, int(shape == "ellipse"),
-                int(cycles), int(n_per_cycle), y.ctypes.data_as(dp))
+    lib.idm_rk4(
+        P.ctypes.data_as(dp),
+        100.0,
+        3e-3,
+        5e-4,
+        int(shape == "ellipse"),
+        int(cycles),
+        int(n_per_cycle),
+        y.ctypes.data_as(dp),
+    )
     return float(y[0])
 
 
 # -- scipy ---------------------------------------------------------------------------------
 
+
 def scipy_x1(p: I.IDMParams, shape: str, cycles: int, method: str, rtol: float) -> float:
     """scipy solve_ivp with the Python right-hand side of tests/reference.py."""
     from reference import integrate
 
-    over = {k: v for k, v in p.to_floats().items() if k in
-            ("c_p", "d33", "k_p", "m1", "m2", "m_p", "n", "mu_s", "mu_k", "N", "sigma0", "v_s",
-             "sigma1", "sigma2", "alpha", "beta", "gamma")}
-    _, y = integrate(shape, "forward", cycles, method=method, rtol=rtol, atol_scale=rtol,
-                     **over)
+    over = {
+        k: v
+        for k, v in p.to_floats().items()
+        if k
+        in (
+            "c_p",
+            "d33",
+            "k_p",
+            "m1",
+            "m2",
+            "m_p",
+            "n",
+            "mu_s",
+            "mu_k",
+            "N",
+            "sigma0",
+            "v_s",
+            "sigma1",
+            "sigma2",
+            "alpha",
+            "beta",
+            "gamma",
+        )
+    }
+    _, y = integrate(shape, "forward", cycles, method=method, rtol=rtol, atol_scale=rtol, **over)
     return float(y[-1, 0])
 
 
 # -- tables --------------------------------------------------------------------------------
+
 
 def table(rows, headers) -> str:
     cells = [[str(h) for h in headers]] + [[str(c) for c in r] for r in rows]
@@ -174,6 +242,7 @@ def save_json(name: str, data) -> Path:
 
 
 # -- the lab's own fit: scipy least_squares around solve_ivp with a Python right-hand side
+
 
 def rig_x_python(p: dict, ts, V_max=100.0, T=3e-3, t_r=5e-4, method="LSODA", rtol=1e-8):
     """x_p of the fixed-body rig (eq. 6) at the sample times `ts` [s] under the forward
@@ -202,14 +271,24 @@ def rig_x_python(p: dict, ts, V_max=100.0, T=3e-3, t_r=5e-4, method="LSODA", rto
 
                 span, at = (t0, t0 + dur), ts[sel]
             else:
+
                 def f(th, u, dur=dur):
-                    return rhs_fixed(u * scale, V_max * np.cos(th), -V_max * np.sin(th), P,
-                                     dt=dur * np.cos(th)) / scale
+                    return (
+                        rhs_fixed(
+                            u * scale,
+                            V_max * np.cos(th),
+                            -V_max * np.sin(th),
+                            P,
+                            dt=dur * np.cos(th),
+                        )
+                        / scale
+                    )
 
                 span = (0.0, np.pi / 2)
                 at = np.arcsin(np.clip((ts[sel] - t0) / dur, 0.0, 1.0))
-            sol = solve_ivp(f, span, y / scale, method=method, rtol=rtol, atol=rtol,
-                            dense_output=True)
+            sol = solve_ivp(
+                f, span, y / scale, method=method, rtol=rtol, atol=rtol, dense_output=True
+            )
             if not sol.success:
                 raise RuntimeError(sol.message)
             if at.size:

@@ -28,15 +28,19 @@ def batch(n, seed=0):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--cycles", type=int, default=2)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 256, 1024])
     ap.add_argument("--long", action="store_true", help="add the 4096-lane batch")
     ap.add_argument("--fast", action="store_true", help="FAST_SOLVER instead of DEFAULT_SOLVER")
     ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--diffrax", action="store_true",
-                    help="diffrax.Tsit5 (the package default) instead of idm_jax.UnrolledTsit5")
+    ap.add_argument(
+        "--diffrax",
+        action="store_true",
+        help="diffrax.Tsit5 (the package default) instead of idm_jax.UnrolledTsit5",
+    )
     a = ap.parse_args(argv)
     cfg = I.FAST_SOLVER if a.fast else I.DEFAULT_SOLVER
     if not a.diffrax:  # the same tolerances, the unrolled Tsit5 (RESULTS.md's table)
@@ -48,27 +52,55 @@ def main(argv=None):
     import jax
 
     print(f"# bench_batch on {machine()}, {jax.device_count()} device(s)")
-    print(f"{a.cycles} cycles per lane, {'FAST' if a.fast else 'DEFAULT'}_SOLVER tolerances, "
-          f"{'diffrax.Tsit5' if a.diffrax else 'UnrolledTsit5'}, min of "
-          f"{a.repeats} runs\n")
+    print(
+        f"{a.cycles} cycles per lane, {'FAST' if a.fast else 'DEFAULT'}_SOLVER tolerances, "
+        f"{'diffrax.Tsit5' if a.diffrax else 'UnrolledTsit5'}, min of "
+        f"{a.repeats} runs\n"
+    )
     rows, res, base = [], {}, None
     for n in a.sizes:
         params, waves = batch(n)
-        first, best, tr = timeit(lambda: I.simulate_batch(params, waves, a.cycles, config=cfg).x1,
-                                 a.repeats)
+        first, best, tr = timeit(
+            lambda: I.simulate_batch(params, waves, a.cycles, config=cfg).x1, a.repeats
+        )
         trs = I.simulate_batch(params, waves, a.cycles, config=cfg)
         steps = np.asarray(trs.num_steps)
         thr = n * a.cycles / best
         base = thr if base is None else base
-        res[n] = dict(s=best, compile_s=first - best, cycles_per_s=thr, steps_max=int(steps.max()),
-                      steps_mean=float(steps.mean()))
-        rows.append([n, f"{best:.3f}", f"{first - best:.1f}", f"{thr:.0f}", f"{thr / base:.1f}x",
-                     f"{steps.mean() / a.cycles:.0f} / {steps.max() / a.cycles:.0f}",
-                     f"{best / steps.max() / n * 1e9:.0f}"])
+        res[n] = dict(
+            s=best,
+            compile_s=first - best,
+            cycles_per_s=thr,
+            steps_max=int(steps.max()),
+            steps_mean=float(steps.mean()),
+        )
+        rows.append(
+            [
+                n,
+                f"{best:.3f}",
+                f"{first - best:.1f}",
+                f"{thr:.0f}",
+                f"{thr / base:.1f}x",
+                f"{steps.mean() / a.cycles:.0f} / {steps.max() / a.cycles:.0f}",
+                f"{best / steps.max() / n * 1e9:.0f}",
+            ]
+        )
         print(f"  batch {n}: {best:.3f} s", flush=True)
     print()
-    print(table(rows, ["lanes", "time [s]", "compile [s]", "cycles/s", "vs 1 lane (target >= 5x)",
-                       "steps/cycle mean / max", "ns per lane-step"]))
+    print(
+        table(
+            rows,
+            [
+                "lanes",
+                "time [s]",
+                "compile [s]",
+                "cycles/s",
+                "vs 1 lane (target >= 5x)",
+                "steps/cycle mean / max",
+                "ns per lane-step",
+            ],
+        )
+    )
     print(f"\nwrote {save_json('bench_batch', {'batch': res, 'cycles': a.cycles, 'fast': a.fast})}")
 
 

@@ -47,8 +47,9 @@ PROBE = (
 def _run(args):
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-c", PROBE, *args], capture_output=True, text=True,
-                       env=env, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-c", PROBE, *args], capture_output=True, text=True, env=env, cwd=ROOT
+    )
     dt = time.perf_counter() - t0
     heavy = [ln for ln in r.stderr.splitlines() if ln.startswith("HEAVY")]
     return dt, (heavy[-1][6:] if heavy else "?")
@@ -71,8 +72,9 @@ def main(argv=None) -> int:
     for label, r in rows.items():
         print(f"{label:<42} {r['seconds']:9.3f}  {r['heavy_imports'] or '-'}")
     if a.json is not None:
-        a.json.write_text(json.dumps({"python_startup_s": t_python, "commands": rows},
-                                     indent=2) + "\n")
+        a.json.write_text(
+            json.dumps({"python_startup_s": t_python, "commands": rows}, indent=2) + "\n"
+        )
     return 0
 
 

@@ -23,13 +23,34 @@ import jax.numpy as jnp
 import numpy as np
 from _common import I, W, machine, save_json, table, timeit
 
-ORDER = ["sigma0", "alpha", "c_p", "mu_k", "sigma1", "mu_s", "k_p", "m1", "m2", "d33",
-         "sigma2", "v_s", "N", "beta", "gamma", "n", "A_p", "E_p", "l", "m_p"]
+ORDER = [
+    "sigma0",
+    "alpha",
+    "c_p",
+    "mu_k",
+    "sigma1",
+    "mu_s",
+    "k_p",
+    "m1",
+    "m2",
+    "d33",
+    "sigma2",
+    "v_s",
+    "N",
+    "beta",
+    "gamma",
+    "n",
+    "A_p",
+    "E_p",
+    "l",
+    "m_p",
+]
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--cycles", type=int, default=2)
     ap.add_argument("--counts", type=int, nargs="+", default=[1, 5, 20])
     ap.add_argument("--repeats", type=int, default=2)
@@ -50,20 +71,28 @@ def main(argv=None):
     modes = [
         ("jax.grad, automatic (default)", "rev", I.SolverConfig()),
         ("jax.jacfwd, ForwardMode", "fwd", I.SolverConfig(adjoint=diffrax.ForwardMode())),
-        ("jax.grad, RecursiveCheckpointAdjoint", "rev",
-         I.SolverConfig(adjoint=diffrax.RecursiveCheckpointAdjoint())),
+        (
+            "jax.grad, RecursiveCheckpointAdjoint",
+            "rev",
+            I.SolverConfig(adjoint=diffrax.RecursiveCheckpointAdjoint()),
+        ),
         ("jax.grad, DirectAdjoint", "rev", I.SolverConfig(adjoint=diffrax.DirectAdjoint())),
     ]
     if not a.no_backsolve:
-        modes.append(("jax.grad, BacksolveAdjoint", "rev",
-                      I.SolverConfig(adjoint=diffrax.BacksolveAdjoint())))
+        modes.append(
+            (
+                "jax.grad, BacksolveAdjoint",
+                "rev",
+                I.SolverConfig(adjoint=diffrax.BacksolveAdjoint()),
+            )
+        )
     rows, res = [], {"forward_solve_s": t_fwd}
     for k in a.counts:
         names = ORDER[:k]
         theta = jnp.array([float(getattr(base, n)) for n in names])
         g_ref = None
         for label, kind, cfg in modes:
-            f = (lambda th, names=names, cfg=cfg: x1_of(th, names, cfg))
+            f = lambda th, names=names, cfg=cfg: x1_of(th, names, cfg)
             g = jax.jit(jax.jacfwd(f) if kind == "fwd" else jax.grad(f))
             try:
                 first, best, gv = timeit(lambda: g(theta), a.repeats)
@@ -73,10 +102,12 @@ def main(argv=None):
             gv = np.asarray(gv) * np.asarray(theta)  # sensitivities d x1 / d log theta
             if kind == "fwd":
                 g_ref = gv
-            res[f"{k}:{label}"] = dict(s=best, compile_s=first - best, ratio=best / t_fwd,
-                                       grad=gv.tolist())
-            rows.append([k, label, f"{best:.3f}", f"{best / t_fwd:.1f}x", f"{first - best:.1f}",
-                         ""])
+            res[f"{k}:{label}"] = dict(
+                s=best, compile_s=first - best, ratio=best / t_fwd, grad=gv.tolist()
+            )
+            rows.append(
+                [k, label, f"{best:.3f}", f"{best / t_fwd:.1f}x", f"{first - best:.1f}", ""]
+            )
             print(f"  {k} params, {label}: {best:.3f} s", flush=True)
         # agreement with forward mode
         for r in rows:
@@ -85,8 +116,19 @@ def main(argv=None):
                 scale = np.max(np.abs(g_ref))
                 r[5] = f"{np.max(np.abs(gv - g_ref)) / scale:.1e}"
     print()
-    print(table(rows, ["params", "mode", "time [s]", "/ forward solve (target <= 5x at 5)",
-                       "compile [s]", "max |g - g_fwd| / max|g_fwd|"]))
+    print(
+        table(
+            rows,
+            [
+                "params",
+                "mode",
+                "time [s]",
+                "/ forward solve (target <= 5x at 5)",
+                "compile [s]",
+                "max |g - g_fwd| / max|g_fwd|",
+            ],
+        )
+    )
     print(f"\nwrote {save_json('bench_grad', {'grad': res, 'cycles': cyc})}")
 
 

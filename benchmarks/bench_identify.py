@@ -42,17 +42,24 @@ def main(argv=None):
     out = a.out or Path(tempfile.mkdtemp(prefix="bench_identify_"))
     truth = independent.make(out / "case", a.seed, noise_seeds=[a.seed * 100 + 1])
     n = sum(len(read_case(out / "case").recordings[i].t) for i in range(5))
-    print(f"machine: {platform.processor() or platform.machine()}, "
-          f"{__import__('os').cpu_count()} cores; case: 5 recordings, {n} samples")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, "
+        f"{__import__('os').cpu_count()} cores; case: 5 recordings, {n} samples"
+    )
     rows = {}
     for label, folder in (("cold", out / "case"), ("warm", out / "case" / "noise_0")):
         res, dt = _run(folder)
-        rows[label] = {"total_s": dt, "success": res.success,
-                       "stages": {s.name: s.time_s for s in res.stages}}
+        rows[label] = {
+            "total_s": dt,
+            "success": res.success,
+            "stages": {s.name: s.time_s for s in res.stages},
+        }
         worst = max(res.fit.rmse.values()) / truth["noise"]
         stages = ", ".join(f"{s.name} {s.time_s:.1f} s" for s in res.stages)
-        print(f"{label}: {dt:6.1f} s  ({stages}); success {res.success}, worst RMSE "
-              f"{worst:.3f} x the noise floor")
+        print(
+            f"{label}: {dt:6.1f} s  ({stages}); success {res.success}, worst RMSE "
+            f"{worst:.3f} x the noise floor"
+        )
     print(json.dumps(rows))
 
 

@@ -48,19 +48,38 @@ _PI = dict(pcoeff=0.4, icoeff=0.3)
 JAX_LADDER = [
     # "Tsit5" = idm_jax.UnrolledTsit5 here (the package's default solver is
     # diffrax.Tsit5, timed below as "defaults" and "diffrax.Tsit5")
-    ("FAST_SOLVER tolerances (Tsit5, rtol=atol=1e-6, PI 0.4/0.3)",
-     I.SolverConfig(solver=_U, rtol=1e-6, atol=1e-6, **_PI)),
+    (
+        "FAST_SOLVER tolerances (Tsit5, rtol=atol=1e-6, PI 0.4/0.3)",
+        I.SolverConfig(solver=_U, rtol=1e-6, atol=1e-6, **_PI),
+    ),
     ("Tsit5, rtol=atol=3e-7, PI 0.4/0.3", I.SolverConfig(solver=_U, rtol=3e-7, atol=3e-7, **_PI)),
     ("Tsit5, rtol=atol=1e-7, PI 0.4/0.3", I.SolverConfig(solver=_U, rtol=1e-7, atol=1e-7, **_PI)),
     ("DEFAULT_SOLVER tolerances (Tsit5, rtol=atol=1e-8, I)", I.SolverConfig(solver=_U)),
-    ("Dopri5, rtol=atol=1e-6, PI 0.4/0.3",
-     I.SolverConfig(solver=I.UnrolledDopri5(), rtol=1e-6, atol=1e-6, **_PI)),
+    (
+        "Dopri5, rtol=atol=1e-6, PI 0.4/0.3",
+        I.SolverConfig(solver=I.UnrolledDopri5(), rtol=1e-6, atol=1e-6, **_PI),
+    ),
     ("Dopri8, rtol=atol=3e-6, I", I.SolverConfig(solver=I.UnrolledDopri8(), rtol=3e-6, atol=3e-6)),
     ("Dopri8, rtol=atol=1e-6, I", I.SolverConfig(solver=I.UnrolledDopri8(), rtol=1e-6, atol=1e-6)),
 ]
 SCIPY_LADDER = [1e-6, 3e-7, 1e-7, 3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e-10, 1e-11]
-C_LADDER = [500, 750, 1000, 1500, 2000, 3000, 4000, 6000, 8000, 12000, 16000, 24000, 32000,
-            48000, 64000]
+C_LADDER = [
+    500,
+    750,
+    1000,
+    1500,
+    2000,
+    3000,
+    4000,
+    6000,
+    8000,
+    12000,
+    16000,
+    24000,
+    32000,
+    48000,
+    64000,
+]
 
 
 def walk(ladder, run, ref, target, start=0):
@@ -89,32 +108,60 @@ def bench_cycles(p, cycles, target, repeats, radau, start):
         e = abs(run_jax(ccfg) - ref)
         _, b, tr = timeit(lambda: I.simulate_final(p, w, cycles, config=ccfg), repeats)
         tried.append((cname, ccfg, e, b, int(tr.num_steps)))
-        rows.append(["idm_jax simulate_final (candidate)", cname, f"{b:.4f}",
-                     f"{b / cycles * 1e3:.3f}", f"{e * 1e9:.3f}",
-                     f"{int(tr.num_steps) / cycles:.0f} steps/cycle"
-                     + ("" if e <= target else ", misses the target")])
+        rows.append(
+            [
+                "idm_jax simulate_final (candidate)",
+                cname,
+                f"{b:.4f}",
+                f"{b / cycles * 1e3:.3f}",
+                f"{e * 1e9:.3f}",
+                f"{int(tr.num_steps) / cycles:.0f} steps/cycle"
+                + ("" if e <= target else ", misses the target"),
+            ]
+        )
     ok = [t for t in tried if t[2] <= target] or [min(tried, key=lambda t: t[2])]
     name, cfg, err, best, steps = min(ok, key=lambda t: t[3])
-    res["jax"] = dict(setting=name, s=best, err_nm=err * 1e9, steps=steps,
-                      tried=[(t[0], t[2] * 1e9, t[3]) for t in tried])
-    rows.append(["**idm_jax simulate_final (fastest within the target)**", name, f"{best:.4f}",
-                 f"{best / cycles * 1e3:.3f}", f"{err * 1e9:.3f}",
-                 f"{steps / cycles:.0f} steps/cycle"])
+    res["jax"] = dict(
+        setting=name,
+        s=best,
+        err_nm=err * 1e9,
+        steps=steps,
+        tried=[(t[0], t[2] * 1e9, t[3]) for t in tried],
+    )
+    rows.append(
+        [
+            "**idm_jax simulate_final (fastest within the target)**",
+            name,
+            f"{best:.4f}",
+            f"{best / cycles * 1e3:.3f}",
+            f"{err * 1e9:.3f}",
+            f"{steps / cycles:.0f} steps/cycle",
+        ]
+    )
     # the same setting with diffrax's own solver (stages in an inner while loop), in
     # this run: what unrolling the stages saves per step
     import diffrax
     import equinox as eqx
 
-    rolled = {I.UnrolledTsit5: diffrax.Tsit5, I.UnrolledDopri5: diffrax.Dopri5,
-              I.UnrolledDopri8: diffrax.Dopri8}.get(type(cfg.solver), type(cfg.solver))
+    rolled = {
+        I.UnrolledTsit5: diffrax.Tsit5,
+        I.UnrolledDopri5: diffrax.Dopri5,
+        I.UnrolledDopri8: diffrax.Dopri8,
+    }.get(type(cfg.solver), type(cfg.solver))
     cfg_dx = eqx.tree_at(lambda c: c.solver, cfg, rolled())
     _, bx, trx = timeit(lambda: I.simulate_final(p, w, cycles, config=cfg_dx), repeats)
     errx = abs(float(trx.x1[-1]) - ref)
     res["jax_diffrax_tsit5"] = dict(s=bx, err_nm=errx * 1e9, steps=int(trx.num_steps))
-    rows.append([f"idm_jax simulate_final, diffrax.{rolled.__name__} (stages rolled)", name,
-                 f"{bx:.4f}",
-                 f"{bx / cycles * 1e3:.3f}", f"{errx * 1e9:.3f}",
-                 f"{int(trx.num_steps) / cycles:.0f} steps/cycle"])
+    rows.append(
+        [
+            f"idm_jax simulate_final, diffrax.{rolled.__name__} (stages rolled)",
+            name,
+            f"{bx:.4f}",
+            f"{bx / cycles * 1e3:.3f}",
+            f"{errx * 1e9:.3f}",
+            f"{int(trx.num_steps) / cycles:.0f} steps/cycle",
+        ]
+    )
     # the same setting with the exponents left general (idm_jax._fold off): what
     # compiling the ellipse's exact p = 2 and LuGre's n = 1 into the solve saves
     import idm_jax._fold as _fold
@@ -126,30 +173,61 @@ def bench_cycles(p, cycles, target, repeats, radau, start):
         _fold.ENABLED = True
     errg = abs(float(trg.x1[-1]) - ref)
     res["jax_general"] = dict(s=bg, err_nm=errg * 1e9, steps=int(trg.num_steps))
-    rows.append(["idm_jax simulate_final, exponents not folded", name, f"{bg:.4f}",
-                 f"{bg / cycles * 1e3:.3f}", f"{errg * 1e9:.3f}",
-                 f"{int(trg.num_steps) / cycles:.0f} steps/cycle"])
+    rows.append(
+        [
+            "idm_jax simulate_final, exponents not folded",
+            name,
+            f"{bg:.4f}",
+            f"{bg / cycles * 1e3:.3f}",
+            f"{errg * 1e9:.3f}",
+            f"{int(trg.num_steps) / cycles:.0f} steps/cycle",
+        ]
+    )
     # the default tolerances, and simulate() with 100 samples per cycle
     _, bd, trd = timeit(lambda: I.simulate_final(p, w, cycles), repeats)
     errd = abs(float(trd.x1[-1]) - ref)
     res["jax_default"] = dict(s=bd, err_nm=errd * 1e9, steps=int(trd.num_steps))
-    rows.append(["idm_jax simulate_final", "defaults (DEFAULT_SOLVER, diffrax.Tsit5)", f"{bd:.4f}",
-                 f"{bd / cycles * 1e3:.3f}", f"{errd * 1e9:.3f}",
-                 f"{int(trd.num_steps) / cycles:.0f} steps/cycle"])
+    rows.append(
+        [
+            "idm_jax simulate_final",
+            "defaults (DEFAULT_SOLVER, diffrax.Tsit5)",
+            f"{bd:.4f}",
+            f"{bd / cycles * 1e3:.3f}",
+            f"{errd * 1e9:.3f}",
+            f"{int(trd.num_steps) / cycles:.0f} steps/cycle",
+        ]
+    )
     _, bs, trs = timeit(lambda: I.simulate(p, w, cycles, n_per_cycle=100, config=cfg).x1, repeats)
     res["jax_samples"] = dict(s=bs)
-    rows.append(["idm_jax simulate, 100 samples/cycle", name, f"{bs:.4f}",
-                 f"{bs / cycles * 1e3:.3f}", f"{abs(float(trs[-1]) - ref) * 1e9:.3f}", ""])
+    rows.append(
+        [
+            "idm_jax simulate, 100 samples/cycle",
+            name,
+            f"{bs:.4f}",
+            f"{bs / cycles * 1e3:.3f}",
+            f"{abs(float(trs[-1]) - ref) * 1e9:.3f}",
+            "",
+        ]
+    )
 
     # C RK4 floor
     if c_floor() is not None:
-        ic, errc, _ = walk(C_LADDER, lambda n: c_rk4_x1(p, "ellipse", cycles, n), ref, target,
-                           start.get("c", 0))
+        ic, errc, _ = walk(
+            C_LADDER, lambda n: c_rk4_x1(p, "ellipse", cycles, n), ref, target, start.get("c", 0)
+        )
         n = C_LADDER[ic]
         bc, _ = time_min(lambda: c_rk4_x1(p, "ellipse", cycles, n), repeats)
         res["c_rk4"] = dict(n_per_cycle=n, s=bc, err_nm=errc * 1e9)
-        rows.append(["C fixed-step RK4 (cc -O3 -march=native)", f"{n} steps/cycle",
-                     f"{bc:.4f}", f"{bc / cycles * 1e3:.3f}", f"{errc * 1e9:.3f}", ""])
+        rows.append(
+            [
+                "C fixed-step RK4 (cc -O3 -march=native)",
+                f"{n} steps/cycle",
+                f"{bc:.4f}",
+                f"{bc / cycles * 1e3:.3f}",
+                f"{errc * 1e9:.3f}",
+                "",
+            ]
+        )
         start["c"] = ic
 
     # scipy, Python right-hand side
@@ -171,8 +249,16 @@ def bench_cycles(p, cycles, target, repeats, radau, start):
             b2, _ = time_min(lambda: scipy_x1(p, "ellipse", cycles, method, rtol), 1)
             bsp = min(bsp, b2)
         res[method] = dict(rtol=rtol, s=bsp, err_nm=errs * 1e9)
-        rows.append([f"scipy solve_ivp {method}", f"rtol=atol={rtol:g} (scaled state)",
-                     f"{bsp:.3f}", f"{bsp / cycles * 1e3:.3f}", f"{errs * 1e9:.3f}", ""])
+        rows.append(
+            [
+                f"scipy solve_ivp {method}",
+                f"rtol=atol={rtol:g} (scaled state)",
+                f"{bsp:.3f}",
+                f"{bsp / cycles * 1e3:.3f}",
+                f"{errs * 1e9:.3f}",
+                "",
+            ]
+        )
         start[method] = isp
     return rows, res
 
@@ -196,14 +282,23 @@ def compile_times():
         times = []
         for k in range(2):
             t0 = time.perf_counter()
-            subprocess.run(idm + ["simulate", "--cycles", "10",
-                                  "--out", str(Path(d) / f"o{k}.csv")],
-                           check=True, env=env, capture_output=True, cwd=ROOT)
+            subprocess.run(
+                idm + ["simulate", "--cycles", "10", "--out", str(Path(d) / f"o{k}.csv")],
+                check=True,
+                env=env,
+                capture_output=True,
+                cwd=ROOT,
+            )
             times.append(time.perf_counter() - t0)
         env["IDM_JAX_CACHE_DIR"] = "off"
         t0 = time.perf_counter()
-        subprocess.run(idm + ["simulate", "--cycles", "10", "--out", str(Path(d) / "o2.csv")],
-                       check=True, env=env, capture_output=True, cwd=ROOT)
+        subprocess.run(
+            idm + ["simulate", "--cycles", "10", "--out", str(Path(d) / "o2.csv")],
+            check=True,
+            env=env,
+            capture_output=True,
+            cwd=ROOT,
+        )
         t_off = time.perf_counter() - t0
     out["cli"] = dict(cold_cache_s=times[0], warm_cache_s=times[1], no_cache_s=t_off)
     rows.append(["`idm simulate --cycles 10` (whole process), cold cache", f"{times[0]:.2f}", ""])
@@ -213,8 +308,9 @@ def compile_times():
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--long", action="store_true", help="add 1000 cycles, and Radau at 100")
     ap.add_argument("--target-nm", type=float, default=1.0, help="final-x1 accuracy to match")
     ap.add_argument("--alpha", type=float, default=0.0, help="Bouc-Wen alpha (default 0: off)")
@@ -223,8 +319,10 @@ def main(argv=None):
     a = ap.parse_args(argv)
     p = I.IDMParams(alpha=a.alpha)
     print(f"# bench_simulate on {machine()}")
-    print(f"forward ellipse, alpha={a.alpha}, accuracy target {a.target_nm} nm on final x1; "
-          f"times are the min of {a.repeats} runs (seconds)\n")
+    print(
+        f"forward ellipse, alpha={a.alpha}, accuracy target {a.target_nm} nm on final x1; "
+        f"times are the min of {a.repeats} runs (seconds)\n"
+    )
     cycles_list = [10, 100] + ([1000] if a.long else [])
     target = a.target_nm * 1e-9
     all_res, start, ratios = {}, {}, []
@@ -239,13 +337,29 @@ def main(argv=None):
         sp = {m: res[m]["s"] for m in ("LSODA", "Radau") if m in res}
         best_sp = min(sp.values())
         c = res.get("c_rk4", {}).get("s", np.nan)
-        ratios.append([cycles, f"{t / cycles * 1e3:.3f}",
-                       *(f"{sp[m] / t:.1f}x" if m in sp else "-" for m in ("LSODA", "Radau")),
-                       f"{best_sp / t:.1f}x (target >= 20x)",
-                       f"{t / c:.2f}x (target <= 2x)"])
+        ratios.append(
+            [
+                cycles,
+                f"{t / cycles * 1e3:.3f}",
+                *(f"{sp[m] / t:.1f}x" if m in sp else "-" for m in ("LSODA", "Radau")),
+                f"{best_sp / t:.1f}x (target >= 20x)",
+                f"{t / c:.2f}x (target <= 2x)",
+            ]
+        )
     print("## ratios (same run, same accuracy)")
-    print(table(ratios, ["cycles", "idm_jax ms/cycle", "LSODA / idm_jax", "Radau / idm_jax",
-                         "faster scipy / idm_jax", "idm_jax / C RK4"]))
+    print(
+        table(
+            ratios,
+            [
+                "cycles",
+                "idm_jax ms/cycle",
+                "LSODA / idm_jax",
+                "Radau / idm_jax",
+                "faster scipy / idm_jax",
+                "idm_jax / C RK4",
+            ],
+        )
+    )
     out = {"simulate": all_res, "target_nm": a.target_nm, "alpha": a.alpha}
     if not a.no_compile:
         rows, ct = compile_times()

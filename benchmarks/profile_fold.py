@@ -63,10 +63,12 @@ def field_costs(repeats):
         return lambda: loop(u0, (m0, w))
 
     rows = []
-    for label, fold, const in [("traced, general exponents", (), False),
-                               ("traced, folded n = 1 only", (("n", 1.0),), False),
-                               ("traced, folded p = 2, n = 1", (("n", 1.0), ("p", 2.0)), False),
-                               ("constant parameters, general formulas", (), True)]:
+    for label, fold, const in [
+        ("traced, general exponents", (), False),
+        ("traced, folded n = 1 only", (("n", 1.0),), False),
+        ("traced, folded p = 2, n = 1", (("n", 1.0), ("p", 2.0)), False),
+        ("constant parameters, general formulas", (), True),
+    ]:
         rows.append((label, _best(make(fold, const), repeats) / N * 1e6))
     return rows
 
@@ -75,9 +77,13 @@ def step_costs(cycles, repeats):
     import idm_jax._fold as F
 
     p, w = I.IDMParams(alpha=0.0), I.waveforms.ellipse()
-    cfgs = [("UnrolledTsit5, rtol 1e-7 PI", I.SolverConfig(solver=I.UnrolledTsit5(), rtol=1e-7,
-                                                          atol=1e-7, pcoeff=0.4, icoeff=0.3)),
-            ("DEFAULT_SOLVER", I.DEFAULT_SOLVER)]
+    cfgs = [
+        (
+            "UnrolledTsit5, rtol 1e-7 PI",
+            I.SolverConfig(solver=I.UnrolledTsit5(), rtol=1e-7, atol=1e-7, pcoeff=0.4, icoeff=0.3),
+        ),
+        ("DEFAULT_SOLVER", I.DEFAULT_SOLVER),
+    ]
     rows = []
     for name, cfg in cfgs:
         best = {}
@@ -92,8 +98,7 @@ def step_costs(cycles, repeats):
                 best[fold] = min(best.get(fold, (float("inf"), 0)), (t, steps))
         for fold in (True, False):
             t, steps = best[fold]
-            rows.append((name, "folded" if fold else "general", t / cycles * 1e3,
-                         t / steps * 1e6))
+            rows.append((name, "folded" if fold else "general", t / cycles * 1e3, t / steps * 1e6))
     return rows
 
 
@@ -103,13 +108,15 @@ def kernels_per_step():
 
     p, w = I.IDMParams(alpha=0.0), I.waveforms.ellipse()
     m = I.IDM(p)
-    base = I.SolverConfig(solver=I.UnrolledTsit5(), rtol=1e-7, atol=1e-7, pcoeff=0.4,
-                          icoeff=0.3)
+    base = I.SolverConfig(solver=I.UnrolledTsit5(), rtol=1e-7, atol=1e-7, pcoeff=0.4, icoeff=0.3)
     out = {}
     for fold in (True, False):
         cfg = resolve_adjoint(with_folds(base, m, w) if fold else base)
-        txt = _simulate_final_jit.lower(m, w, 100, None, cfg,
-                                        step_budget(w, 100, cfg)).compile().as_text()
+        txt = (
+            _simulate_final_jit.lower(m, w, 100, None, cfg, step_budget(w, 100, cfg))
+            .compile()
+            .as_text()
+        )
         best = Counter()
         for comp in re.split(r"\n(?=\S.*\{\n)", txt):
             kinds = Counter(re.findall(r"= \S+ (fusion|copy|conditional|while)\(", comp))

@@ -43,20 +43,28 @@ def main(argv=None):
     F._BAR.tick = lambda c: costs.append(math.sqrt(max(c, 0.0)) * F.RESIDUAL_SCALE)
     print(f"# profile_lm on {machine()}\n")
     for seed in range(a.seeds):
-        rec = synth.measure(I.FixedBody(truth), I.waveforms.ellipse(), 2, fs=20e3,
-                            noise=5e-9, experiment="fixed_body", seed=seed,
-                            name=f"r{seed}.csv")
+        rec = synth.measure(
+            I.FixedBody(truth),
+            I.waveforms.ellipse(),
+            2,
+            fs=20e3,
+            noise=5e-9,
+            experiment="fixed_body",
+            seed=seed,
+            name=f"r{seed}.csv",
+        )
         costs.clear()
         lm = F.fit(start, [rec], FREE)
         trace = np.array(costs)
         settled = int(np.argmax(np.abs(trace - trace[-1]) <= 1e-8 * trace[-1])) + 1
         dl = F.fit(start, [rec], FREE, solver=optx.Dogleg(rtol=1e-8, atol=1e-4))
         diff = max(abs(dl.values[n] - lm.values[n]) / lm.stderr[n] for n in FREE)
-        print(f"seed {seed}: LM {lm.n_iter} steps, rms residual settled (8 digits) at "
-              f"linearisation {settled} of {trace.size}; Dogleg {dl.n_iter} steps, "
-              f"{diff:.1e} standard errors from LM's optimum")
-        print("  rms residual per linearisation [nm]: "
-              + " ".join(f"{c * 1e9:.4f}" for c in trace))
+        print(
+            f"seed {seed}: LM {lm.n_iter} steps, rms residual settled (8 digits) at "
+            f"linearisation {settled} of {trace.size}; Dogleg {dl.n_iter} steps, "
+            f"{diff:.1e} standard errors from LM's optimum"
+        )
+        print("  rms residual per linearisation [nm]: " + " ".join(f"{c * 1e9:.4f}" for c in trace))
 
 
 if __name__ == "__main__":

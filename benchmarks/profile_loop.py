@@ -51,10 +51,19 @@ def trivial(repeats):
     def make(solver, ctrl):
         @jax.jit
         def run(y0):
-            return diffrax.diffeqsolve(diffrax.ODETerm(f), solver, 0.0, 10.0, 1e-3, y0,
-                                       stepsize_controller=ctrl, max_steps=200_000,
-                                       saveat=diffrax.SaveAt(t1=True),
-                                       adjoint=diffrax.ForwardMode())
+            return diffrax.diffeqsolve(
+                diffrax.ODETerm(f),
+                solver,
+                0.0,
+                10.0,
+                1e-3,
+                y0,
+                stepsize_controller=ctrl,
+                max_steps=200_000,
+                saveat=diffrax.SaveAt(t1=True),
+                adjoint=diffrax.ForwardMode(),
+            )
+
         return run
 
     y0 = jnp.ones(6)
@@ -62,15 +71,19 @@ def trivial(repeats):
     rows = [("constant step", diffrax.ConstantStepSize()), ("PID", pid)]
     for n in (21, 201, 2001):
         ts = jnp.linspace(0.0, 10.0, n)
-        rows.append((f"PID + diffrax clip, {n} corners",
-                     diffrax.ClipStepSizeController(pid, jump_ts=ts)))
-        rows.append((f"PID + CornerClipController, {n} corners",
-                     CornerClipController(pid, jump_ts=ts)))
+        rows.append(
+            (f"PID + diffrax clip, {n} corners", diffrax.ClipStepSizeController(pid, jump_ts=ts))
+        )
+        rows.append(
+            (f"PID + CornerClipController, {n} corners", CornerClipController(pid, jump_ts=ts))
+        )
     print("## trivial right-hand side: us per step")
     for name, ctrl in rows:
         cells = []
-        for sname, solver in (("diffrax.Tsit5", diffrax.Tsit5()),
-                              ("UnrolledTsit5", I.UnrolledTsit5())):
+        for sname, solver in (
+            ("diffrax.Tsit5", diffrax.Tsit5()),
+            ("UnrolledTsit5", I.UnrolledTsit5()),
+        ):
             if "CornerClip" in name and sname == "diffrax.Tsit5":
                 continue
             run = make(solver, ctrl)
@@ -87,18 +100,23 @@ def idm(cycles, repeats):
     def ctrl_cfg(make_ctrl):
         class C(I.SolverConfig):
             def controller(self, waveform, cycles):
-                pid = diffrax.PIDController(rtol=self.rtol, atol=self.atol,
-                                            pcoeff=self.pcoeff, icoeff=self.icoeff)
+                pid = diffrax.PIDController(
+                    rtol=self.rtol, atol=self.atol, pcoeff=self.pcoeff, icoeff=self.icoeff
+                )
                 return make_ctrl(pid, waveform, cycles)
+
         return C(solver=I.UnrolledTsit5(), rtol=1e-7, atol=1e-7, pcoeff=0.4, icoeff=0.3)
 
     cfgs = {
-        "diffrax clip": ctrl_cfg(lambda p, w, c: diffrax.ClipStepSizeController(
-            p, jump_ts=w.corners(c))),
-        "CornerClipController": ctrl_cfg(lambda p, w, c: CornerClipController(
-            p, jump_ts=w.corners(c))),
-        "PeriodicCornerClip (default)": I.SolverConfig(solver=I.UnrolledTsit5(), rtol=1e-7,
-                                                       atol=1e-7, pcoeff=0.4, icoeff=0.3),
+        "diffrax clip": ctrl_cfg(
+            lambda p, w, c: diffrax.ClipStepSizeController(p, jump_ts=w.corners(c))
+        ),
+        "CornerClipController": ctrl_cfg(
+            lambda p, w, c: CornerClipController(p, jump_ts=w.corners(c))
+        ),
+        "PeriodicCornerClip (default)": I.SolverConfig(
+            solver=I.UnrolledTsit5(), rtol=1e-7, atol=1e-7, pcoeff=0.4, icoeff=0.3
+        ),
         "no clip (a bound)": ctrl_cfg(lambda p, w, c: p),
     }
     m, w = I.IDM(I.IDMParams(alpha=0.0)), I.waveforms.ellipse("forward", 100.0)
@@ -113,10 +131,16 @@ def idm(cycles, repeats):
             for k, cfg in cfgs.items():
                 t, _ = _best(lambda: I.simulate_final(m, w, c, config=cfg).x1, 1)
                 best[k] = min(best[k], t)
-        same = steps["diffrax clip"] == steps["PeriodicCornerClip (default)"] and \
-            x1["diffrax clip"] == x1["PeriodicCornerClip (default)"]
-        print(f"{c} cycles: " + "  ".join(f"{k} {best[k] / steps[k] * 1e6:.2f}" for k in cfgs)
-              + f"  (default takes diffrax's steps exactly: {same})", flush=True)
+        same = (
+            steps["diffrax clip"] == steps["PeriodicCornerClip (default)"]
+            and x1["diffrax clip"] == x1["PeriodicCornerClip (default)"]
+        )
+        print(
+            f"{c} cycles: "
+            + "  ".join(f"{k} {best[k] / steps[k] * 1e6:.2f}" for k in cfgs)
+            + f"  (default takes diffrax's steps exactly: {same})",
+            flush=True,
+        )
 
 
 def solvers(repeats):
@@ -127,8 +151,10 @@ def solvers(repeats):
     from idm_jax.fit import FIT_SOLVER, fit
 
     m, w = I.IDM(I.IDMParams(alpha=0.1)), I.waveforms.ellipse("forward", 100.0)
-    cfgs = {"diffrax.Tsit5": I.SolverConfig(solver=diffrax.Tsit5()),
-            "UnrolledTsit5": I.SolverConfig(solver=I.UnrolledTsit5())}
+    cfgs = {
+        "diffrax.Tsit5": I.SolverConfig(solver=diffrax.Tsit5()),
+        "UnrolledTsit5": I.SolverConfig(solver=I.UnrolledTsit5()),
+    }
     ps = I.stack([I.IDM(I.IDMParams(alpha=0.0, sigma0=s)) for s in np.linspace(8e5, 1.2e6, 64)])
     ws = I.stack([w] * 64)
     print("\n## solvers on the IDM (10 cycles / 2 cycles x 64 lanes; us per (lane-)step)")
@@ -136,8 +162,9 @@ def solvers(repeats):
         t1, tr = _best(lambda: I.simulate_final(m, w, 10, config=cfg), repeats)
         tb, trb = _best(lambda: I.simulate_batch(ps, ws, 2, config=cfg), max(1, repeats // 2))
         n1, nb = int(tr.num_steps), int(np.max(np.asarray(trb.num_steps)))
-        print(f"{k:15s} one lane {t1 / n1 * 1e6:.2f}  64 lanes {tb / nb / 64 * 1e6:.3f}",
-              flush=True)
+        print(
+            f"{k:15s} one lane {t1 / n1 * 1e6:.2f}  64 lanes {tb / nb / 64 * 1e6:.3f}", flush=True
+        )
     rec = synth.measure(m, w, 2, fs=25e3, noise=3e-9, seed=0, name="r.csv")
     free = ("alpha", "beta", "gamma", "mu_s", "sigma0")
     for k, solver in (("diffrax.Tsit5", diffrax.Tsit5()), ("UnrolledTsit5", I.UnrolledTsit5())):
@@ -147,16 +174,22 @@ def solvers(repeats):
         first = time.perf_counter() - t0
         t0 = time.perf_counter()
         fit(I.IDM(I.IDMParams(alpha=0.26)), [rec], free, max_steps=5, throw=False, config=cfg)
-        print(f"fit, 5 parameters, {k}: first call {first:.1f} s, second "
-              f"{time.perf_counter() - t0:.2f} s", flush=True)
+        print(
+            f"fit, 5 parameters, {k}: first call {first:.1f} s, second "
+            f"{time.perf_counter() - t0:.2f} s",
+            flush=True,
+        )
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, nargs="+", default=[10, 100, 1000])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--solvers", action="store_true",
-                    help="only the diffrax.Tsit5 / UnrolledTsit5 comparison (part 3)")
+    ap.add_argument(
+        "--solvers",
+        action="store_true",
+        help="only the diffrax.Tsit5 / UnrolledTsit5 comparison (part 3)",
+    )
     a = ap.parse_args(argv)
     print(f"# profile_loop on {machine()}\n")
     if a.solvers:

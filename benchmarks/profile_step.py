@@ -89,8 +89,12 @@ def old_fall_with_rates(sigma, p):
     F_b = jnp.exp(e * lw)
     dF_b = -e * jnp.exp((e - 1.0) * lw)
     z = jnp.where(inside, 1.0, 0.0)
-    return (jnp.where(ge1, s_a, s_b), z * jnp.where(ge1, ds_a, ds_b),
-            jnp.where(ge1, F_a, F_b), z * jnp.where(ge1, dF_a, dF_b))
+    return (
+        jnp.where(ge1, s_a, s_b),
+        z * jnp.where(ge1, ds_a, ds_b),
+        jnp.where(ge1, F_a, F_b),
+        z * jnp.where(ge1, dF_a, dF_b),
+    )
 
 
 def cheap_fall(sigma, p):
@@ -169,8 +173,10 @@ def check(argv_ps=CHECK_P + EXTRA_P) -> bool:
     tau = check_grid()
     ok = True
     print(f"{tau.size} phase times over 2 cycles (corners and neighbours included)")
-    print(f"{'direction':9s} {'p':>7s} {'value':>9s} {'d/dtheta':>9s} {'(vs max)':>9s} "
-          f"{'d/dtau':>9s}  finite (values, jacfwd theta, jacfwd tau, grad)")
+    print(
+        f"{'direction':9s} {'p':>7s} {'value':>9s} {'d/dtheta':>9s} {'(vs max)':>9s} "
+        f"{'d/dtau':>9s}  finite (values, jacfwd theta, jacfwd tau, grad)"
+    )
     for direction in ("forward", "backward"):
         f = drive(direction)
         fns = {}
@@ -203,27 +209,45 @@ def check(argv_ps=CHECK_P + EXTRA_P) -> bool:
             fin.append(bool(all(np.all(np.isfinite(np.asarray(x))) for x in g)))
             good = all(fin) and (p not in CHECK_P or (errs[0] <= 1e-12 and errs[1] <= 1e-9))
             ok &= good
-            print(f"{direction:9s} {p:7g} {errs[0]:9.1e} {errs[1]:9.1e} {absd:9.1e} "
-                  f"{errs[2]:9.1e}  {fin}{'' if good else '  FAIL'}")
-    print("check:", "PASS" if ok else "FAIL",
-          "(values <= 1e-12, d/dtheta <= 1e-9 for p in", CHECK_P, "; all finite)")
-    print("relative errors; floor: 1e-12 x the component's largest |value| on the grid "
-          "(values), 1e-6 x its largest |derivative| (d/dtheta: where a derivative is below "
-          "that, both forms carry round-off from s = 1 - (1 - sigma)^p, e.g. dV/dp = 6e-13 at "
-          "the start of the p = 5 fall, 5.7e-5 off the exact value in both); '(vs max)': "
-          "max |new - old| / largest |derivative|")
-    print("d/dtau (second derivatives of t and V, unused by the solver) is reported only: "
-          "where it differs most (the segment ends) the new fall is the more accurate one")
+            print(
+                f"{direction:9s} {p:7g} {errs[0]:9.1e} {errs[1]:9.1e} {absd:9.1e} "
+                f"{errs[2]:9.1e}  {fin}{'' if good else '  FAIL'}"
+            )
+    print(
+        "check:",
+        "PASS" if ok else "FAIL",
+        "(values <= 1e-12, d/dtheta <= 1e-9 for p in",
+        CHECK_P,
+        "; all finite)",
+    )
+    print(
+        "relative errors; floor: 1e-12 x the component's largest |value| on the grid "
+        "(values), 1e-6 x its largest |derivative| (d/dtheta: where a derivative is below "
+        "that, both forms carry round-off from s = 1 - (1 - sigma)^p, e.g. dV/dp = 6e-13 at "
+        "the start of the p = 5 fall, 5.7e-5 off the exact value in both); '(vs max)': "
+        "max |new - old| / largest |derivative|"
+    )
+    print(
+        "d/dtau (second derivatives of t and V, unused by the solver) is reported only: "
+        "where it differs most (the segment ends) the new fall is the more accurate one"
+    )
     return ok
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--batch", type=int, default=1,
-                    help="lanes of a vmapped batch (default 1: one unbatched solve)")
-    ap.add_argument("--check", action="store_true",
-                    help="compare the new drive with the old one instead of timing")
+    ap.add_argument(
+        "--batch",
+        type=int,
+        default=1,
+        help="lanes of a vmapped batch (default 1: one unbatched solve)",
+    )
+    ap.add_argument(
+        "--check",
+        action="store_true",
+        help="compare the new drive with the old one instead of timing",
+    )
     args = ap.parse_args(argv)
     if args.check:
         return 0 if check() else 1
@@ -233,17 +257,20 @@ def main(argv=None):
         s, ds, F, dF = old_fall_with_rates(sigma, p)
         return s, ds, F * (1.0 + 2.0**-52), dF
 
-    variants = {"old (17 fn)": (old_fall_with_rates, False),
-                "new (8 fn)": (new_fall, False),
-                "new, fused": (new_fall, True),
-                "old + 1 ulp": (old_ulp, False),
-                "cheap (bound)": (cheap_fall, False)}
+    variants = {
+        "old (17 fn)": (old_fall_with_rates, False),
+        "new (8 fn)": (new_fall, False),
+        "new, fused": (new_fall, True),
+        "old + 1 ulp": (old_ulp, False),
+        "cheap (bound)": (cheap_fall, False),
+    }
     cfg = S.resolve_adjoint(S.DEFAULT_SOLVER)
     wave = W.ellipse()
     if args.batch > 1:  # sigma0 spread +-20 %, 2 cycles per lane
         cyc = 2
-        model = I.stack([I.IDM(I.IDMParams(alpha=0.1, sigma0=s))
-                         for s in np.linspace(8e5, 1.2e6, args.batch)])
+        model = I.stack(
+            [I.IDM(I.IDMParams(alpha=0.1, sigma0=s)) for s in np.linspace(8e5, 1.2e6, args.batch)]
+        )
     else:
         model, cyc = I.IDM(I.IDMParams(alpha=0.1)), 10
     ms = S.step_budget(wave, cyc, cfg)
@@ -270,20 +297,26 @@ def main(argv=None):
     import os
 
     lanes = max(args.batch, 1)
-    print(f"simulate_final, {cyc} ellipse cycles, alpha = 0.1, {lanes} lane(s); load average "
-          f"{os.getloadavg()[0]:.1f}")
+    print(
+        f"simulate_final, {cyc} ellipse cycles, alpha = 0.1, {lanes} lane(s); load average "
+        f"{os.getloadavg()[0]:.1f}"
+    )
     base = "old (17 fn)"
     ref = fns[base][1]
     b = best[base] / int(np.max(ref.num_steps)) / lanes
-    print(f"{'variant':14s} {'steps':>6s} {'ms':>7s} {'us/step/lane':>12s} {'vs old':>8s} "
-          f"{'x1 rel. diff':>12s}  kernels/step (loop body + per stage)")
+    print(
+        f"{'variant':14s} {'steps':>6s} {'ms':>7s} {'us/step/lane':>12s} {'vs old':>8s} "
+        f"{'x1 rel. diff':>12s}  kernels/step (loop body + per stage)"
+    )
     for k, (fn, out, (outer, stage)) in fns.items():
         n = int(np.max(out.num_steps))
         us = best[k] / n / lanes
         x1, x1r = np.asarray(out.x1)[..., -1], np.asarray(ref.x1)[..., -1]
         rel = float(np.max(np.abs(x1 - x1r) / np.abs(x1r)))
-        print(f"{k:14s} {n:6d} {best[k] * 1e3:7.1f} {us * 1e6:12.2f} {us / b:8.2f} {rel:12.1e}"
-              f"  {outer} + 6 x {stage}")
+        print(
+            f"{k:14s} {n:6d} {best[k] * 1e3:7.1f} {us * 1e6:12.2f} {us / b:8.2f} {rel:12.1e}"
+            f"  {outer} + 6 x {stage}"
+        )
     return 0
 
 

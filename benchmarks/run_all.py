@@ -29,13 +29,21 @@ def main(argv=None):
     plan = [
         ("bench_cli_startup", ["--repeat", "3"] if a.quick else []),
         ("bench_simulate", ["--long"] if a.long else []),
-        ("bench_batch", ["--sizes", "1", "16", "256"] if a.quick else
-         (["--long"] if a.long else [])),
+        (
+            "bench_batch",
+            ["--sizes", "1", "16", "256"] if a.quick else (["--long"] if a.long else []),
+        ),
         ("bench_grad", ["--counts", "1", "5"] if a.quick else []),
     ]
     if (HERE / "bench_fit.py").exists():
-        plan.append(("bench_fit", ["--n", "16", "--no-loop"] if a.quick else
-                     ["--n", "64", "--devices", str(os.cpu_count() or 1)]))
+        plan.append(
+            (
+                "bench_fit",
+                ["--n", "16", "--no-loop"]
+                if a.quick
+                else ["--n", "64", "--devices", str(os.cpu_count() or 1)],
+            )
+        )
     plan.append(("profile_step", ["--repeats", "3"]))
     out = HERE / "results"
     out.mkdir(exist_ok=True)
@@ -45,9 +53,14 @@ def main(argv=None):
         print(f"\n===== {name} {' '.join(args)}", flush=True)
         t0 = time.perf_counter()
         with open(out / f"{name}.txt", "w") as log:
-            p = subprocess.Popen([sys.executable, str(HERE / f"{name}.py"), *args], cwd=HERE,
-                                 env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                 text=True)
+            p = subprocess.Popen(
+                [sys.executable, str(HERE / f"{name}.py"), *args],
+                cwd=HERE,
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
             for line in p.stdout:
                 if "Warning" in line and "jax" in line.lower():
                     continue

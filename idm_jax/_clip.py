@@ -57,11 +57,12 @@ class CornerClipController(diffrax.ClipStepSizeController):
         # (diffrax's state class, from the state its own init built: not imported)
         return t1, type(state)(None, (i, None), None, state.inner_state)
 
-    def adapt_step_size(self, t0, t1, y0, y1_candidate, args, y_error, error_order,
-                        controller_state):
+    def adapt_step_size(
+        self, t0, t1, y0, y1_candidate, args, y_error, error_order, controller_state
+    ):
         keep, next_t0, next_t1, made_jump, inner, result = self.controller.adapt_step_size(
-            t0, t1, y0, y1_candidate, args, y_error, error_order,
-            controller_state.inner_state)
+            t0, t1, y0, y1_candidate, args, y_error, error_order, controller_state.inner_state
+        )
         i, _ = controller_state.jump_info
         ts = jnp.asarray(self.jump_ts, dtype=jnp.result_type(t0))
         n = ts.shape[0]
@@ -104,11 +105,13 @@ class PeriodicCornerClip(diffrax.ClipStepSizeController):
         c = _next_corner(t0, self.period, self.offsets)
         return jnp.minimum(t1, prevbefore(c)), (c, inner)
 
-    def adapt_step_size(self, t0, t1, y0, y1_candidate, args, y_error, error_order,
-                        controller_state):
+    def adapt_step_size(
+        self, t0, t1, y0, y1_candidate, args, y_error, error_order, controller_state
+    ):
         c, inner = controller_state
         keep, next_t0, next_t1, made_jump, inner, result = self.controller.adapt_step_size(
-            t0, t1, y0, y1_candidate, args, y_error, error_order, inner)
+            t0, t1, y0, y1_candidate, args, y_error, error_order, inner
+        )
         next_t0, jumped = bump_next_t0(next_t0, c[None])
         next_t1 = jnp.maximum(nextafter(next_t0), next_t1)
         c = _next_corner(next_t0, self.period, self.offsets)

@@ -69,7 +69,10 @@ try:  # the helpers diffrax itself steps with (tested: equinox 0.13)
     from equinox.internal import nextafter, prevbefore, unvmap_any
 except ImportError:  # pragma: no cover - a future equinox
     nextafter, prevbefore, unvmap_any = (  # type: ignore[assignment]
-        public_nextafter, public_prevbefore, public_unvmap_any)
+        public_nextafter,
+        public_prevbefore,
+        public_unvmap_any,
+    )
 
 try:  # ClipStepSizeController's own helpers (tested: diffrax 0.7)
     from diffrax._step_size_controller.clip import _bump_next_t0 as bump_next_t0, _clip_t as clip_t

@@ -31,10 +31,13 @@ PARAMETER_TABLE: dict[str, tuple[float, str, str, bool]] = {
     "sigma1": (300.0, "N s/m", "micro-viscous (bristle damping) coefficient", False),
     "sigma2": (1.0, "N s/m", "viscous friction coefficient", False),
     "alpha": (0.06253, "-", "Bouc-Wen alpha (the paper's values scaled to its 9.4 % loss)", False),
-    "beta": (3.752e-4, "1/V", "Bouc-Wen beta (the paper's values scaled to its 9.4 % loss)",
-             False),
-    "gamma": (-3.752e-4, "1/V", "Bouc-Wen gamma (the paper's values scaled to its 9.4 % loss)",
-              False),
+    "beta": (3.752e-4, "1/V", "Bouc-Wen beta (the paper's values scaled to its 9.4 % loss)", False),
+    "gamma": (
+        -3.752e-4,
+        "1/V",
+        "Bouc-Wen gamma (the paper's values scaled to its 9.4 % loss)",
+        False,
+    ),
     "M_theta": (3.0, "-", "projection radius of the adaptation law (Table 1)", False),
     "beta0": (1000.0, "-", "adaptation-law constant beta0 (Table 1)", False),
     "gamma0": (25.0, "-", "adaptation-law constant gamma0 (Table 1)", False),
@@ -156,5 +159,11 @@ def parameter_names() -> tuple[str, ...]:
     return tuple(PARAMETER_TABLE)
 
 
-__all__ = ["CHOSEN_BOUC_WEN", "IDMParams", "LITERAL_BOUC_WEN", "ParameterError",
-           "PARAMETER_TABLE", "parameter_names"]
+__all__ = [
+    "CHOSEN_BOUC_WEN",
+    "IDMParams",
+    "LITERAL_BOUC_WEN",
+    "ParameterError",
+    "PARAMETER_TABLE",
+    "parameter_names",
+]

@@ -41,8 +41,11 @@ def initialize_distributed(**kwargs) -> None:
     """
     import os
 
-    env = {"coordinator_address": "JAX_COORDINATOR_ADDRESS",
-           "num_processes": "JAX_NUM_PROCESSES", "process_id": "JAX_PROCESS_ID"}
+    env = {
+        "coordinator_address": "JAX_COORDINATOR_ADDRESS",
+        "num_processes": "JAX_NUM_PROCESSES",
+        "process_id": "JAX_PROCESS_ID",
+    }
     for key, var in env.items():
         if key not in kwargs and var in os.environ:
             val = os.environ[var]
@@ -57,8 +60,11 @@ def batch_mesh(devices: Sequence[jax.Device] | None = None) -> Mesh:
 
 
 def batch_size(tree) -> int:
-    sizes = {int(np.shape(x)[0]) for x in jax.tree.leaves(tree) if eqx.is_array_like(x)
-             and np.ndim(x) > 0}
+    sizes = {
+        int(np.shape(x)[0])
+        for x in jax.tree.leaves(tree)
+        if eqx.is_array_like(x) and np.ndim(x) > 0
+    }
     if len(sizes) != 1:
         raise ValueError(
             f"every batched array needs the same leading (batch) size, got sizes {sorted(sizes)}"
@@ -83,8 +89,15 @@ def shard_batch(tree, mesh: Mesh):
     return jax.device_put(tree, sharding)
 
 
-def sharded_vmap(fn: Callable, batched: tuple, broadcast: tuple = (), static: tuple = (), *,
-                 mesh: Mesh | None = None, manual: bool = True):
+def sharded_vmap(
+    fn: Callable,
+    batched: tuple,
+    broadcast: tuple = (),
+    static: tuple = (),
+    *,
+    mesh: Mesh | None = None,
+    manual: bool = True,
+):
     """``vmap(fn)(*batched, *broadcast, *static)`` with the batch split over `mesh`.
 
     `batched` is a tuple of pytrees whose array leaves share a leading batch axis;
@@ -117,8 +130,16 @@ def sharded_vmap(fn: Callable, batched: tuple, broadcast: tuple = (), static: tu
     if n_dev > 1:
         arrays = shard_batch(arrays, mesh)
     b_arrays, b_static = eqx.partition(tuple(broadcast), eqx.is_array)
-    out = _run_sharded(fn, mesh if n_dev > 1 else None, arrays, static, b_arrays, b_static,
-                       _Static(tuple(static_args)), bool(manual))
+    out = _run_sharded(
+        fn,
+        mesh if n_dev > 1 else None,
+        arrays,
+        static,
+        b_arrays,
+        b_static,
+        _Static(tuple(static_args)),
+        bool(manual),
+    )
     return jax.tree.map(lambda x: x[:n], out)
 
 
@@ -148,8 +169,9 @@ def _run_sharded(fn, mesh, arrays, static, b_arrays, b_static, st, manual=True):
         arrays = jax.lax.with_sharding_constraint(arrays, split)
         out = local(arrays, b_arrays)
         return jax.lax.with_sharding_constraint(out, split)
-    return jax.shard_map(local, mesh=mesh, in_specs=(P(BATCH_AXIS), P()),
-                         out_specs=P(BATCH_AXIS), check_vma=False)(arrays, b_arrays)
+    return jax.shard_map(
+        local, mesh=mesh, in_specs=(P(BATCH_AXIS), P()), out_specs=P(BATCH_AXIS), check_vma=False
+    )(arrays, b_arrays)
 
 
 def stack(trees):
@@ -157,8 +179,17 @@ def stack(trees):
     return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
 
 
-def simulate_batch(params, waveforms, cycles: int, *, ts=None, config=None,
-                   final_only: bool | None = None, mesh: Mesh | None = None, check=True):
+def simulate_batch(
+    params,
+    waveforms,
+    cycles: int,
+    *,
+    ts=None,
+    config=None,
+    final_only: bool | None = None,
+    mesh: Mesh | None = None,
+    check=True,
+):
     """Simulate a batch of parameter sets and/or waveforms, sharded over all devices.
 
     **Arguments:**
@@ -192,8 +223,10 @@ def simulate_batch(params, waveforms, cycles: int, *, ts=None, config=None,
     pb = _is_batched(params)
     wb = _is_batched(waveforms)
     if not (pb or wb):
-        raise ValueError("simulate_batch: give a batch of params or of waveforms "
-                         "(leaves with a leading batch axis, or a list)")
+        raise ValueError(
+            "simulate_batch: give a batch of params or of waveforms "
+            "(leaves with a leading batch axis, or a list)"
+        )
     n = batch_size(tuple(x for x, b in ((params, pb), (waveforms, wb)) if b))
     if final_only is None:
         final_only = ts is None
@@ -250,5 +283,12 @@ def _longest(waveforms):
     return jax.tree.map(lambda x: x[i] if eqx.is_array(x) else x, waveforms)
 
 
-__all__ = ["BATCH_AXIS", "batch_mesh", "initialize_distributed", "shard_batch",
-           "sharded_vmap", "simulate_batch", "stack"]
+__all__ = [
+    "BATCH_AXIS",
+    "batch_mesh",
+    "initialize_distributed",
+    "shard_batch",
+    "sharded_vmap",
+    "simulate_batch",
+    "stack",
+]

@@ -60,8 +60,9 @@ class Trajectory(eqx.Module):
         return self.x1[..., -1] - self.x1[..., 0]
 
     def columns(self) -> dict[str, np.ndarray]:
-        return {k: np.asarray(getattr(self, k))
-                for k in ("t", "V", "x1", "v1", "x2", "v2", "h", "z")}
+        return {
+            k: np.asarray(getattr(self, k)) for k in ("t", "V", "x1", "v1", "x2", "v2", "h", "z")
+        }
 
 
 class FixedBodyTrajectory(eqx.Module):
@@ -122,8 +123,9 @@ class SolverConfig(eqx.Module):
         """The step-size controller: PID on the scaled state, stepping onto the corners."""
         # diffrax.ClipStepSizeController(jump_ts=...) takes the same steps, but compares
         # every corner after every step (idm_jax._clip): O(cycles) per step
-        pid = diffrax.PIDController(rtol=self.rtol, atol=self.atol, pcoeff=self.pcoeff,
-                                    icoeff=self.icoeff, dtmax=self.dtmax)
+        pid = diffrax.PIDController(
+            rtol=self.rtol, atol=self.atol, pcoeff=self.pcoeff, icoeff=self.icoeff, dtmax=self.dtmax
+        )
         return corner_clip(pid, waveform, cycles)
 
 
@@ -161,8 +163,15 @@ def step_budget(waveform, cycles: int, config: SolverConfig) -> int:
     return int(config.max_steps_per_ms * ms) + n_corners + 1000
 
 
-def _solve(model, waveform: AbstractWaveform, cycles: int, ts, config: SolverConfig,
-           max_steps: int, final_only: bool = False):
+def _solve(
+    model,
+    waveform: AbstractWaveform,
+    cycles: int,
+    ts,
+    config: SolverConfig,
+    max_steps: int,
+    final_only: bool = False,
+):
     scale = model.state_scale
     fold = config.fold
 
@@ -222,11 +231,17 @@ def _check(result, num_steps, cycles, ys):
     return ys
 
 
-def _trajectory(model: IDM, waveform, cycles: int, ts, config: SolverConfig, max_steps: int,
-                final_only: bool = False) -> Trajectory:
+def _trajectory(
+    model: IDM,
+    waveform,
+    cycles: int,
+    ts,
+    config: SolverConfig,
+    max_steps: int,
+    final_only: bool = False,
+) -> Trajectory:
     """The unchecked, un-jitted solve behind :func:`simulate` (for vmap and sharding)."""
-    ys, taus, num_steps, result = _solve(model, waveform, cycles, ts, config, max_steps,
-                                         final_only)
+    ys, taus, num_steps, result = _solve(model, waveform, cycles, ts, config, max_steps, final_only)
     drives = jax.vmap(waveform.drive)(taus)
     p = model.params
     V_pe = jax.vmap(model.pe_voltage)(drives.t, ys, drives.V)
@@ -235,28 +250,51 @@ def _trajectory(model: IDM, waveform, cycles: int, ts, config: SolverConfig, max
     F_f = p.sigma0 * z + p.sigma1 * zdot + p.sigma2 * v1
     x = jax.vmap(model.measure)(drives.t, ys)
     return Trajectory(
-        t=drives.t, V=drives.V, x1=x1, v1=v1, x2=x2, v2=v2, h=h, z=z, F_f=F_f,
-        F_p=p.k_p * p.d33 * V_pe, x=x, extra=ys[:, 6:], num_steps=num_steps, result=result,
+        t=drives.t,
+        V=drives.V,
+        x1=x1,
+        v1=v1,
+        x2=x2,
+        v2=v2,
+        h=h,
+        z=z,
+        F_f=F_f,
+        F_p=p.k_p * p.d33 * V_pe,
+        x=x,
+        extra=ys[:, 6:],
+        num_steps=num_steps,
+        result=result,
     )
 
 
-_simulate_jit = jax.jit(_trajectory, static_argnames=("cycles", "config", "max_steps",
-                                                     "final_only"))
-_simulate_final_jit = jax.jit(functools.partial(_trajectory, final_only=True),
-                              static_argnames=("cycles", "config", "max_steps"))
+_simulate_jit = jax.jit(
+    _trajectory, static_argnames=("cycles", "config", "max_steps", "final_only")
+)
+_simulate_final_jit = jax.jit(
+    functools.partial(_trajectory, final_only=True),
+    static_argnames=("cycles", "config", "max_steps"),
+)
 
 
 @functools.partial(jax.jit, static_argnames=("cycles", "config", "max_steps"))
-def _simulate_fixed_jit(model: FixedBody, waveform, cycles: int, ts, config: SolverConfig,
-                        max_steps: int):
+def _simulate_fixed_jit(
+    model: FixedBody, waveform, cycles: int, ts, config: SolverConfig, max_steps: int
+):
     ys, taus, num_steps, result = _solve(model, waveform, cycles, ts, config, max_steps)
     drives = jax.vmap(waveform.drive)(taus)
     p = model.params
     x = jax.vmap(model.measure)(drives.t, ys)
     return FixedBodyTrajectory(
-        t=drives.t, V=drives.V, xp=ys[:, 0], vp=ys[:, 1], h=ys[:, 2],
-        F_p=p.k_p * p.d33 * drives.V, num_steps=num_steps, result=result,
-        x=x, extra=ys[:, 3:],
+        t=drives.t,
+        V=drives.V,
+        xp=ys[:, 0],
+        vp=ys[:, 1],
+        h=ys[:, 2],
+        F_p=p.k_p * p.d33 * drives.V,
+        num_steps=num_steps,
+        result=result,
+        x=x,
+        extra=ys[:, 3:],
     )
 
 
@@ -287,8 +325,9 @@ def resolve_adjoint(config: SolverConfig, *trees) -> SolverConfig:
     """Fill in the automatic adjoint (see :class:`SolverConfig`): ForwardMode."""
     if config.adjoint is not None:
         return config
-    return eqx.tree_at(lambda c: c.adjoint, config, diffrax.ForwardMode(),
-                       is_leaf=lambda x: x is None)
+    return eqx.tree_at(
+        lambda c: c.adjoint, config, diffrax.ForwardMode(), is_leaf=lambda x: x is None
+    )
 
 
 @eqx.filter_custom_vjp
@@ -307,8 +346,9 @@ def _reverse_via_forward_fwd(perturbed, diff, fn, ts, cycles, config, max_steps)
 
 
 @_reverse_via_forward.def_bwd
-def _reverse_via_forward_bwd(residuals, grad_obj, perturbed, diff, fn, ts, cycles, config,
-                             max_steps):
+def _reverse_via_forward_bwd(
+    residuals, grad_obj, perturbed, diff, fn, ts, cycles, config, max_steps
+):
     from jax.flatten_util import ravel_pytree
 
     dyn, static = eqx.partition(diff, perturbed)
@@ -318,7 +358,9 @@ def _reverse_via_forward_bwd(residuals, grad_obj, perturbed, diff, fn, ts, cycle
         out = fn(*eqx.combine(unravel(v), static), cycles, ts, config, max_steps)
         pairs = jax.tree_util.tree_map(
             lambda o, g: jnp.sum(o * g) if (g is not None and eqx.is_inexact_array(o)) else 0.0,
-            out, grad_obj, is_leaf=lambda x: x is None,
+            out,
+            grad_obj,
+            is_leaf=lambda x: x is None,
         )
         return sum(jax.tree_util.tree_leaves(pairs))
 
@@ -377,8 +419,15 @@ def simulate(
     _validate_call(waveform, cycles)
     model = _as_model(params, IDM)
     ts = _save_times(waveform, cycles, ts, dt_save, n_per_cycle)
-    traj = _run(_simulate_jit, model, waveform, int(cycles), ts, config,
-                         step_budget(waveform, int(cycles), config))
+    traj = _run(
+        _simulate_jit,
+        model,
+        waveform,
+        int(cycles),
+        ts,
+        config,
+        step_budget(waveform, int(cycles), config),
+    )
     x1 = _check(traj.result, traj.num_steps, cycles, traj.x1)
     return eqx.tree_at(lambda tr: tr.x1, traj, x1)
 
@@ -398,8 +447,15 @@ def simulate_final(
     """
     _validate_call(waveform, cycles)
     model = _as_model(params, IDM)
-    traj = _run(_simulate_final_jit, model, waveform, int(cycles), None, config,
-                step_budget(waveform, int(cycles), config))
+    traj = _run(
+        _simulate_final_jit,
+        model,
+        waveform,
+        int(cycles),
+        None,
+        config,
+        step_budget(waveform, int(cycles), config),
+    )
     x1 = _check(traj.result, traj.num_steps, cycles, traj.x1)
     return eqx.tree_at(lambda tr: tr.x1, traj, x1)
 
@@ -418,7 +474,14 @@ def simulate_fixed_body(
     _validate_call(waveform, cycles)
     model = _as_model(params, FixedBody)
     ts = _save_times(waveform, cycles, ts, dt_save, n_per_cycle)
-    traj = _run(_simulate_fixed_jit, model, waveform, int(cycles), ts, config,
-                               step_budget(waveform, int(cycles), config))
+    traj = _run(
+        _simulate_fixed_jit,
+        model,
+        waveform,
+        int(cycles),
+        ts,
+        config,
+        step_budget(waveform, int(cycles), config),
+    )
     xp = _check(traj.result, traj.num_steps, cycles, traj.xp)
     return eqx.tree_at(lambda tr: tr.xp, traj, xp)

@@ -33,9 +33,11 @@ from ._compat import unvmap_any
 
 def _coefficients(tableau):
     """(a rows, c, b_error) of a diffrax ButcherTableau as Python floats."""
-    return (tuple(tuple(float(a) for a in row) for row in tableau.a_lower),
-            tuple(float(c) for c in tableau.c),
-            tuple(float(b) for b in tableau.b_error))
+    return (
+        tuple(tuple(float(a) for a in row) for row in tableau.a_lower),
+        tuple(float(c) for c in tableau.c),
+        tuple(float(b) for b in tableau.b_error),
+    )
 
 
 def _combo(coefs, ks):
@@ -70,9 +72,9 @@ class _UnrolledRK(diffrax.AbstractAdaptiveSolver):
         # after a jump (a corner of the drive) or on the first step the stored field is
         # stale; the cond's predicate is unbatched so that a vmapped solve evaluates
         # the extra field only when some lane needs it
-        f0 = jax.lax.cond(unvmap_any(need),
-                          lambda: jnp.where(need, terms.vf(t0, y0, args), f0),
-                          lambda: f0)
+        f0 = jax.lax.cond(
+            unvmap_any(need), lambda: jnp.where(need, terms.vf(t0, y0, args), f0), lambda: f0
+        )
         h = terms.contr(t0, t1)
         ks = [f0 * h]
         y1 = y0

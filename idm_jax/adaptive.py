@@ -122,8 +122,10 @@ def savgol(x, window: int, polyorder: int = 4, deriv: int = 0, dt: float = 1.0) 
     k = np.arange(-half, half + 1, dtype=float)
     A = np.vander(k, polyorder + 1, increasing=True)
     if half:
-        for seg, pos, sl in ((x[:window], k[:half], slice(0, half)),
-                             (x[-window:], k[-half:], slice(n - half, n))):
+        for seg, pos, sl in (
+            (x[:window], k[:half], slice(0, half)),
+            (x[-window:], k[-half:], slice(n - half, n)),
+        ):
             coef = np.linalg.lstsq(A, seg, rcond=None)[0]
             out[sl] = np.polynomial.Polynomial(coef).deriv(deriv)(pos) / dt**deriv
     return out
@@ -136,8 +138,14 @@ def default_window(dt: float, span: float, polyorder: int = 4) -> int:
     return w + 1 if w % 2 == 0 else w
 
 
-def recover_h(rec: Recording, params: IDMParams | None = None, *, window: int | None = None,
-              polyorder: int = 4, use_drive: bool = True):
+def recover_h(
+    rec: Recording,
+    params: IDMParams | None = None,
+    *,
+    window: int | None = None,
+    polyorder: int = 4,
+    use_drive: bool = True,
+):
     r"""The Bouc-Wen state from a fixed-body recording via eq. (6).
 
     $h = d_{33} V - x_p - (m_p \ddot x_p + c_p \dot x_p)/k_p$ with Savitzky-Golay
@@ -159,8 +167,10 @@ def recover_h(rec: Recording, params: IDMParams | None = None, *, window: int | 
     dts = np.diff(t)
     dt = float(np.median(dts))
     if np.max(np.abs(dts - dt)) > 1e-6 * dt + 1e-15:
-        raise AdaptiveError(f"{rec.name}: Savitzky-Golay derivatives need uniform sampling; "
-                            f"resample the recording first")
+        raise AdaptiveError(
+            f"{rec.name}: Savitzky-Golay derivatives need uniform sampling; "
+            f"resample the recording first"
+        )
     d33, k_p, m_p, c_p = (float(getattr(p, n)) for n in ("d33", "k_p", "m_p", "c_p"))
     # a quarter period of the rig's PE mode (7.1 kHz with Table 1: 35 us)
     quarter = 0.25 * 2 * np.pi * np.sqrt(m_p / k_p)
@@ -203,12 +213,15 @@ class AdaptiveResult:
         max(|target|, 1e-2 * max|target|)) of `target` (default: the final estimate).
         inf when it never settles."""
         target = np.asarray(
-            [self.values[n] for n in ("alpha", "beta", "gamma")] if target is None
-            else [target[n] for n in ("alpha", "beta", "gamma")] if isinstance(target, dict)
-            else target, dtype=float)
+            [self.values[n] for n in ("alpha", "beta", "gamma")]
+            if target is None
+            else [target[n] for n in ("alpha", "beta", "gamma")]
+            if isinstance(target, dict)
+            else target,
+            dtype=float,
+        )
         floor = 1e-2 * np.max(np.abs(target))
-        ok = np.all(np.abs(self.theta - target) <= tol * np.maximum(np.abs(target), floor),
-                    axis=1)
+        ok = np.all(np.abs(self.theta - target) <= tol * np.maximum(np.abs(target), floor), axis=1)
         if not ok[-1]:
             return float("inf")
         bad = np.flatnonzero(~ok)
@@ -230,8 +243,9 @@ def _project(mu, M):
 
 
 @functools.partial(jax.jit, static_argnames=("midpoint",))
-def projection_law(h, V, theta0, scale, h_scale, d33, gamma0, beta0, M_theta,
-                   midpoint: bool = True):
+def projection_law(
+    h, V, theta0, scale, h_scale, d33, gamma0, beta0, M_theta, midpoint: bool = True
+):
     r"""Run eqs. (8)-(9) over the samples (one `lax.scan`, jitted).
 
     **Arguments:** `h` [m] and `V` [V] sample arrays; `theta0` the scaled start
@@ -257,12 +271,23 @@ def projection_law(h, V, theta0, scale, h_scale, d33, gamma0, beta0, M_theta,
     return thetas, errors
 
 
-def adaptive_identify(rec_or_h, params: IDMParams | None = None, *, theta0=None,
-                      theta_scale=None, gamma0=None, beta0=None,
-                      M_theta=None, window: int | None = None, polyorder: int = 4,
-                      regressor: str = "midpoint", passes: int = 1,
-                      use_drive: bool = True, phi_max: float = PHI_MAX,
-                      h_scale: float | None = None) -> AdaptiveResult:
+def adaptive_identify(
+    rec_or_h,
+    params: IDMParams | None = None,
+    *,
+    theta0=None,
+    theta_scale=None,
+    gamma0=None,
+    beta0=None,
+    M_theta=None,
+    window: int | None = None,
+    polyorder: int = 4,
+    regressor: str = "midpoint",
+    passes: int = 1,
+    use_drive: bool = True,
+    phi_max: float = PHI_MAX,
+    h_scale: float | None = None,
+) -> AdaptiveResult:
     """Identify alpha, beta, gamma with the paper's projection law.
 
     **Arguments:**
@@ -283,17 +308,19 @@ def adaptive_identify(rec_or_h, params: IDMParams | None = None, *, theta0=None,
     """
     p = IDMParams() if params is None else params
     if isinstance(rec_or_h, Recording):
-        t, V, h = recover_h(rec_or_h, p, window=window, polyorder=polyorder,
-                            use_drive=use_drive)
+        t, V, h = recover_h(rec_or_h, p, window=window, polyorder=polyorder, use_drive=use_drive)
     else:
         try:
             t, V, h = (np.asarray(a, dtype=float) for a in rec_or_h)
         except (TypeError, ValueError):
             raise AdaptiveError(
-                "pass a fixed_body Recording or a tuple (t, V, h) of arrays") from None
+                "pass a fixed_body Recording or a tuple (t, V, h) of arrays"
+            ) from None
         if not (t.shape == V.shape == h.shape and t.ndim == 1 and t.size >= 2):
-            raise AdaptiveError(f"t, V, h must be 1-D arrays of one length >= 2, got "
-                                f"{t.shape}, {V.shape}, {h.shape}")
+            raise AdaptiveError(
+                f"t, V, h must be 1-D arrays of one length >= 2, got "
+                f"{t.shape}, {V.shape}, {h.shape}"
+            )
     for name, a in (("t", t), ("V", V), ("h", h)):
         if not np.all(np.isfinite(a)):
             raise AdaptiveError(f"{name} holds NaN or inf")
@@ -323,8 +350,18 @@ def adaptive_identify(rec_or_h, params: IDMParams | None = None, *, theta0=None,
     thetas, errs = [], []
     th = jnp.asarray(th0)
     for _ in range(int(passes)):
-        T, E = projection_law(jnp.asarray(h), jnp.asarray(V), th, jnp.asarray(scale),
-                              h_scale, d33, g0, b0, M, midpoint=midpoint)
+        T, E = projection_law(
+            jnp.asarray(h),
+            jnp.asarray(V),
+            th,
+            jnp.asarray(scale),
+            h_scale,
+            d33,
+            g0,
+            b0,
+            M,
+            midpoint=midpoint,
+        )
         th = T[-1]
         thetas.append(np.asarray(T))
         errs.append(np.asarray(E))
@@ -335,9 +372,19 @@ def adaptive_identify(rec_or_h, params: IDMParams | None = None, *, theta0=None,
     phys = T * scale[None, :]
     values = dict(zip(("alpha", "beta", "gamma"), map(float, phys[-1])))
     norms = np.linalg.norm(T, axis=1)
-    return AdaptiveResult(t=tt, theta=phys, theta_scaled=T, error=E, h=h, V=V, values=values,
-                          theta_scale=scale, h_scale=h_scale, M_theta=M,
-                          projected=bool(np.any(norms >= M * (1 - 1e-12))))
+    return AdaptiveResult(
+        t=tt,
+        theta=phys,
+        theta_scaled=T,
+        error=E,
+        h=h,
+        V=V,
+        values=values,
+        theta_scale=scale,
+        h_scale=h_scale,
+        M_theta=M,
+        projected=bool(np.any(norms >= M * (1 - 1e-12))),
+    )
 
 
 __all__ = [

@@ -127,10 +127,18 @@ class Compensated(AbstractWaveform):
         h0, h1 = self.h[i], self.h[i + 1]
         m0, m1 = self.slope_right[i] * L, self.slope_left[i] * L
         s2, s3 = s * s, s * s * s
-        h = (2 * s3 - 3 * s2 + 1) * h0 + (s3 - 2 * s2 + s) * m0 + (-2 * s3 + 3 * s2) * h1 \
+        h = (
+            (2 * s3 - 3 * s2 + 1) * h0
+            + (s3 - 2 * s2 + s) * m0
+            + (-2 * s3 + 3 * s2) * h1
             + (s3 - s2) * m1
-        dh = ((6 * s2 - 6 * s) * h0 + (3 * s2 - 4 * s + 1) * m0 + (-6 * s2 + 6 * s) * h1
-              + (3 * s2 - 2 * s) * m1) / L
+        )
+        dh = (
+            (6 * s2 - 6 * s) * h0
+            + (3 * s2 - 4 * s + 1) * m0
+            + (-6 * s2 + 6 * s) * h1
+            + (3 * s2 - 2 * s) * m1
+        ) / L
         return h, dh
 
     def drive(self, tau):
@@ -163,11 +171,18 @@ def _integrate(params, desired, knots, v_lo, v_hi, rtol, max_steps, cycles):
         return dh / scale
 
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(field), diffrax.Tsit5(), t0=knots[0], t1=knots[-1], dt0=None,
-        y0=jnp.asarray(0.0), saveat=diffrax.SaveAt(ts=knots),
-        stepsize_controller=corner_clip(diffrax.PIDController(rtol=rtol, atol=rtol), desired,
-                                        cycles),
-        max_steps=max_steps, throw=False,
+        diffrax.ODETerm(field),
+        diffrax.Tsit5(),
+        t0=knots[0],
+        t1=knots[-1],
+        dt0=None,
+        y0=jnp.asarray(0.0),
+        saveat=diffrax.SaveAt(ts=knots),
+        stepsize_controller=corner_clip(
+            diffrax.PIDController(rtol=rtol, atol=rtol), desired, cycles
+        ),
+        max_steps=max_steps,
+        throw=False,
     )
     h = sol.ys * scale
     L = knots[1:] - knots[:-1]
@@ -183,9 +198,16 @@ def _integrate(params, desired, knots, v_lo, v_hi, rtol, max_steps, cycles):
     return h, sr, sl, inv_r, clip_r, sol.result
 
 
-def compensate(params: IDMParams | None, desired: AbstractWaveform, cycles: int = 10, *,
-               n_per_cycle: int = 600, v_limit: float = V_AMPLIFIER, rtol: float = 1e-10,
-               warn: bool = True) -> Compensated:
+def compensate(
+    params: IDMParams | None,
+    desired: AbstractWaveform,
+    cycles: int = 10,
+    *,
+    n_per_cycle: int = 600,
+    v_limit: float = V_AMPLIFIER,
+    rtol: float = 1e-10,
+    warn: bool = True,
+) -> Compensated:
     r"""The feedforward-compensated drive for `desired` over `cycles` periods.
 
     **Arguments:** `params` (its Bouc-Wen `alpha`, `beta`, `gamma` and `d33`);
@@ -209,8 +231,15 @@ def compensate(params: IDMParams | None, desired: AbstractWaveform, cycles: int 
     knots = _knots(desired, int(cycles), int(n_per_cycle))
     max_steps = 20 * knots.size + 10000
     h, sr, sl, inv, clip, result = _integrate(
-        params, desired, jnp.asarray(knots), -float(v_limit), float(v_limit), float(rtol),
-        int(max_steps), int(cycles))
+        params,
+        desired,
+        jnp.asarray(knots),
+        -float(v_limit),
+        float(v_limit),
+        float(rtol),
+        int(max_steps),
+        int(cycles),
+    )
     if int(np.asarray(result._value)) != 0 or not np.all(np.isfinite(np.asarray(h))):
         raise RuntimeError(
             "the compensator's hysteresis integration failed: check the Bouc-Wen "
@@ -221,27 +250,42 @@ def compensate(params: IDMParams | None, desired: AbstractWaveform, cycles: int 
     w = L / L.sum()
     clip_frac = float(np.sum(w * np.asarray(clip)))
     noninv = float(np.sum(w * ~np.asarray(inv)))
-    V_raw = (np.asarray(jax.vmap(desired.drive)(jnp.asarray(knots)).V)
-             + np.asarray(h) / float(params.d33))
-    info = {"clipped_fraction": clip_frac, "non_invertible_fraction": noninv,
-            "V_raw_min": float(V_raw.min()), "V_raw_max": float(V_raw.max()),
-            "v_limit": float(v_limit)}
-    comp = Compensated(desired=desired, knots=jnp.asarray(knots), h=h, slope_right=sr,
-                       slope_left=sl, d33=params.d33, cycles=int(cycles),
-                       v_lo=-float(v_limit), v_hi=float(v_limit),
-                       diagnostics=tuple(info.items()))
+    V_raw = np.asarray(jax.vmap(desired.drive)(jnp.asarray(knots)).V) + np.asarray(h) / float(
+        params.d33
+    )
+    info = {
+        "clipped_fraction": clip_frac,
+        "non_invertible_fraction": noninv,
+        "V_raw_min": float(V_raw.min()),
+        "V_raw_max": float(V_raw.max()),
+        "v_limit": float(v_limit),
+    }
+    comp = Compensated(
+        desired=desired,
+        knots=jnp.asarray(knots),
+        h=h,
+        slope_right=sr,
+        slope_left=sl,
+        d33=params.d33,
+        cycles=int(cycles),
+        v_lo=-float(v_limit),
+        v_hi=float(v_limit),
+        diagnostics=tuple(info.items()),
+    )
     if warn and clip_frac > 0:
         warnings.warn(
             f"the compensated voltage needs {V_raw.min():.1f}..{V_raw.max():.1f} V, beyond "
             f"the amplifier's +-{v_limit:g} V: clipped over {100 * clip_frac:.2f} % of the "
             "drive's phase time (lower the amplitude or expect residual hysteresis)",
-            CompensatorClipWarning, stacklevel=2,
+            CompensatorClipWarning,
+            stacklevel=2,
         )
     if warn and noninv > 0:
         warnings.warn(
             f"the Bouc-Wen model is not invertible over {100 * noninv:.2f} % of the drive "
             "(the effective stroke's slope changes sign there): the voltage is held",
-            CompensatorClipWarning, stacklevel=2,
+            CompensatorClipWarning,
+            stacklevel=2,
         )
     return comp
 
@@ -251,8 +295,9 @@ def info(comp: Compensated) -> dict:
     return dict(comp.diagnostics)
 
 
-def effective_stroke(params: IDMParams, waveform: AbstractWaveform, cycles: int = 1,
-                     n_per_cycle: int = 2000):
+def effective_stroke(
+    params: IDMParams, waveform: AbstractWaveform, cycles: int = 1, n_per_cycle: int = 2000
+):
     r"""Integrate the PE's Bouc-Wen state along `waveform`; return
     ``(t, V, d33 V - h)`` sampled uniformly in phase time (the rig's own solver,
     :func:`idm_jax.simulate_fixed_body`, with the main body held)."""
@@ -277,8 +322,9 @@ def _loss(step_with, step_0):
     return 100.0 * (step_0 - step_with) / step_0 if step_0 != 0 else math.nan
 
 
-def reproduction_entry(params: IDMParams, out_dir, cycles: int = 10, skip: int | None = None,
-                       n_per_cycle: int = 300) -> dict:
+def reproduction_entry(
+    params: IDMParams, out_dir, cycles: int = 10, skip: int | None = None, n_per_cycle: int = 300
+) -> dict:
     """Section 7 with the given Bouc-Wen parameters: Fig. 10 and the loss numbers.
 
     Forward ellipse (paper's settings, 100 V). Step per cycle is the mean advance over
@@ -311,8 +357,11 @@ def reproduction_entry(params: IDMParams, out_dir, cycles: int = 10, skip: int |
     out = {
         "compensated_displacement_loss_percent": round(_loss(sc, s0), 5),
         "displacement_loss_percent": round(_loss(sh, s0), 5),
-        "compensator_step_per_cycle_um": {"no_hysteresis": s0 * 1e6, "hysteresis": sh * 1e6,
-                                          "compensated": sc * 1e6},
+        "compensator_step_per_cycle_um": {
+            "no_hysteresis": s0 * 1e6,
+            "hysteresis": sh * 1e6,
+            "compensated": sc * 1e6,
+        },
         "compensator_voltage_range_V": [ci["V_raw_min"], ci["V_raw_max"]],
         "compensator_clipped_fraction": ci["clipped_fraction"],
         "compensator_non_invertible_fraction": ci["non_invertible_fraction"],
@@ -335,8 +384,10 @@ def reproduction_entry(params: IDMParams, out_dir, cycles: int = 10, skip: int |
         ax1.plot(np.asarray(tr.t) * 1e3, np.asarray(tr.x1) * 1e6, styles[lab], label=lab)
     ax1.set_xlabel("t [ms]")
     ax1.set_ylabel("x1 [um]")
-    ax1.set_title(f"Fig. 10b: loss {out['displacement_loss_percent']:.2f} % -> "
-                  f"{out['compensated_displacement_loss_percent']:.3f} %")
+    ax1.set_title(
+        f"Fig. 10b: loss {out['displacement_loss_percent']:.2f} % -> "
+        f"{out['compensated_displacement_loss_percent']:.3f} %"
+    )
     ax1.legend()
     tt = np.linspace(0, 2 * float(desired.T), 2000)
     ax0.plot(tt * 1e3, np.asarray(desired.voltage(tt)), ":", label="desired V_d")

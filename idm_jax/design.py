@@ -124,12 +124,19 @@ def _boundary_x1(model: IDM, waveform, cycles: int, ts, config: SolverConfig, ma
     # success as a float (1/0): a boolean output of the core's custom reverse rule
     # would need a derivative of jnp.all under vmap, which JAX does not define
     ok = jnp.where(sol.result == diffrax.RESULTS.successful, 1.0, 0.0) * jnp.min(
-        jnp.where(jnp.isfinite(x1), 1.0, 0.0))
+        jnp.where(jnp.isfinite(x1), 1.0, 0.0)
+    )
     return x1, ok, sol.stats["num_steps"]
 
 
-def boundary_positions(params, waveform: AbstractWaveform, cycles: int,
-                       config: SolverConfig = DEFAULT_SOLVER, *, T_max: float | None = None):
+def boundary_positions(
+    params,
+    waveform: AbstractWaveform,
+    cycles: int,
+    config: SolverConfig = DEFAULT_SOLVER,
+    *,
+    T_max: float | None = None,
+):
     """x1 [m] at the period boundaries 0, T, ..., N T, a success flag (1.0 / 0.0) and
     the number of solver steps (traceable).
 
@@ -140,8 +147,11 @@ def boundary_positions(params, waveform: AbstractWaveform, cycles: int,
     if T_max is None:
         try:
             T_max = float(waveform.period)
-        except (TypeError, jax.errors.ConcretizationTypeError,
-                jax.errors.TracerArrayConversionError):
+        except (
+            TypeError,
+            jax.errors.ConcretizationTypeError,
+            jax.errors.TracerArrayConversionError,
+        ):
             T_max = 3e-3
     model = _model(params)
     max_steps = _max_steps(int(cycles), config, max(T_max, 3e-3))
@@ -151,8 +161,15 @@ def boundary_positions(params, waveform: AbstractWaveform, cycles: int,
     return _run(_boundary_x1, model, waveform, int(cycles), None, config, max_steps)
 
 
-def mean_velocity(params, waveform: AbstractWaveform, cycles: int = 4, skip: int = 2,
-                  config: SolverConfig = FAST_SOLVER, *, T_max: float | None = None):
+def mean_velocity(
+    params,
+    waveform: AbstractWaveform,
+    cycles: int = 4,
+    skip: int = 2,
+    config: SolverConfig = FAST_SOLVER,
+    *,
+    T_max: float | None = None,
+):
     r"""The mean velocity $\bar v$ [m/s] over cycles `skip`..`cycles` (module docstring).
 
     Returns ``(v, ok)``; `ok` is False where the solve failed (then `v` is NaN).
@@ -166,8 +183,13 @@ def mean_velocity(params, waveform: AbstractWaveform, cycles: int = 4, skip: int
     return jnp.where(ok, v, jnp.nan), ok
 
 
-def step_per_cycle(params, waveform: AbstractWaveform, cycles: int = 10, skip: int = 2,
-                   config: SolverConfig = DEFAULT_SOLVER) -> dict:
+def step_per_cycle(
+    params,
+    waveform: AbstractWaveform,
+    cycles: int = 10,
+    skip: int = 2,
+    config: SolverConfig = DEFAULT_SOLVER,
+) -> dict:
     """Mean step per cycle [m] after the transient, with a default-tolerance solve.
 
     Returns a dict: ``step_per_cycle`` [m], ``mean_velocity`` [m/s], ``steps`` (every
@@ -185,9 +207,15 @@ def step_per_cycle(params, waveform: AbstractWaveform, cycles: int = 10, skip: i
     x1 = np.asarray(x1)
     T = float(waveform.period)
     step = (x1[cycles] - x1[skip]) / (cycles - skip)
-    return {"step_per_cycle": float(step), "mean_velocity": float(step / T),
-            "steps": np.diff(x1).tolist(), "net_displacement": float(x1[-1] - x1[0]),
-            "cycles": int(cycles), "skip": int(skip), "T": T}
+    return {
+        "step_per_cycle": float(step),
+        "mean_velocity": float(step / T),
+        "steps": np.diff(x1).tolist(),
+        "net_displacement": float(x1[-1] - x1[0]),
+        "cycles": int(cycles),
+        "skip": int(skip),
+        "T": T,
+    }
 
 
 # ----------------------------------------------------------------------------------
@@ -258,8 +286,13 @@ class Constraints:
         else:
             lo, hi = self.period_bounds
             ok = ok and lo * (1 - 1e-12) <= T <= hi * (1 + 1e-12)
-        return {"V_max": float(V.max()), "V_min": float(V.min()), "slew_max": slew,
-                "T": T, "ok": bool(ok)}
+        return {
+            "V_max": float(V.max()),
+            "V_min": float(V.min()),
+            "slew_max": slew,
+            "T": T,
+            "ok": bool(ok),
+        }
 
 
 def _f64(tree):
@@ -326,8 +359,9 @@ class SuperellipseFamily(AbstractFamily):
     p_bounds: tuple[float, float] = eqx.field(static=True, default=(0.25, 8.0))
     rise_bounds: tuple[float, float] = eqx.field(static=True, default=(0.02, 0.98))
     fixed: tuple[str, ...] = eqx.field(static=True, default=())
-    start: tuple[float, float, float, float] = eqx.field(static=True,
-                                                         default=(2.0, 1 / 6, 100.0, 3e-3))
+    start: tuple[float, float, float, float] = eqx.field(
+        static=True, default=(2.0, 1 / 6, 100.0, 3e-3)
+    )
     # The superellipse's own orientation: the design direction's (False), or the
     # opposite one (True): a "backward" superellipse with p < 1 steps *forward*, and
     # further than any forward-oriented member (see the map, docs/design.md).
@@ -347,8 +381,13 @@ class SuperellipseFamily(AbstractFamily):
     def slew_limited(self) -> bool:
         return self.constraints.slew_limit is not None
 
-    def init(self, p: float | None = None, rise: float | None = None,
-             V_max: float | None = None, T: float | None = None) -> dict:
+    def init(
+        self,
+        p: float | None = None,
+        rise: float | None = None,
+        V_max: float | None = None,
+        T: float | None = None,
+    ) -> dict:
         """Unconstrained parameters of a start waveform (defaults: `start`, the paper's
         ellipse: p = 2, t_r/T = 1/6, 100 V, 3 ms)."""
         c = self.constraints
@@ -400,8 +439,14 @@ class SuperellipseFamily(AbstractFamily):
 
     def describe(self, theta) -> dict:
         p, rise, V_max, T = (float(x) for x in self._values(theta))
-        return {"p": p, "rise_fraction": rise, "t_r": rise * T, "V_max": V_max, "T": T,
-                "orientation": self.orientation}
+        return {
+            "p": p,
+            "rise_fraction": rise,
+            "t_r": rise * T,
+            "V_max": V_max,
+            "T": T,
+            "orientation": self.orientation,
+        }
 
     def summary(self, theta) -> dict:
         return {k: v for k, v in self.describe(theta).items() if k != "orientation"}
@@ -448,8 +493,11 @@ class FreeformFamily(AbstractFamily):
         R = float(g.max() - g.min())
         span = self._upper() - c.v_min
         V_span = min(V_span, span * (1 - 1e-3))
-        theta = {"a": jnp.asarray(np.asarray(f.a) / R), "b": jnp.asarray(np.asarray(f.b) / R),
-                 "amp": jnp.asarray(_logit(V_span / span))}
+        theta = {
+            "a": jnp.asarray(np.asarray(f.a) / R),
+            "b": jnp.asarray(np.asarray(f.b) / R),
+            "amp": jnp.asarray(_logit(V_span / span)),
+        }
         theta.update(self._period_theta(T))
         return _f64(theta)
 
@@ -492,16 +540,23 @@ class FreeformFamily(AbstractFamily):
     def describe(self, theta) -> dict:
         w = self.waveform(theta)
         _, _, _, _, A, T = self._values(theta)
-        return {"K": self.K, "T": float(T), "V_span": float(A), "a0": float(w.a0),
-                "a": np.asarray(w.a).tolist(), "b": np.asarray(w.b).tolist()}
+        return {
+            "K": self.K,
+            "T": float(T),
+            "V_span": float(A),
+            "a0": float(w.a0),
+            "a": np.asarray(w.a).tolist(),
+            "b": np.asarray(w.b).tolist(),
+        }
 
     def summary(self, theta) -> dict:
         _, _, _, _, A, T = self._values(theta)
         return {"T": float(T), "V_span": float(A)}
 
 
-def make_family(name: str, direction: str = "forward", constraints: Constraints | None = None,
-                **kwargs) -> AbstractFamily:
+def make_family(
+    name: str, direction: str = "forward", constraints: Constraints | None = None, **kwargs
+) -> AbstractFamily:
     """``"superellipse"`` or ``"freeform"``, with the given direction and constraints."""
     _sign(direction)
     constraints = Constraints() if constraints is None else constraints
@@ -529,8 +584,7 @@ def _batched(params) -> bool:
     return isinstance(params, IDMParams) and jnp.ndim(params.m1) > 0
 
 
-def _objective(theta, family: AbstractFamily, params, cycles: int, skip: int,
-               config: SolverConfig):
+def _objective(theta, family: AbstractFamily, params, cycles: int, skip: int, config: SolverConfig):
     # Maximise the velocity in the design direction: minimise -sign * v [mm/s].
     w = family.waveform(theta)
     T_max = family.constraints.T_max
@@ -546,8 +600,14 @@ def _objective(theta, family: AbstractFamily, params, cycles: int, skip: int,
 _value_and_grad = eqx.filter_jit(jax.value_and_grad(_objective, has_aux=True))
 
 
-def objective(theta, family: AbstractFamily, params=None, cycles: int = 4, skip: int = 2,
-              config: SolverConfig = FAST_SOLVER):
+def objective(
+    theta,
+    family: AbstractFamily,
+    params=None,
+    cycles: int = 4,
+    skip: int = 2,
+    config: SolverConfig = FAST_SOLVER,
+):
     """The design loss: ``-sign * mean velocity`` [mm/s] (batched params: the mean).
 
     Returns ``(loss, (v, ok))``. `params` may be an :class:`IDMParams` whose leaves
@@ -580,10 +640,18 @@ class DesignResult:
         return self.best_velocity - self.start_velocity
 
 
-def optimize(family: AbstractFamily, params=None, theta0: dict | None = None, *,
-             steps: int = 40, learning_rate: float = 0.05, cycles: int = 4, skip: int = 2,
-             config: SolverConfig = FAST_SOLVER,
-             callback: Callable[[int, dict], None] | None = None) -> DesignResult:
+def optimize(
+    family: AbstractFamily,
+    params=None,
+    theta0: dict | None = None,
+    *,
+    steps: int = 40,
+    learning_rate: float = 0.05,
+    cycles: int = 4,
+    skip: int = 2,
+    config: SolverConfig = FAST_SOLVER,
+    callback: Callable[[int, dict], None] | None = None,
+) -> DesignResult:
     """Adam on the family's unconstrained parameters; returns the best iterate.
 
     Every iterate is feasible by construction (see the module docstring). `params`
@@ -606,9 +674,14 @@ def optimize(family: AbstractFamily, params=None, theta0: dict | None = None, *,
                 "max_steps_per_ms in the SolverConfig"
             )
         gnorm = float(_tree_norm(g))
-        rec = {"iteration": i, "mean_velocity": float(v), "objective": float(s * v),
-               "grad_norm": gnorm, "seconds": time.perf_counter() - t0,
-               **family.summary(theta)}
+        rec = {
+            "iteration": i,
+            "mean_velocity": float(v),
+            "objective": float(s * v),
+            "grad_norm": gnorm,
+            "seconds": time.perf_counter() - t0,
+            **family.summary(theta),
+        }
         history.append(rec)
         if best is None or float(s * v) > best[0]:
             best = (float(s * v), theta)
@@ -618,21 +691,27 @@ def optimize(family: AbstractFamily, params=None, theta0: dict | None = None, *,
             break
         updates, state = opt.update(g, state, theta)
         theta = optax.apply_updates(theta, updates)
-    return DesignResult(family=family, theta=best[1], waveform=family.waveform(best[1]),
-                        history=history, start_velocity=history[0]["mean_velocity"],
-                        best_velocity=s * best[0], seconds=time.perf_counter() - t0)
+    return DesignResult(
+        family=family,
+        theta=best[1],
+        waveform=family.waveform(best[1]),
+        history=history,
+        start_velocity=history[0]["mean_velocity"],
+        best_velocity=s * best[0],
+        seconds=time.perf_counter() - t0,
+    )
 
 
 # ----------------------------------------------------------------------------------
 # Robust design: a batch of parameters around the nominal ones
 # ----------------------------------------------------------------------------------
 
-ROBUST_SPREAD = {"mu_s": 0.15, "mu_k": 0.15, "sigma0": 0.3, "sigma1": 0.3, "v_s": 0.3,
-                 "N": 0.1}
+ROBUST_SPREAD = {"mu_s": 0.15, "mu_k": 0.15, "sigma0": 0.3, "sigma1": 0.3, "v_s": 0.3, "N": 0.1}
 
 
-def sample_params(nominal: IDMParams | None = None, n: int = 8, spread: dict | None = None,
-                  seed: int = 0) -> IDMParams:
+def sample_params(
+    nominal: IDMParams | None = None, n: int = 8, spread: dict | None = None, seed: int = 0
+) -> IDMParams:
     """`n` parameter sets around `nominal`: each named parameter times a log-normal
     factor with the given relative std (default :data:`ROBUST_SPREAD`: friction
     levels, bristle stiffness and damping, Stribeck velocity, normal load). Hysteresis

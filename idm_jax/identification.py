@@ -106,8 +106,9 @@ def _stretch(free, params, results) -> np.ndarray:
     for res in results:
         for i, n in enumerate(res.names):
             if n in specs and np.all(np.isfinite(res.jacobian[:, i])):
-                c = float(np.linalg.norm(res.jacobian[:, i])
-                          * abs(specs[n].dvalue_dy(res.values[n])))
+                c = float(
+                    np.linalg.norm(res.jacobian[:, i]) * abs(specs[n].dvalue_dy(res.values[n]))
+                )
                 norm[n] = max(norm.get(n, 0.0), c)
     c = np.array([norm.get(n, np.nan) for n in free])
     ok = np.isfinite(c) & (c > 0)
@@ -162,17 +163,20 @@ class Identification:
         return self.fit.stderr
 
     def summary(self) -> str:
-        lines = [f"identified {len(self.fit.names)} parameters from {self.starts} starts "
-                 f"in {self.time_s:.1f} s ({'success' if self.success else 'FAILED'}; "
-                 f"drive: {self.drive})"]
+        lines = [
+            f"identified {len(self.fit.names)} parameters from {self.starts} starts "
+            f"in {self.time_s:.1f} s ({'success' if self.success else 'FAILED'}; "
+            f"drive: {self.drive})"
+        ]
         for st in self.stages:
-            lines.append(f"  stage {st.name}: {len(st.free)} free, {st.starts} starts, "
-                         f"{st.refined} refined, rmse {st.best_rmse * 1e9:.2f} nm, "
-                         f"{st.time_s:.1f} s")
+            lines.append(
+                f"  stage {st.name}: {len(st.free)} free, {st.starts} starts, "
+                f"{st.refined} refined, rmse {st.best_rmse * 1e9:.2f} nm, "
+                f"{st.time_s:.1f} s"
+            )
         for n in self.fit.names:
             mark = "" if n in self.determined else "  (not determined)"
-            lines.append(f"  {n:>8s} = {self.fit.values[n]: .6g} +- "
-                         f"{self.fit.stderr[n]:.3g}{mark}")
+            lines.append(f"  {n:>8s} = {self.fit.values[n]: .6g} +- {self.fit.stderr[n]:.3g}{mark}")
         for k, v in self.fit.rmse.items():
             lines.append(f"  rmse {k}: {v * 1e9:.2f} nm = {v / self.noise[k]:.2f} x noise")
         lines += [f"  warning: {w}" for w in self.warnings]
@@ -271,33 +275,49 @@ def _explained(res: FitResult) -> bool:
     return all(res.rmse[k] <= NOISE_TOLERANCE * res.noise[k] for k in res.rmse)
 
 
-def _stage(name, params, recs, free, starts, *, sources, refine, max_steps, progress,
-           scale_d33, solver):
+def _stage(
+    name, params, recs, free, starts, *, sources, refine, max_steps, progress, scale_d33, solver
+):
     """Screen `starts` by simulation, refine the best `refine` by batched LM.
 
     With several drive sources, the starts are screened under each, and the sources are
     refined in the order of their best screened residual until one explains the data to
     within its noise (the better fit is kept if none does)."""
     t0 = time.perf_counter()
-    screened = {src: _screen(params, recs, free, starts, drive=src, scale_d33=scale_d33)
-                for src in sources}
+    screened = {
+        src: _screen(params, recs, free, starts, drive=src, scale_d33=scale_d33) for src in sources
+    }
     order = sorted(screened, key=lambda src: screened[src][1][0])
     n_data = sum(len(r) for r in recs)
     top, drive, refined = None, order[0], 0
     for src in order:
         for rnd in range(ROUNDS):  # the next-best screened starts while none explains
-            picked = screened[src][0][rnd * refine:(rnd + 1) * refine]
+            picked = screened[src][0][rnd * refine : (rnd + 1) * refine]
             if not picked:
                 break
             if progress:
                 rms = np.sqrt(screened[src][1][rnd * refine] / n_data) * 1e9
-                print(f"identify {name}: {len(starts)} starts screened with the {src!r} "
-                      f"drive; refining {len(picked)} (round {rnd + 1}, best screened "
-                      f"{rms:.3g} nm)", flush=True, file=sys.stderr)
-            res = fit_batch(params, [recs] * len(picked), free, starts=picked, drive=src,
-                            config=IDENTIFY_CONFIG, max_steps=max_steps, progress=progress,
-                            label=f"identify {name}", solver=solver, until="best",
-                            chi2_tol=CHI2_TOL)
+                print(
+                    f"identify {name}: {len(starts)} starts screened with the {src!r} "
+                    f"drive; refining {len(picked)} (round {rnd + 1}, best screened "
+                    f"{rms:.3g} nm)",
+                    flush=True,
+                    file=sys.stderr,
+                )
+            res = fit_batch(
+                params,
+                [recs] * len(picked),
+                free,
+                starts=picked,
+                drive=src,
+                config=IDENTIFY_CONFIG,
+                max_steps=max_steps,
+                progress=progress,
+                label=f"identify {name}",
+                solver=solver,
+                until="best",
+                chi2_tol=CHI2_TOL,
+            )
             refined += len(picked)
             best = min(res, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
             if top is None or best.cost < top.cost:
@@ -306,9 +326,16 @@ def _stage(name, params, recs, free, starts, *, sources, refine, max_steps, prog
                 break
         if _explained(top):
             break
-    st = Stage(name=name, free=tuple(free), recordings=tuple(r.name for r in recs),
-               starts=len(starts) * len(sources), refined=refined,
-               best_rmse=top.rmse_total, time_s=time.perf_counter() - t0, drive=drive)
+    st = Stage(
+        name=name,
+        free=tuple(free),
+        recordings=tuple(r.name for r in recs),
+        starts=len(starts) * len(sources),
+        refined=refined,
+        best_rmse=top.rmse_total,
+        time_s=time.perf_counter() - t0,
+        drive=drive,
+    )
     return top, st
 
 
@@ -317,29 +344,39 @@ def _period(rec: Recording) -> float:
     if rec.drive:
         return float(rec.drive.get("T", 3e-3))
     V = rec.V - np.mean(rec.V)
-    ac = np.correlate(V, V, mode="full")[V.size - 1:]
+    ac = np.correlate(V, V, mode="full")[V.size - 1 :]
     lo = max(int(2e-4 / rec.dt), 2)
     if V.size // 2 <= lo:
         return float(rec.t[-1] - rec.t[0])
-    return float((lo + int(np.argmax(ac[lo:V.size // 2]))) * rec.dt)
+    return float((lo + int(np.argmax(ac[lo : V.size // 2]))) * rec.dt)
 
 
 def _shorten(rec: Recording, cycles: int) -> Recording:
     """The first `cycles` periods of a recording (for the screens)."""
-    n = int(np.searchsorted(rec.t - rec.t[0], cycles * _period(rec) * (1 + 1e-9),
-                            side="right"))
+    n = int(np.searchsorted(rec.t - rec.t[0], cycles * _period(rec) * (1 + 1e-9), side="right"))
     if n >= len(rec) - 1:
         return rec
     drv = dict(rec.drive, cycles=cycles) if rec.drive else None
     return dataclasses.replace(rec, t=rec.t[:n], V=rec.V[:n], x=rec.x[:n], drive=drv)
 
 
-def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *,
-             free: Sequence[str] | None = None, known: dict | None = None,
-             n_starts: int = 32, refine: int = 3, screen_cycles: int = 5,
-             drive: str = "auto", max_steps: int = 60, seed: int = 0,
-             solver=None, joint_solver=None, extra_starts: Sequence[dict] = (),
-             progress: bool = False) -> Identification:
+def identify(
+    recordings: Sequence[Recording],
+    params: IDMParams | None = None,
+    *,
+    free: Sequence[str] | None = None,
+    known: dict | None = None,
+    n_starts: int = 32,
+    refine: int = 3,
+    screen_cycles: int = 5,
+    drive: str = "auto",
+    max_steps: int = 60,
+    seed: int = 0,
+    solver=None,
+    joint_solver=None,
+    extra_starts: Sequence[dict] = (),
+    progress: bool = False,
+) -> Identification:
     """Identify the IDM's parameters from recordings, with no start values needed.
 
     **Arguments:**
@@ -369,8 +406,11 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
     """
     t_start = time.perf_counter()
     solver = default_solver() if solver is None else check_solver(solver)
-    joint_solver = (GaussNewtonArmijo(rtol=1e-6, atol=1e-6) if joint_solver is None
-                    else check_solver(joint_solver))
+    joint_solver = (
+        GaussNewtonArmijo(rtol=1e-6, atol=1e-6)
+        if joint_solver is None
+        else check_solver(joint_solver)
+    )
     recordings = list(recordings)
     if not recordings:
         raise FitError("identify needs at least one recording")
@@ -380,8 +420,7 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
     free = default_free(recordings, known) if free is None else tuple(free)
     clash = sorted(set(free) & set(known))
     if clash:
-        raise FitError(f"{', '.join(clash)}: given as known, so not fitted; drop them "
-                       f"from free")
+        raise FitError(f"{', '.join(clash)}: given as known, so not fitted; drop them from free")
     unknown = [n for n in free if n not in PARAMETER_TABLE]
     if unknown:
         raise FitError(f"unknown parameter(s) {unknown}: use the model's symbols")
@@ -390,8 +429,7 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
     fixed = [r for r in recordings if r.experiment == "fixed_body"]
     stepping = [r for r in recordings if r.experiment == "stepping"]
     has_drive = all(bool(r.drive) for r in recordings)
-    candidates = ([drive] if drive != "auto" else (["held", "drive"] if has_drive
-                                                   else ["held"]))
+    candidates = [drive] if drive != "auto" else (["held", "drive"] if has_drive else ["held"])
     stages: list[Stage] = []
     stage_fits: list[FitResult] = []
     n_tried = 0
@@ -401,9 +439,19 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
     chosen = candidates[0]
     if fixed and hyst:
         starts = _with_extra(_draw(hyst, n_starts, rng, base), extra_starts, hyst)
-        top, st = _stage("hysteresis", current, fixed, hyst, starts, sources=candidates,
-                         refine=refine, max_steps=max_steps, progress=progress,
-                         scale_d33="d33" in hyst, solver=solver)
+        top, st = _stage(
+            "hysteresis",
+            current,
+            fixed,
+            hyst,
+            starts,
+            sources=candidates,
+            refine=refine,
+            max_steps=max_steps,
+            progress=progress,
+            scale_d33="d33" in hyst,
+            solver=solver,
+        )
         stages.append(st)
         stage_fits.append(top)
         n_tried += st.starts
@@ -415,13 +463,26 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
         stage2_free = hyst + fric
     if stepping and stage2_free:
         short = [_shorten(r, screen_cycles) for r in stepping]
-        starts = _with_extra(_draw(stage2_free, n_starts * (2 if len(stage2_free) > 6
-                                                              else 1), rng,
-                                   current.to_floats()), extra_starts, stage2_free)
-        top, st = _stage("friction" if fixed and hyst else "joint-screen", current, short,
-                         stage2_free, starts, sources=candidates, refine=refine,
-                         max_steps=max_steps, progress=progress, scale_d33=False,
-                         solver=solver)
+        starts = _with_extra(
+            _draw(
+                stage2_free, n_starts * (2 if len(stage2_free) > 6 else 1), rng, current.to_floats()
+            ),
+            extra_starts,
+            stage2_free,
+        )
+        top, st = _stage(
+            "friction" if fixed and hyst else "joint-screen",
+            current,
+            short,
+            stage2_free,
+            starts,
+            sources=candidates,
+            refine=refine,
+            max_steps=max_steps,
+            progress=progress,
+            scale_d33=False,
+            solver=solver,
+        )
         stages.append(st)
         stage_fits.append(top)
         n_tried += st.starts
@@ -429,27 +490,54 @@ def identify(recordings: Sequence[Recording], params: IDMParams | None = None, *
         current = current.replace(**top.values)
     # stage 3: everything, every recording, full length
     t3 = time.perf_counter()
-    final = fit_batch(current, [recordings], list(free), drive=chosen, max_steps=max_steps,
-                      config=IDENTIFY_CONFIG,
-                      progress=progress, label="identify joint",
-                      solver=joint_solver, chi2_tol=CHI2_TOL,
-                      stretch=_stretch(free, current, stage_fits))[0]
+    final = fit_batch(
+        current,
+        [recordings],
+        list(free),
+        drive=chosen,
+        max_steps=max_steps,
+        config=IDENTIFY_CONFIG,
+        progress=progress,
+        label="identify joint",
+        solver=joint_solver,
+        chi2_tol=CHI2_TOL,
+        stretch=_stretch(free, current, stage_fits),
+    )[0]
     if final.status in (SOLVER_FAILED, ODE_FAILED):  # Gauss-Newton left the region
-        final = fit_batch(current, [recordings], list(free), drive=chosen,
-                          max_steps=max_steps, config=IDENTIFY_CONFIG, progress=progress,
-                          label="identify joint (Levenberg-Marquardt)", solver=solver,
-                          chi2_tol=CHI2_TOL)[0]
-    stages.append(Stage(name="joint", free=tuple(free),
-                        recordings=tuple(r.name for r in recordings), starts=1, refined=1,
-                        best_rmse=final.rmse_total, time_s=time.perf_counter() - t3,
-                        drive=chosen))
+        final = fit_batch(
+            current,
+            [recordings],
+            list(free),
+            drive=chosen,
+            max_steps=max_steps,
+            config=IDENTIFY_CONFIG,
+            progress=progress,
+            label="identify joint (Levenberg-Marquardt)",
+            solver=solver,
+            chi2_tol=CHI2_TOL,
+        )[0]
+    stages.append(
+        Stage(
+            name="joint",
+            free=tuple(free),
+            recordings=tuple(r.name for r in recordings),
+            starts=1,
+            refined=1,
+            best_rmse=final.rmse_total,
+            time_s=time.perf_counter() - t3,
+            drive=chosen,
+        )
+    )
     notes = []
     if not stepping:
-        notes.append("the recordings hold no stepping run: the friction parameters "
-                     "(mu_s, mu_k, sigma0, sigma1, sigma2, v_s) do not act on a fixed body "
-                     "and were not fitted")
-    return _finish(final, stages, n_tried + 1, chosen, time.perf_counter() - t_start, notes,
-                   recordings)
+        notes.append(
+            "the recordings hold no stepping run: the friction parameters "
+            "(mu_s, mu_k, sigma0, sigma1, sigma2, v_s) do not act on a fixed body "
+            "and were not fitted"
+        )
+    return _finish(
+        final, stages, n_tried + 1, chosen, time.perf_counter() - t_start, notes, recordings
+    )
 
 
 def _period_blocks(final: FitResult, recordings) -> list[np.ndarray]:
@@ -474,27 +562,52 @@ def _robust(final: FitResult, recordings) -> FitResult:
     rob = robust_stderr(final.jacobian, r, blocks)
     stderr = {n: float(max(final.stderr[n], rob[i])) for i, n in enumerate(final.names)}
     specs = make_specs(as_idm(final.model), final.names)
-    return dataclasses.replace(final, stderr=stderr,
-                               determined=determined(final.values, stderr, specs))
+    return dataclasses.replace(
+        final, stderr=stderr, determined=determined(final.values, stderr, specs)
+    )
 
 
-def _finish(final: FitResult, stages, n_tried, drive, t_el, notes=(),
-            recordings=()) -> Identification:
+def _finish(
+    final: FitResult, stages, n_tried, drive, t_el, notes=(), recordings=()
+) -> Identification:
     final = _robust(final, recordings) if recordings else final
     warnings = list(notes) + list(final.warnings)
     noise = {k: float(v) for k, v in final.noise.items()}
-    bad = {k: final.rmse[k] / noise[k] for k in final.rmse
-           if not (noise[k] > 0 and final.rmse[k] <= NOISE_TOLERANCE * noise[k])}
+    bad = {
+        k: final.rmse[k] / noise[k]
+        for k in final.rmse
+        if not (noise[k] > 0 and final.rmse[k] <= NOISE_TOLERANCE * noise[k])
+    }
     for k, ratio in bad.items():
-        warnings.append(f"{k}: the fitted model leaves {ratio:.1f}x the noise "
-                        f"({final.rmse[k] * 1e9:.2f} nm against {noise[k] * 1e9:.2f} nm): "
-                        f"the model misses something there (run `idm diagnose`)")
+        warnings.append(
+            f"{k}: the fitted model leaves {ratio:.1f}x the noise "
+            f"({final.rmse[k] * 1e9:.2f} nm against {noise[k] * 1e9:.2f} nm): "
+            f"the model misses something there (run `idm diagnose`)"
+        )
     success = bool(final.success and not bad)
     params = final.model if isinstance(final.model, IDMParams) else final.model.params
-    return Identification(fit=final, params=params, stages=stages, noise=noise,
-                          success=success, determined=list(final.determined),
-                          starts=int(n_tried), drive=drive, warnings=warnings, time_s=t_el)
+    return Identification(
+        fit=final,
+        params=params,
+        stages=stages,
+        noise=noise,
+        success=success,
+        determined=list(final.determined),
+        starts=int(n_tried),
+        drive=drive,
+        warnings=warnings,
+        time_s=t_el,
+    )
 
 
-__all__ = ["DEFAULT_FREE", "FRICTION", "HYSTERESIS", "Identification", "NOISE_TOLERANCE",
-           "SEARCH_BOX", "Stage", "default_free", "identify"]
+__all__ = [
+    "DEFAULT_FREE",
+    "FRICTION",
+    "HYSTERESIS",
+    "Identification",
+    "NOISE_TOLERANCE",
+    "SEARCH_BOX",
+    "Stage",
+    "default_free",
+    "identify",
+]

@@ -114,8 +114,10 @@ class Recording:
         if source not in DRIVE_SOURCES:
             raise DataError(f"drive source {source!r} is unknown: use one of {DRIVE_SOURCES}")
         if source == "drive" and not self.drive:
-            raise DataError(f"{self.name}: no 'drive' object to simulate from; use the V "
-                            f"column (source 'held' or 'linear')")
+            raise DataError(
+                f"{self.name}: no 'drive' object to simulate from; use the V "
+                f"column (source 'held' or 'linear')"
+            )
         if self.drive and source in ("drive", "auto"):
             return drive_to_waveform(self.drive)
         if source == "held":
@@ -179,8 +181,9 @@ def _read_text(path: Path) -> str:
         with open(path, newline="", encoding="utf-8-sig") as fh:
             return fh.read()
     except UnicodeDecodeError as exc:
-        raise DataError(f"{path}: not a UTF-8 text file (byte {exc.start}): save it as "
-                        f"UTF-8 CSV text") from None
+        raise DataError(
+            f"{path}: not a UTF-8 text file (byte {exc.start}): save it as UTF-8 CSV text"
+        ) from None
     except OSError as exc:
         raise DataError(f"{path}: cannot be read ({exc.strerror or exc})") from None
 
@@ -192,9 +195,14 @@ def _csv_row(path, line: str, row: int) -> list[str]:
         raise _fail(path, f"is not CSV text ({exc or 'an empty row'})", row) from None
 
 
-def read_recording(path, experiment: str = "stepping", drive: dict | None = None,
-                   check_units: bool = True, v_limit: float = V_LIMIT,
-                   sensor_range: float = SENSOR_RANGE) -> Recording:
+def read_recording(
+    path,
+    experiment: str = "stepping",
+    drive: dict | None = None,
+    check_units: bool = True,
+    v_limit: float = V_LIMIT,
+    sensor_range: float = SENSOR_RANGE,
+) -> Recording:
     """Read and validate one recording CSV (see the module docstring).
 
     `v_limit` [V] and `sensor_range` [m] are the rig's limits (default: the paper's
@@ -217,8 +225,12 @@ def read_recording(path, experiment: str = "stepping", drive: dict | None = None
     header = [h.strip() for h in _csv_row(path, lines[i], header_row)]
     dups = sorted({h for h in header if header.count(h) > 1})
     if dups:
-        raise _fail(path, f"column(s) {', '.join(dups)} appear twice in the header "
-                          f"{header}; rename or drop the duplicate", header_row)
+        raise _fail(
+            path,
+            f"column(s) {', '.join(dups)} appear twice in the header "
+            f"{header}; rename or drop the duplicate",
+            header_row,
+        )
     missing = [c for c in REQUIRED if c not in header]
     if missing:
         hint = ""
@@ -228,8 +240,10 @@ def read_recording(path, experiment: str = "stepping", drive: dict | None = None
             if m.lower() in lower:
                 hint += f" (found {lower[m.lower()]!r}: column names are case-sensitive)"
             else:
-                near = difflib.get_close_matches(m, others, n=1, cutoff=0.5) or [
-                    h for h in others if h.lower().startswith(m.lower())][:1]
+                near = (
+                    difflib.get_close_matches(m, others, n=1, cutoff=0.5)
+                    or [h for h in others if h.lower().startswith(m.lower())][:1]
+                )
                 if near:
                     hint += f" (did you mean {near[0]!r} for {m!r}?)"
         raise _fail(
@@ -266,17 +280,34 @@ def read_recording(path, experiment: str = "stepping", drive: dict | None = None
                 header_row + 1 + j,
             )
     rec = Recording(
-        t=arrays["t"], V=arrays["V"], x=arrays["x"], name=path.name, experiment=experiment,
-        drive=drive, comments=comments,
+        t=arrays["t"],
+        V=arrays["V"],
+        x=arrays["x"],
+        name=path.name,
+        experiment=experiment,
+        drive=drive,
+        comments=comments,
         extra={h: a for h, a in arrays.items() if h not in REQUIRED},
     )
-    validate_recording(rec, path=path, header_row=header_row, check_units=check_units,
-                       v_limit=v_limit, sensor_range=sensor_range)
+    validate_recording(
+        rec,
+        path=path,
+        header_row=header_row,
+        check_units=check_units,
+        v_limit=v_limit,
+        sensor_range=sensor_range,
+    )
     return rec
 
 
-def validate_recording(rec: Recording, path=None, header_row: int = 1, check_units=True,
-                       v_limit: float = V_LIMIT, sensor_range: float = SENSOR_RANGE):
+def validate_recording(
+    rec: Recording,
+    path=None,
+    header_row: int = 1,
+    check_units=True,
+    v_limit: float = V_LIMIT,
+    sensor_range: float = SENSOR_RANGE,
+):
     """Check a recording's content; raise :class:`DataError` or warn with the fix."""
     path = path or rec.name
     if rec.t.size < 2:
@@ -371,8 +402,9 @@ def _read_limits(cj: Path, meta: dict) -> dict[str, float]:
     if limits is None:
         return {}
     if not isinstance(limits, dict):
-        raise DataError(f"{cj}: 'limits' must be an object such as "
-                        f'{{"V_max": 300.0, "x_max": 5e-5}}')
+        raise DataError(
+            f'{cj}: \'limits\' must be an object such as {{"V_max": 300.0, "x_max": 5e-5}}'
+        )
     unknown = sorted(str(k) for k in limits if k not in LIMIT_KEYS)
     if unknown:
         raise DataError(f"{cj}: unknown limit(s) {unknown}; use V_max [V] and x_max [m]")
@@ -398,8 +430,9 @@ def read_case(path) -> Case:
     try:
         meta = json.loads(_read_text(cj))
     except json.JSONDecodeError as exc:
-        raise DataError(f"{cj}: malformed JSON at line {exc.lineno}, column {exc.colno}: "
-                        f"{exc.msg}") from None
+        raise DataError(
+            f"{cj}: malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
+        ) from None
     except RecursionError:
         raise DataError(f"{cj}: nested too deeply to be a case.json") from None
     if not isinstance(meta, dict):
@@ -417,8 +450,9 @@ def read_case(path) -> Case:
         raise DataError(f"{cj}: unknown parameter(s) {unknown}; use the model's symbols")
     bad = [k for k, v in params.items() if not _number(v)]
     if bad:
-        raise DataError(f"{cj}: parameter(s) {bad} must be finite numbers, got "
-                        f"{[params[k] for k in bad]}")
+        raise DataError(
+            f"{cj}: parameter(s) {bad} must be finite numbers, got {[params[k] for k in bad]}"
+        )
     limits = _read_limits(cj, meta)
     v_limit, sensor_range = limits.get("V_max", V_LIMIT), limits.get("x_max", SENSOR_RANGE)
     root = path.resolve()
@@ -433,8 +467,9 @@ def read_case(path) -> Case:
             f = (path / name).resolve()
             inside, exists = root in f.parents, f.is_file()
         except (OSError, ValueError) as exc:  # a NUL byte, a name too long, ...
-            raise DataError(f"{cj}: recordings[{j}] names {name!r}, which cannot be a "
-                            f"file ({exc})") from None
+            raise DataError(
+                f"{cj}: recordings[{j}] names {name!r}, which cannot be a file ({exc})"
+            ) from None
         if not inside:
             raise DataError(
                 f"{cj}: recordings[{j}] names {name!r}, outside the case folder; "
@@ -459,18 +494,30 @@ def read_case(path) -> Case:
         names = [r.name for r in out]
         if name in names:
             raise DataError(f"{cj}: recordings[{j}] names {name!r} a second time")
-        out.append(read_recording(f, experiment=exp, drive=drive, v_limit=v_limit,
-                                  sensor_range=sensor_range))
+        out.append(
+            read_recording(
+                f, experiment=exp, drive=drive, v_limit=v_limit, sensor_range=sensor_range
+            )
+        )
         out[-1].name = name
-    return Case(path=path, description=str(meta.get("description", "")),
-                parameters={k: float(v) for k, v in params.items()}, recordings=out,
-                limits=limits)
+    return Case(
+        path=path,
+        description=str(meta.get("description", "")),
+        parameters={k: float(v) for k, v in params.items()},
+        recordings=out,
+        limits=limits,
+    )
 
 
-def write_case(path, recordings: list[Recording], description: str = "",
-               parameters: dict[str, float] | None = None, overwrite: bool = False,
-               extra_meta: dict[str, Any] | None = None,
-               limits: dict[str, float] | None = None) -> Path:
+def write_case(
+    path,
+    recordings: list[Recording],
+    description: str = "",
+    parameters: dict[str, float] | None = None,
+    overwrite: bool = False,
+    extra_meta: dict[str, Any] | None = None,
+    limits: dict[str, float] | None = None,
+) -> Path:
     """Write a case folder: the recordings as CSV files and ``case.json``.
 
     Every target is checked before anything is written (no half-written case);
@@ -491,8 +538,11 @@ def write_case(path, recordings: list[Recording], description: str = "",
         if rec.drive:
             item["drive"] = rec.drive
         items.append(item)
-    meta: dict[str, Any] = {"description": description, "parameters": parameters or {},
-                            "recordings": items}
+    meta: dict[str, Any] = {
+        "description": description,
+        "parameters": parameters or {},
+        "recordings": items,
+    }
     if limits:
         meta["limits"] = dict(limits)
     if extra_meta:

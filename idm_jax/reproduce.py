@@ -106,13 +106,13 @@ def _loss_percent(step_h: float, step_0: float) -> float:
     return 100.0 * (1.0 - step_h / step_0)
 
 
-def _secant_search(f, lo: float, hi: float, target: float, tol: float = 1e-3,
-                   max_iter: int = 30):
+def _secant_search(f, lo: float, hi: float, target: float, tol: float = 1e-3, max_iter: int = 30):
     """Solve f(x) = target for a monotone f on [lo, hi] (Illinois regula falsi)."""
     flo, fhi = f(lo) - target, f(hi) - target
     if flo * fhi > 0:
         raise RuntimeError(
-            f"target {target} not bracketed on [{lo}, {hi}]: f - target = {flo}, {fhi}")
+            f"target {target} not bracketed on [{lo}, {hi}]: f - target = {flo}, {fhi}"
+        )
     side = 0
     x = lo
     for _ in range(max_iter):
@@ -147,10 +147,13 @@ def _quiet(message: str) -> None:
     pass
 
 
-def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
-                     target_loss: float = PAPER_LOSS_PERCENT,
-                     base: IDMParams | None = None,
-                     progress: Callable[[str], None] | None = None) -> Reproduction:
+def run_reproduction(
+    cycles: int = 10,
+    n_per_cycle: int = 300,
+    target_loss: float = PAPER_LOSS_PERCENT,
+    base: IDMParams | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Reproduction:
     """Simulate Section 6 and search the Bouc-Wen scale that gives `target_loss` percent.
 
     Returns a :class:`Reproduction`; ``summary`` holds ``step_per_cycle_um`` (chosen
@@ -161,14 +164,17 @@ def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
     say = _quiet if progress is None else progress
     if cycles < 4:
         raise ValueError(
-            f"cycles must be >= 4 (two start-up cycles, then a steady state), got {cycles}")
+            f"cycles must be >= 4 (two start-up cycles, then a steady state), got {cycles}"
+        )
     base = IDMParams() if base is None else base
     run = _Runner(cycles, n_per_cycle)
     p_none = base.replace(alpha=0.0, beta=0.0, gamma=0.0)
     p_lit = base.replace(**LITERAL_BOUC_WEN)
 
-    say(f"simulating the 4 drives without hysteresis, {cycles} cycles each (the first "
-        f"simulation compiles)")
+    say(
+        f"simulating the 4 drives without hysteresis, {cycles} cycles each (the first "
+        f"simulation compiles)"
+    )
     trajs = {("none", k): run(p_none, k) for k in WAVEFORM_KEYS}
     step0 = {k: step_per_cycle(trajs[("none", k)], cycles) for k in WAVEFORM_KEYS}
     s0 = step0["ellipse_forward"]
@@ -198,8 +204,10 @@ def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
     for k in WAVEFORM_KEYS:
         trajs[("chosen", k)] = run(p_chosen, k)
         trajs[("literal", k)] = run(p_lit, k)
-    steps = {lab: {k: step_per_cycle(trajs[(lab, k)], cycles) for k in WAVEFORM_KEYS}
-             for lab in ("none", "chosen", "literal")}
+    steps = {
+        lab: {k: step_per_cycle(trajs[(lab, k)], cycles) for k in WAVEFORM_KEYS}
+        for lab in ("none", "chosen", "literal")
+    }
     loss = _loss_percent(steps["chosen"]["ellipse_forward"], s0)
 
     tl = trajs[("literal", "ellipse_forward")]
@@ -214,32 +222,34 @@ def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
             "claim": "hysteresis reduces the displacement of the main body (Fig. 8b)",
             "confirmed": bool(0 < ell_f < s0),
             "evidence": f"forward ellipse: {s0 * 1e6:.4f} um/cycle without hysteresis, "
-                        f"{ell_f * 1e6:.4f} um/cycle with it ({loss:.2f} % loss; the size of "
-                        f"the loss is fitted through the Bouc-Wen scale, its sign is not: it is "
-                        f"positive and grows with the scale, "
-                        f"{', '.join(f'{b:.2f} %' for _, b in grid)} at "
-                        f"{', '.join(f'{a / scale:g}' for a, _ in grid)} x the chosen scale)",
+            f"{ell_f * 1e6:.4f} um/cycle with it ({loss:.2f} % loss; the size of "
+            f"the loss is fitted through the Bouc-Wen scale, its sign is not: it is "
+            f"positive and grows with the scale, "
+            f"{', '.join(f'{b:.2f} %' for _, b in grid)} at "
+            f"{', '.join(f'{a / scale:g}' for a, _ in grid)} x the chosen scale)",
         },
         {
             "claim": "the literal Bouc-Wen values (alpha=10, beta=0.06, gamma=-0.06) give the "
-                     "paper's 9.4 % loss",
-            "confirmed": bool(abs(_loss_percent(steps["literal"]["ellipse_forward"], s0)
-                                  - PAPER_LOSS_PERCENT) < 1.0),
+            "paper's 9.4 % loss",
+            "confirmed": bool(
+                abs(_loss_percent(steps["literal"]["ellipse_forward"], s0) - PAPER_LOSS_PERCENT)
+                < 1.0
+            ),
             "evidence": f"they give {steps['literal']['ellipse_forward'] * 1e6:.3f} um/cycle on "
-                        f"the forward ellipse (the body runs backwards); max k_p h / max F_p = "
-                        f"{kh / Fp:.2f}",
+            f"the forward ellipse (the body runs backwards); max k_p h / max F_p = "
+            f"{kh / Fp:.2f}",
         },
         {
             "claim": "the ellipse drive beats the triangle in forward motion (Fig. 9b)",
             "confirmed": bool(ell_f > tri_f and ell_f > 0),
             "evidence": f"ellipse {ell_f * 1e6:.4f} um/cycle vs triangle {tri_f * 1e6:.4f} "
-                        f"um/cycle (ratio {ell_f / tri_f:.2f})",
+            f"um/cycle (ratio {ell_f / tri_f:.2f})",
         },
         {
             "claim": "the ellipse drive beats the triangle in backward motion (Fig. 9d)",
             "confirmed": bool(ell_b < tri_b and ell_b < 0),
             "evidence": f"ellipse {ell_b * 1e6:.4f} um/cycle vs triangle {tri_b * 1e6:.4f} "
-                        f"um/cycle (ratio {ell_b / tri_b:.2f})",
+            f"um/cycle (ratio {ell_b / tri_b:.2f})",
         },
     ]
     summary = {
@@ -251,7 +261,8 @@ def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
             **LITERAL_BOUC_WEN,
             "step_per_cycle_um": um(steps["literal"]),
             "hysteresis_displacement_loss_percent": round(
-                _loss_percent(steps["literal"]["ellipse_forward"], s0), 2),
+                _loss_percent(steps["literal"]["ellipse_forward"], s0), 2
+            ),
             "max_kp_h_over_max_Fp": round(kh / Fp, 3),
         },
         "chosen": {
@@ -261,30 +272,35 @@ def run_reproduction(cycles: int = 10, n_per_cycle: int = 300,
             "scale_of_literal": scale,
             "loss_vs_scale": [{"scale": a, "loss_percent": round(b, 4)} for a, b in grid],
             "rule": "(alpha, beta, gamma) = scale * (10, 0.06, -0.06): the paper's identified "
-                    "values divided by one common regressor scaling, the scale chosen so that "
-                    "the forward-ellipse displacement loss is 9.4 %",
+            "values divided by one common regressor scaling, the scale chosen so that "
+            "the forward-ellipse displacement loss is 9.4 %",
             "hysteresis_displacement_loss_percent": round(loss, 4),
         },
         "alternative_alpha_only": {
-            "alpha": alpha_only, "beta": 0.06, "gamma": -0.06,
+            "alpha": alpha_only,
+            "beta": 0.06,
+            "gamma": -0.06,
             "hysteresis_displacement_loss_percent": round(loss_alpha, 4),
             "note": "alpha alone scaled, beta and gamma literal: h saturates within ~8 V of "
-                    "each reversal (a nearly rectangular loop); not used",
+            "each reversal (a nearly rectangular loop); not used",
         },
         "claims": claims,
         "method": {
             "cycles": cycles,
             "step_per_cycle": f"mean advance of x1 per period over the last {max(1, cycles // 2)} "
-                              "cycles (after the start-up transient)",
+            "cycles (after the start-up transient)",
             "loss": "100 (1 - step_with_hysteresis / step_without) on the forward ellipse",
             "drive": "V_max = 100 V, T = 3 ms, t_r = 0.5 ms",
             "simulations": run.count,
         },
         "parameters": p_chosen.to_floats(),
     }
-    return Reproduction(summary=summary, trajectories=trajs,
-                        params={"none": p_none, "chosen": p_chosen, "literal": p_lit},
-                        cycles=cycles)
+    return Reproduction(
+        summary=summary,
+        trajectories=trajs,
+        params={"none": p_none, "chosen": p_chosen, "literal": p_lit},
+        cycles=cycles,
+    )
 
 
 # Figures -------------------------------------------------------------------------
@@ -329,8 +345,7 @@ def figures(rep: Reproduction) -> dict:
     ax.plot(np.asarray(e0.t) * ms, np.asarray(e0.x1) * um, "k-", label="without hysteresis")
     ax.plot(t * ms, np.asarray(ef.x1) * um, "r--", label="with hysteresis")
     loss = rep.summary["hysteresis_displacement_loss_percent"]
-    ax.set(xlabel="t [ms]", ylabel="x1 [um]",
-           title=f"Fig. 8b: main body ({loss:.1f} % loss)")
+    ax.set(xlabel="t [ms]", ylabel="x1 [um]", title=f"Fig. 8b: main body ({loss:.1f} % loss)")
     ax.legend()
     ax.grid(alpha=0.3)
     save(fig, "fig8b_displacement_hysteresis.png")
@@ -385,8 +400,12 @@ def figures(rep: Reproduction) -> dict:
     tl = tr[("literal", "ellipse_forward")]
     ax.plot(np.asarray(e0.t) * ms, np.asarray(e0.x1) * um, "k-", label="no hysteresis")
     ax.plot(t * ms, np.asarray(ef.x1) * um, "r--", label="chosen (9.4 % loss)")
-    ax.plot(np.asarray(tl.t) * ms, np.asarray(tl.x1) * um, "m-.",
-            label="literal alpha=10, beta=-gamma=0.06")
+    ax.plot(
+        np.asarray(tl.t) * ms,
+        np.asarray(tl.x1) * um,
+        "m-.",
+        label="literal alpha=10, beta=-gamma=0.06",
+    )
     ax.set(xlabel="t [ms]", ylabel="x1 [um]", title="Defect 3: literal Bouc-Wen values")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
@@ -425,8 +444,10 @@ def _markdown(summary: dict) -> str:
         "|---|---|---|---|",
     ]
     for k in WAVEFORM_KEYS:
-        lines.append(f"| {k.replace('_', ' ')} | {s0[k]:+.4f} | {s[k]:+.4f} | "
-                     f"{lit['step_per_cycle_um'][k]:+.3f} |")
+        lines.append(
+            f"| {k.replace('_', ' ')} | {s0[k]:+.4f} | {s[k]:+.4f} | "
+            f"{lit['step_per_cycle_um'][k]:+.3f} |"
+        )
     lines += ["", "## The paper's claims", ""]
     for c in summary["claims"]:
         verdict = "**confirmed**" if c["confirmed"] else "**refuted**"
@@ -440,7 +461,7 @@ def _markdown(summary: dict) -> str:
         f"on the rise): the effective stroke "
         f"d33 V - h reverses, and the forward ellipse drive moves the body "
         f"{lit['step_per_cycle_um']['ellipse_forward']:+.2f} um per cycle (a "
-        f"{lit['hysteresis_displacement_loss_percent']:.0f} % \"loss\"), not the paper's "
+        f'{lit["hysteresis_displacement_loss_percent"]:.0f} % "loss"), not the paper\'s '
         f"9.4 % loss.",
         "",
         f"Chosen: {ch['rule']}. The search gives scale = {ch['scale_of_literal']:.6g}, i.e. "
@@ -504,11 +525,16 @@ def existing_outputs(out_dir) -> list[Path]:
     return [out_dir / f for f in OUTPUT_FILES + COMPENSATOR_FILES if (out_dir / f).exists()]
 
 
-def write_reproduction(out_dir, force: bool = False, cycles: int = 10, n_per_cycle: int = 300,
-                       target_loss: float = PAPER_LOSS_PERCENT,
-                       compensator: bool = True,
-                       progress: Callable[[str], None] | None = None,
-                       meta: dict | None = None) -> Reproduction:
+def write_reproduction(
+    out_dir,
+    force: bool = False,
+    cycles: int = 10,
+    n_per_cycle: int = 300,
+    target_loss: float = PAPER_LOSS_PERCENT,
+    compensator: bool = True,
+    progress: Callable[[str], None] | None = None,
+    meta: dict | None = None,
+) -> Reproduction:
     """Run the reproduction and write the PNGs, ``reproduction.json`` and ``reproduction.md``.
 
     Refuses (``FileExistsError``) to overwrite any of those files unless `force`.
@@ -525,8 +551,9 @@ def write_reproduction(out_dir, force: bool = False, cycles: int = 10, n_per_cyc
             f"choose another directory)"
         )
     out_dir.mkdir(parents=True, exist_ok=True)
-    rep = run_reproduction(cycles=cycles, n_per_cycle=n_per_cycle, target_loss=target_loss,
-                           progress=progress)
+    rep = run_reproduction(
+        cycles=cycles, n_per_cycle=n_per_cycle, target_loss=target_loss, progress=progress
+    )
     say(f"drawing the figures into {out_dir}")
     make_figures(rep, out_dir)
     if compensator:
@@ -537,7 +564,8 @@ def write_reproduction(out_dir, force: bool = False, cycles: int = 10, n_per_cyc
     if meta:
         rep.summary.update(meta)
     (out_dir / "reproduction.json").write_text(
-        json.dumps(_clean(rep.summary), indent=2, default=_json_default) + "\n")
+        json.dumps(_clean(rep.summary), indent=2, default=_json_default) + "\n"
+    )
     (out_dir / "reproduction.md").write_text(_markdown(rep.summary))
     return rep
 

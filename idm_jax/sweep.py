@@ -36,10 +36,21 @@ from ._params import PARAMETER_TABLE, IDMParams, ParameterError
 
 WAVEFORM_KEYS = ("shape", "direction", "amplitude", "period", "rise", "p")
 SHAPES = {"ellipse": 2.0, "triangle": 1.0, "superellipse": None}
-RESULT_COLUMNS = ("step_per_cycle_um", "net_displacement_um", "velocity_mm_per_s",
-                  "h_final_um", "num_steps", "success")
-_WAVE_DEFAULTS = {"shape": "ellipse", "direction": "forward", "amplitude": 100.0,
-                  "period": 3e-3, "rise": 5e-4}
+RESULT_COLUMNS = (
+    "step_per_cycle_um",
+    "net_displacement_um",
+    "velocity_mm_per_s",
+    "h_final_um",
+    "num_steps",
+    "success",
+)
+_WAVE_DEFAULTS = {
+    "shape": "ellipse",
+    "direction": "forward",
+    "amplitude": 100.0,
+    "period": 3e-3,
+    "rise": 5e-4,
+}
 _SOLVER_KEYS = ("rtol", "atol", "pcoeff", "icoeff", "max_steps_per_ms")
 
 
@@ -63,8 +74,9 @@ def load_grid(source) -> dict:
         raise GridError("the grid file must hold a JSON object")
     unknown = sorted(set(grid) - {"waveform", "cycles", "set", "grid", "solver"})
     if unknown:
-        raise GridError(f"unknown top-level key(s) {unknown}; use waveform, cycles, set, grid, "
-                        f"solver")
+        raise GridError(
+            f"unknown top-level key(s) {unknown}; use waveform, cycles, set, grid, solver"
+        )
     wave = {**_WAVE_DEFAULTS, **grid.get("waveform", {})}
     bad = sorted(set(wave) - set(WAVEFORM_KEYS))
     if bad:
@@ -104,8 +116,13 @@ def load_grid(source) -> dict:
     bad = sorted(set(solver) - set(_SOLVER_KEYS))
     if bad:
         raise GridError(f"unknown solver option(s) {bad}; known: {', '.join(_SOLVER_KEYS)}")
-    return {"waveform": wave, "cycles": cycles, "set": dict(sets), "grid": dict(axes),
-            "solver": dict(solver)}
+    return {
+        "waveform": wave,
+        "cycles": cycles,
+        "set": dict(sets),
+        "grid": dict(axes),
+        "solver": dict(solver),
+    }
 
 
 def grid_points(grid: dict) -> list[dict]:
@@ -117,8 +134,9 @@ def grid_points(grid: dict) -> list[dict]:
 def _point_drive(grid, point):
     w = {**grid["waveform"], **{k: v for k, v in point.items() if k in WAVEFORM_KEYS}}
     p = w.get("p") if ("p" in point or w["shape"] == "superellipse") else SHAPES[w["shape"]]
-    return w["direction"], dict(V_max=float(w["amplitude"]), T=float(w["period"]),
-                                t_r=float(w["rise"]), p=float(p))
+    return w["direction"], dict(
+        V_max=float(w["amplitude"]), T=float(w["period"]), t_r=float(w["rise"]), p=float(p)
+    )
 
 
 def run_sweep(grid, *, mesh=None) -> list[dict]:
@@ -132,14 +150,19 @@ def run_sweep(grid, *, mesh=None) -> list[dict]:
     cycles = grid["cycles"]
     config = DEFAULT_SOLVER
     if grid["solver"]:
-        config = type(config)(**{**{k: getattr(config, k) for k in ("rtol", "atol", "pcoeff",
-                                                                   "icoeff")},
-                                 **grid["solver"]})
+        config = type(config)(
+            **{
+                **{k: getattr(config, k) for k in ("rtol", "atol", "pcoeff", "icoeff")},
+                **grid["solver"],
+            }
+        )
     points = grid_points(grid)
     models, drives = [], []
     for i, pt in enumerate(points):
-        over = {**grid["set"], **{k: v for k, v in pt.items() if k in PARAMETER_TABLE
-                                  and k not in WAVEFORM_KEYS}}
+        over = {
+            **grid["set"],
+            **{k: v for k, v in pt.items() if k in PARAMETER_TABLE and k not in WAVEFORM_KEYS},
+        }
         try:
             models.append(IDM(IDMParams(**{k: float(v) for k, v in over.items()})))
             direction, kw = _point_drive(grid, pt)
@@ -151,8 +174,14 @@ def run_sweep(grid, *, mesh=None) -> list[dict]:
         idx = [i for i, (d, _) in enumerate(drives) if d == direction]
         if not idx:
             continue
-        tr = simulate_batch(stack([models[i] for i in idx]), stack([drives[i][1] for i in idx]),
-                            cycles, config=config, mesh=mesh, check=False)
+        tr = simulate_batch(
+            stack([models[i] for i in idx]),
+            stack([drives[i][1] for i in idx]),
+            cycles,
+            config=config,
+            mesh=mesh,
+            check=False,
+        )
         x1 = np.asarray(tr.x1)
         h = np.asarray(tr.h)
         steps = np.asarray(tr.num_steps)
@@ -160,13 +189,15 @@ def run_sweep(grid, *, mesh=None) -> list[dict]:
         for j, i in enumerate(idx):
             net = x1[j, -1] - x1[j, 0]
             T = drives[i][1].T
-            rows[i] = {**points[i],
-                       "step_per_cycle_um": net / cycles * 1e6 if ok[j] else float("nan"),
-                       "net_displacement_um": net * 1e6 if ok[j] else float("nan"),
-                       "velocity_mm_per_s": (net / (cycles * float(T)) * 1e3 if ok[j]
-                                             else float("nan")),
-                       "h_final_um": h[j, -1] * 1e6 if ok[j] else float("nan"),
-                       "num_steps": int(steps[j]), "success": bool(ok[j])}
+            rows[i] = {
+                **points[i],
+                "step_per_cycle_um": net / cycles * 1e6 if ok[j] else float("nan"),
+                "net_displacement_um": net * 1e6 if ok[j] else float("nan"),
+                "velocity_mm_per_s": (net / (cycles * float(T)) * 1e3 if ok[j] else float("nan")),
+                "h_final_um": h[j, -1] * 1e6 if ok[j] else float("nan"),
+                "num_steps": int(steps[j]),
+                "success": bool(ok[j]),
+            }
     return rows
 
 

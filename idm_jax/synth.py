@@ -45,8 +45,10 @@ def _check_measure_args(cycles, fs, noise, quantum, da_bits, experiment):
     if not (math.isfinite(noise) and noise >= 0):
         raise ValueError(f"sensor noise = {noise!r} m must be >= 0 (a standard deviation)")
     if noise > 1e-6:
-        raise ValueError(f"sensor noise = {noise!r} m is above 1 um: is it in metres? "
-                         f"(the paper's sensor resolves 10 nm)")
+        raise ValueError(
+            f"sensor noise = {noise!r} m is above 1 um: is it in metres? "
+            f"(the paper's sensor resolves 10 nm)"
+        )
     if not (math.isfinite(quantum) and quantum >= 0):
         raise ValueError(f"sensor quantum = {quantum!r} m must be >= 0 (0 disables it)")
     if da_bits is not None and (not isinstance(da_bits, (int, np.integer)) or da_bits < 1):
@@ -68,8 +70,14 @@ def drive_dict(waveform: W.Superellipse, cycles: int) -> dict:
     """The ``drive`` object (docs/data-formats.md) of a superellipse waveform."""
     p = float(waveform.p)
     shape = "ellipse" if p == 2.0 else "triangle" if p == 1.0 else "superellipse"
-    d = {"shape": shape, "direction": waveform.direction, "V_max": float(waveform.V_max),
-         "T": float(waveform.T), "t_r": float(waveform.t_r), "cycles": int(cycles)}
+    d = {
+        "shape": shape,
+        "direction": waveform.direction,
+        "V_max": float(waveform.V_max),
+        "T": float(waveform.T),
+        "t_r": float(waveform.t_r),
+        "cycles": int(cycles),
+    }
     if shape == "superellipse":
         d["p"] = p
     return d
@@ -131,11 +139,20 @@ def measure(
             f"{name}: {idx.size} sample(s) leave the sensor's +-25 um range (samples "
             f"{idx[0]}..{idx[-1]}, t = {t[idx[0]]:.6g}..{t[idx[-1]]:.6g} s) and are clipped "
             f"as the real sensor would; lower V_max or the number of cycles",
-            SensorRangeWarning, stacklevel=2)
+            SensorRangeWarning,
+            stacklevel=2,
+        )
     x = np.clip(quantize_sensor(x, quantum), -SENSOR_RANGE, SENSOR_RANGE)
     d = drive_dict(waveform, cycles) if isinstance(waveform, W.Superellipse) else None
     return Recording(
-        t=t, V=V_cmd, x=x, name=name, experiment=experiment, drive=d,
-        comments=[f"synthetic: idm_jax.synth.measure, fs={fs:g} Hz, noise={noise:g} m, "
-                  f"quantum={quantum:g} m, DA bits={da_bits}, seed={seed}"],
+        t=t,
+        V=V_cmd,
+        x=x,
+        name=name,
+        experiment=experiment,
+        drive=d,
+        comments=[
+            f"synthetic: idm_jax.synth.measure, fs={fs:g} Hz, noise={noise:g} m, "
+            f"quantum={quantum:g} m, DA bits={da_bits}, seed={seed}"
+        ],
     )

@@ -55,16 +55,20 @@ def _signed(rng, lo, hi):
 #: effect name -> function(rng) -> effect instance with a random strength
 STRENGTHS = {
     "amplifier_bandwidth": lambda r: E.AmplifierBandwidth(
-        tau=1.0 / (2 * np.pi * _loguniform(r, 1.5e3, 5e3))),
-    "piezo_creep": lambda r: E.PiezoCreep(k_c=r.uniform(0.03, 0.08),
-                                         tau_c=_loguniform(r, 3e-3, 2e-2)),
+        tau=1.0 / (2 * np.pi * _loguniform(r, 1.5e3, 5e3))
+    ),
+    "piezo_creep": lambda r: E.PiezoCreep(
+        k_c=r.uniform(0.03, 0.08), tau_c=_loguniform(r, 3e-3, 2e-2)
+    ),
     "external_force": lambda r: E.ExternalForce(F_ext=_signed(r, 0.04, 0.12)),
     "preload_spring": lambda r: E.PreloadSpring(k_s=_loguniform(r, 2e4, 6e4)),
     "friction_position_dependence": lambda r: E.FrictionPositionDependence(
-        a1=_signed(r, 0.5, 1.0), a2=r.uniform(-0.3, 0.3)),
+        a1=_signed(r, 0.5, 1.0), a2=r.uniform(-0.3, 0.3)
+    ),
     "normal_force_modulation": lambda r: E.NormalForceModulation(kappa=_signed(r, 0.05, 0.15)),
     "mount_compliance": lambda r: E.MountCompliance(
-        C=_loguniform(r, 1e-7, 4e-7), m_t=_loguniform(r, 0.1, 0.4), zeta=r.uniform(0.05, 0.2)),
+        C=_loguniform(r, 1e-7, 4e-7), m_t=_loguniform(r, 0.1, 0.4), zeta=r.uniform(0.05, 0.2)
+    ),
     "rate_dependent_hysteresis": lambda r: E.RateDependentHysteresis(k_r=r.uniform(0.4, 1.0)),
     "sensor_lowpass": lambda r: E.SensorLowpass(tau=1.0 / (2 * np.pi * _loguniform(r, 1.5e3, 5e3))),
     "sensor_gain": lambda r: E.SensorGain(g=_signed(r, 0.02, 0.05), c2=r.uniform(-0.02, 0.02)),
@@ -94,8 +98,12 @@ def recording_plan(size: str = "full"):
         return [
             ("fwd_ellipse_100V_333Hz.csv", W.ellipse("forward", 100.0), 12, "stepping"),
             ("bwd_ellipse_100V_333Hz.csv", W.ellipse("backward", 100.0), 12, "stepping"),
-            ("fwd_ellipse_70V_500Hz.csv", W.ellipse("forward", 70.0, T=2e-3, t_r=3.3e-4), 12,
-             "stepping"),
+            (
+                "fwd_ellipse_70V_500Hz.csv",
+                W.ellipse("forward", 70.0, T=2e-3, t_r=3.3e-4),
+                12,
+                "stepping",
+            ),
             ("fwd_triangle_100V_333Hz.csv", W.triangle("forward", 100.0), 10, "stepping"),
             ("fixed_ellipse_100V_333Hz.csv", W.ellipse("forward", 100.0), 4, "fixed_body"),
         ]
@@ -108,8 +116,18 @@ def recording_plan(size: str = "full"):
     raise ValueError(f"size must be 'full' or 'short', got {size!r}")
 
 
-def make_case(out, effects=(), *, device=None, size="full", noise=None, fs=None, seed=0,
-              overwrite=False, known=None):
+def make_case(
+    out,
+    effects=(),
+    *,
+    device=None,
+    size="full",
+    noise=None,
+    fs=None,
+    seed=0,
+    overwrite=False,
+    known=None,
+):
     """Simulate a device with `effects` concealed and write it as a case (docs/data-formats.md).
 
     **Arguments:** `out` case folder; `effects` effect instances (or vocabulary names,
@@ -131,18 +149,31 @@ def make_case(out, effects=(), *, device=None, size="full", noise=None, fs=None,
     recs = []
     for k, (name, w, cycles, exp) in enumerate(recording_plan(size)):
         m = model if exp == "stepping" else FixedBody(params, effects)
-        recs.append(measure(m, w, cycles, fs=fs, noise=noise, experiment=exp,
-                            seed=int(rng.integers(2**31)) + k, name=name))
+        recs.append(
+            measure(
+                m,
+                w,
+                cycles,
+                fs=fs,
+                noise=noise,
+                experiment=exp,
+                seed=int(rng.integers(2**31)) + k,
+                name=name,
+            )
+        )
     for r in recs:  # nothing in the file says what was simulated
         r.comments = ["synthetic recording (idm_jax.synth_cases)"]
     known = {"m1": 0.17575, "m2": 0.015} if known is None else known
-    write_case(out, recs, description="IDM recordings", parameters=known,
-               overwrite=overwrite)
+    write_case(out, recs, description="IDM recordings", parameters=known, overwrite=overwrite)
     quantum_noise = np.sqrt(noise**2 + (10e-9) ** 2 / 12)
     return {
         "effects": [{"effect": e.name, "params": _effect_params(e)} for e in effects],
-        "device": device, "noise": noise, "noise_floor": float(quantum_noise), "fs": fs,
-        "size": size, "seed": seed,
+        "device": device,
+        "noise": noise,
+        "noise_floor": float(quantum_noise),
+        "fs": fs,
+        "size": size,
+        "seed": seed,
     }
 
 
@@ -171,11 +202,20 @@ def make_suite(out, *, size="full", seed=0, cases=None, pairs=False, overwrite=F
         todo = {k: v for k, v in todo.items() if k in cases}
     truth = {}
     for i, (name, effs) in enumerate(todo.items()):
-        truth[name] = make_case(out / name, effs, size=size, seed=seed * 1000 + i,
-                                overwrite=overwrite)
+        truth[name] = make_case(
+            out / name, effs, size=size, seed=seed * 1000 + i, overwrite=overwrite
+        )
     (out / "truth.json").write_text(json.dumps(truth, indent=2) + "\n")
     return truth
 
 
-__all__ = ["QuadraticDrag", "STRENGTHS", "SUITE", "PAIRS", "make_case", "make_suite",
-           "random_device", "recording_plan"]
+__all__ = [
+    "QuadraticDrag",
+    "STRENGTHS",
+    "SUITE",
+    "PAIRS",
+    "make_case",
+    "make_suite",
+    "random_device",
+    "recording_plan",
+]

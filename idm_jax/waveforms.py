@@ -269,9 +269,7 @@ class Superellipse(AbstractWaveform):
 
     def __init__(self, V_max=100.0, T=3e-3, t_r=5e-4, p=2.0, direction="forward"):
         if direction not in ("forward", "backward"):
-            raise WaveformError(
-                f"direction must be 'forward' or 'backward', got {direction!r}"
-            )
+            raise WaveformError(f"direction must be 'forward' or 'backward', got {direction!r}")
         self.V_max = jnp.asarray(V_max, dtype=float)
         self.T = jnp.asarray(T, dtype=float)
         self.t_r = jnp.asarray(t_r, dtype=float)
@@ -286,9 +284,7 @@ class Superellipse(AbstractWaveform):
         if np.any(~np.isfinite(T)) or np.any(T <= 0):
             raise WaveformError(f"period T = {T} s must be positive")
         if np.any(t_r <= 0) or np.any(t_r >= T):
-            raise WaveformError(
-                f"rise time t_r = {t_r} s must satisfy 0 < t_r < T = {T} s"
-            )
+            raise WaveformError(f"rise time t_r = {t_r} s must satisfy 0 < t_r < T = {T} s")
         if np.any(np.abs(V_max) > V_AMPLIFIER):
             raise WaveformError(
                 f"amplitude V_max = {V_max} V is beyond the amplifier's +-{V_AMPLIFIER:g} V"
@@ -327,19 +323,32 @@ class Superellipse(AbstractWaveform):
         if self.direction == "forward":
             in_fast = phi < rho
             psi = phi / rho
-            fast = Drive(k * T + t_r * psi, t_r / rho * one, self.V_max * psi,
-                         self.V_max / rho * one)
+            fast = Drive(
+                k * T + t_r * psi, t_r / rho * one, self.V_max * psi, self.V_max / rho * one
+            )
             s, ds, F, dF = _fall_with_rates((phi - rho) / (1.0 - rho), self.p)
-            slow = Drive(k * T + t_r + a * s, a * ds / (1.0 - rho), self.V_max * F,
-                         self.V_max * dF / (1.0 - rho))
+            slow = Drive(
+                k * T + t_r + a * s,
+                a * ds / (1.0 - rho),
+                self.V_max * F,
+                self.V_max * dF / (1.0 - rho),
+            )
         else:
             in_fast = phi >= 1.0 - rho
             psi = (phi - (1.0 - rho)) / rho
-            fast = Drive(k * T + a + t_r * psi, t_r / rho * one, self.V_max * (1.0 - psi),
-                         -self.V_max / rho * one)
+            fast = Drive(
+                k * T + a + t_r * psi,
+                t_r / rho * one,
+                self.V_max * (1.0 - psi),
+                -self.V_max / rho * one,
+            )
             s, ds, F, dF = _fall_with_rates(phi / (1.0 - rho), self.p)
-            slow = Drive(k * T + a * s, a * ds / (1.0 - rho), self.V_max * (1.0 - F),
-                         -self.V_max * dF / (1.0 - rho))
+            slow = Drive(
+                k * T + a * s,
+                a * ds / (1.0 - rho),
+                self.V_max * (1.0 - F),
+                -self.V_max * dF / (1.0 - rho),
+            )
         return Drive(*(jnp.where(in_fast, f, sl) for f, sl in zip(fast, slow)))
 
     def tau_of_t(self, t):
@@ -508,12 +517,12 @@ class Held(AbstractWaveform):
     def corners(self, cycles):
         k = jnp.arange(1, self.V.shape[0], dtype=float) * self.dt
         e = 0.5 * self.edge * self.dt
-        return jnp.concatenate([jnp.stack([k - e, k + e], axis=1).ravel(),
-                                self.duration(1)[None]])
+        return jnp.concatenate([jnp.stack([k - e, k + e], axis=1).ravel(), self.duration(1)[None]])
 
     def voltage(self, t):
         return jax.vmap(lambda x: self.drive(x).V)(jnp.ravel(jnp.asarray(t, float))).reshape(
-            jnp.shape(t))
+            jnp.shape(t)
+        )
 
 
 def held(t, V, edge: float = HOLD_EDGE) -> AbstractWaveform:
@@ -525,24 +534,26 @@ def held(t, V, edge: float = HOLD_EDGE) -> AbstractWaveform:
     t = np.asarray(t, dtype=float)
     V = np.asarray(V, dtype=float)
     if t.ndim != 1 or t.shape != V.shape or t.size < 2:
-        raise WaveformError(f"a held waveform needs two 1-D arrays of equal length >= 2, got "
-                            f"t {t.shape} and V {V.shape}")
+        raise WaveformError(
+            f"a held waveform needs two 1-D arrays of equal length >= 2, got "
+            f"t {t.shape} and V {V.shape}"
+        )
     if not 0.0 < edge < 1.0:
         raise WaveformError(f"edge = {edge!r} must lie in (0, 1) (a fraction of a sample)")
     dt = np.diff(t)
     if np.any(~np.isfinite(dt)) or np.any(dt <= 0):
         raise WaveformError("time must be finite and strictly increasing for a held drive")
     if not np.all(np.isfinite(V)) or np.max(np.abs(V)) > V_AMPLIFIER:
-        raise WaveformError(f"the held command holds NaN/inf or leaves the amplifier's "
-                            f"+-{V_AMPLIFIER:g} V")
+        raise WaveformError(
+            f"the held command holds NaN/inf or leaves the amplifier's +-{V_AMPLIFIER:g} V"
+        )
     h = (t[-1] - t[0]) / (t.size - 1)
     if np.max(np.abs((t - t[0]) - h * np.arange(t.size))) <= HOLD_UNIFORM * h:
         return Held(V=jnp.asarray(V), dt=jnp.asarray(h), edge=float(edge))
     half = 0.5 * edge * np.minimum(dt[:-1], dt[1:]) if t.size > 2 else np.zeros(0)
     tk = np.stack([t[1:-1] - half, t[1:-1] + half], axis=1).ravel()
     Vk = np.stack([V[:-2], V[1:-1]], axis=1).ravel()
-    return Sampled(np.concatenate([[t[0]], tk, [t[-1]]]),
-                   np.concatenate([[V[0]], Vk, [V[-2]]]))
+    return Sampled(np.concatenate([[t[0]], tk, [t[-1]]]), np.concatenate([[V[0]], Vk, [V[-2]]]))
 
 
 __all__ = [

@@ -41,18 +41,30 @@ def convert_sindy(src: Path, out: Path, force: bool):
     keep = t >= 3.0
     t, x_um, V = t[keep][::5], x_um[keep][::5], V[keep][::5]
     rec = Recording(
-        t=t - t[0], V=V, x=x_um * 1e-6, name="actuator_150V_1Hz.csv", experiment="fixed_body",
-        comments=["source: github.com/chandratue/SmartHysteresis @ e7672dab, "
-                  "Data/hysteresis_v_150_1hz.csv (MIT); see PROVENANCE.md",
-                  "converted by scripts/convert_real_data.py: t >= 3.0 s, every 5th sample "
-                  "(5 kHz -> 1 kHz), t shifted to start at 0, x um -> m"],
+        t=t - t[0],
+        V=V,
+        x=x_um * 1e-6,
+        name="actuator_150V_1Hz.csv",
+        experiment="fixed_body",
+        comments=[
+            "source: github.com/chandratue/SmartHysteresis @ e7672dab, "
+            "Data/hysteresis_v_150_1hz.csv (MIT); see PROVENANCE.md",
+            "converted by scripts/convert_real_data.py: t >= 3.0 s, every 5th sample "
+            "(5 kHz -> 1 kHz), t shifted to start at 0, x um -> m",
+        ],
     )
-    write_case(out, [rec], overwrite=force,
-               description="Real piezo actuator, +-150 V 1 Hz sine (Chandra et al. 2023, "
-                           "SmartHysteresis). x is the actuator displacement: a fixed_body "
-                           "record with no mechanism around it.",
-               extra_meta={"source": "../shared/data/real/piezo_actuator_150V_1Hz_sindy",
-                           "fit_split": {"fit": [0.0, 3.25], "validate": [3.25, 7.0]}})
+    write_case(
+        out,
+        [rec],
+        overwrite=force,
+        description="Real piezo actuator, +-150 V 1 Hz sine (Chandra et al. 2023, "
+        "SmartHysteresis). x is the actuator displacement: a fixed_body "
+        "record with no mechanism around it.",
+        extra_meta={
+            "source": "../shared/data/real/piezo_actuator_150V_1Hz_sindy",
+            "fit_split": {"fit": [0.0, 3.25], "validate": [3.25, 7.0]},
+        },
+    )
     return [rec]
 
 
@@ -61,23 +73,38 @@ def convert_dbo(src: Path, out: Path, force: bool):
     s = np.genfromtxt(src / "Test_Vi_Do_Di.csv", delimiter=",", skip_header=1)
     offset = 0.5 * float(np.max(m[:, 5]) + np.min(m[:, 5]))  # mid-range of the record
     recs = []
-    for arr, name, what in ((m, "model_Vi_Do.csv", "Model_Vi_Do.dat (identification record)"),
-                            (s, "test_Vi_Do_Di.csv", "Test_Vi_Do_Di.dat (compensated drive)")):
-        recs.append(Recording(
-            t=arr[:, 0], V=arr[:, 1], x=(arr[:, 5] - offset) * 1e-6, name=name,
-            experiment="fixed_body",
-            comments=[f"source: github.com/yan9a/DiscreteBacklashOperator @ 79fd060d, {what} "
-                      "(MIT); see PROVENANCE.md",
-                      "V = amplifier input [V] (0..3.6 V, gain to the piezo undocumented); "
-                      f"x = (sensor um + {-offset:.4f}) * 1e-6 m; t = n / 200 Hz"],
-        ))
-    write_case(out, recs, overwrite=force,
-               description="Real piezo-actuated micromanipulator flexure (Aye & Ang 2018, "
-                           "DiscreteBacklashOperator), 1 Hz drive at 200 Hz sampling. V is the "
-                           "amplifier input, so d33 is per input volt.",
-               extra_meta={"source": "../shared/data/real/piezo_micromanipulator_dbo",
-                           "x_offset_removed_m": offset * 1e-6,
-                           "fit_split": {"fit": [2.0, 20.0], "validate": [20.0, 40.2]}})
+    for arr, name, what in (
+        (m, "model_Vi_Do.csv", "Model_Vi_Do.dat (identification record)"),
+        (s, "test_Vi_Do_Di.csv", "Test_Vi_Do_Di.dat (compensated drive)"),
+    ):
+        recs.append(
+            Recording(
+                t=arr[:, 0],
+                V=arr[:, 1],
+                x=(arr[:, 5] - offset) * 1e-6,
+                name=name,
+                experiment="fixed_body",
+                comments=[
+                    f"source: github.com/yan9a/DiscreteBacklashOperator @ 79fd060d, {what} "
+                    "(MIT); see PROVENANCE.md",
+                    "V = amplifier input [V] (0..3.6 V, gain to the piezo undocumented); "
+                    f"x = (sensor um + {-offset:.4f}) * 1e-6 m; t = n / 200 Hz",
+                ],
+            )
+        )
+    write_case(
+        out,
+        recs,
+        overwrite=force,
+        description="Real piezo-actuated micromanipulator flexure (Aye & Ang 2018, "
+        "DiscreteBacklashOperator), 1 Hz drive at 200 Hz sampling. V is the "
+        "amplifier input, so d33 is per input volt.",
+        extra_meta={
+            "source": "../shared/data/real/piezo_micromanipulator_dbo",
+            "x_offset_removed_m": offset * 1e-6,
+            "fit_split": {"fit": [2.0, 20.0], "validate": [20.0, 40.2]},
+        },
+    )
     return recs
 
 
@@ -110,12 +137,14 @@ def main(argv=None):
             f"# {name} (converted)\n\nConverted to the case format of docs/data-formats.md by "
             f"`scripts/convert_real_data.py` ({conv_doc}); see that script's docstring for "
             f"exactly what was kept, decimated and rescaled. The source's provenance "
-            f"follows, unchanged.\n\n---\n\n{text}")
+            f"follows, unchanged.\n\n---\n\n{text}"
+        )
         size = sum(f.stat().st_size for f in out.iterdir())
-        print(f"wrote {out}: {', '.join(f'{r.name} ({len(r)} samples)' for r in recs)}, "
-              f"{size / 1e6:.2f} MB")
+        print(
+            f"wrote {out}: {', '.join(f'{r.name} ({len(r)} samples)' for r in recs)}, "
+            f"{size / 1e6:.2f} MB"
+        )
 
 
 if __name__ == "__main__":
     main()
-

@@ -44,9 +44,14 @@ def row(name, truth, rep):
     else:
         ok = bool(det) and det[0] in true and set(det) <= set(true) and not rep["unmodelled"]
     return {
-        "case": name, "concealed": true, "detected": det, "unmodelled": rep["unmodelled"],
-        "correct": ok, "baseline_rmse_nm": rep["baseline"]["rmse"] * 1e9,
-        "final_rmse_nm": rep["final"]["rmse"] * 1e9, "noise_floor_nm": floor * 1e9,
+        "case": name,
+        "concealed": true,
+        "detected": det,
+        "unmodelled": rep["unmodelled"],
+        "correct": ok,
+        "baseline_rmse_nm": rep["baseline"]["rmse"] * 1e9,
+        "final_rmse_nm": rep["final"]["rmse"] * 1e9,
+        "noise_floor_nm": floor * 1e9,
         "final_over_floor": rep["final"]["rmse"] / floor,
         "params": {e["effect"]: e["params"] for e in rep["detected"]},
         "true_params": {e["effect"]: e["params"] for e in truth["effects"]},
@@ -55,15 +60,19 @@ def row(name, truth, rep):
 
 
 def markdown(rows, size):
-    out = ["| case | concealed | detected | unmodelled | baseline RMSE [nm] | final RMSE [nm] "
-           "| noise floor [nm] | final / floor | correct | time [s] |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        "| case | concealed | detected | unmodelled | baseline RMSE [nm] | final RMSE [nm] "
+        "| noise floor [nm] | final / floor | correct | time [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        out.append(f"| {r['case']} | {', '.join(r['concealed']) or '-'} | "
-                   f"{', '.join(r['detected']) or '-'} | {r['unmodelled']} | "
-                   f"{r['baseline_rmse_nm']:.1f} | {r['final_rmse_nm']:.2f} | "
-                   f"{r['noise_floor_nm']:.2f} | {r['final_over_floor']:.2f} | "
-                   f"{'yes' if r['correct'] else '**no**'} | {r['time_s']:.0f} |")
+        out.append(
+            f"| {r['case']} | {', '.join(r['concealed']) or '-'} | "
+            f"{', '.join(r['detected']) or '-'} | {r['unmodelled']} | "
+            f"{r['baseline_rmse_nm']:.1f} | {r['final_rmse_nm']:.2f} | "
+            f"{r['noise_floor_nm']:.2f} | {r['final_over_floor']:.2f} | "
+            f"{'yes' if r['correct'] else '**no**'} | {r['time_s']:.0f} |"
+        )
     n_ok = sum(r["correct"] for r in rows)
     out.append("")
     out.append(f"{n_ok} of {len(rows)} cases correct (size {size}).")
@@ -71,8 +80,9 @@ def markdown(rows, size):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("out", type=Path)
     ap.add_argument("--size", choices=["full", "short"], default="full")
     ap.add_argument("--seed", type=int, default=0)
@@ -100,8 +110,12 @@ def main():
         while len([p for p in procs if p.poll() is None]) >= a.jobs:
             time.sleep(2)
         print(f"diagnosing {name} ...", flush=True)
-        procs.append(subprocess.Popen([sys.executable, __file__, str(a.out), "--one",
-                                       str(a.out / name)], env=dict(os.environ)))
+        procs.append(
+            subprocess.Popen(
+                [sys.executable, __file__, str(a.out), "--one", str(a.out / name)],
+                env=dict(os.environ),
+            )
+        )
     for p in procs:
         p.wait()
     rows = []

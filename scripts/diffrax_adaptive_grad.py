@@ -41,9 +41,17 @@ def toy_solve(theta, adjoint, rtol):
         return -a * y + jnp.sin(3.0 * t) * y**2
 
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(f), diffrax.Tsit5(), 0.0, 5.0, None, jnp.asarray(0.5), args=theta,
+        diffrax.ODETerm(f),
+        diffrax.Tsit5(),
+        0.0,
+        5.0,
+        None,
+        jnp.asarray(0.5),
+        args=theta,
         stepsize_controller=diffrax.PIDController(rtol=rtol, atol=rtol),
-        adjoint=adjoint, max_steps=100_000, saveat=diffrax.SaveAt(t1=True),
+        adjoint=adjoint,
+        max_steps=100_000,
+        saveat=diffrax.SaveAt(t1=True),
     )
     return sol.ys[-1]
 
@@ -60,10 +68,11 @@ def idm_x1(t_r, adjoint, rtol):
 def derivatives(fn, x0, h, rtol, rtol_ref, extra=()):
     """(name, value) pairs: reverse, forward, extra reverse variants, FD reference."""
     out = [
-        ("jax.grad, RecursiveCheckpointAdjoint()",
-         jax.grad(lambda a: fn(a, diffrax.RecursiveCheckpointAdjoint(), rtol))(x0)),
-        ("jax.jacfwd, ForwardMode()",
-         jax.jacfwd(lambda a: fn(a, diffrax.ForwardMode(), rtol))(x0)),
+        (
+            "jax.grad, RecursiveCheckpointAdjoint()",
+            jax.grad(lambda a: fn(a, diffrax.RecursiveCheckpointAdjoint(), rtol))(x0),
+        ),
+        ("jax.jacfwd, ForwardMode()", jax.jacfwd(lambda a: fn(a, diffrax.ForwardMode(), rtol))(x0)),
     ]
     for name, adjoint in extra:
         out.append((name, jax.grad(lambda a: fn(a, adjoint, rtol))(x0)))
@@ -88,12 +97,20 @@ def main(argv=None):
     a = ap.parse_args(argv)
     print(f"diffrax {diffrax.__version__}, jax {jax.__version__}")
     if not a.skip_toy:
-        show(f"toy: d y(5) / d theta at theta = 1.3, Tsit5 + PID, rtol {a.rtol:g}",
-             derivatives(toy_solve, 1.3, 1e-5, a.rtol, 1e-12))
-    extra = [("jax.grad, RecursiveCheckpointAdjoint(checkpoints=max_steps)",
-              diffrax.RecursiveCheckpointAdjoint(checkpoints=IDM_MAX_STEPS))]
-    show(f"IDM: d x1 / d t_r after one triangle cycle, Tsit5 + PID, rtol {a.rtol:g}",
-         derivatives(idm_x1, 5e-4, 1e-8, a.rtol, 1e-11, extra))
+        show(
+            f"toy: d y(5) / d theta at theta = 1.3, Tsit5 + PID, rtol {a.rtol:g}",
+            derivatives(toy_solve, 1.3, 1e-5, a.rtol, 1e-12),
+        )
+    extra = [
+        (
+            "jax.grad, RecursiveCheckpointAdjoint(checkpoints=max_steps)",
+            diffrax.RecursiveCheckpointAdjoint(checkpoints=IDM_MAX_STEPS),
+        )
+    ]
+    show(
+        f"IDM: d x1 / d t_r after one triangle cycle, Tsit5 + PID, rtol {a.rtol:g}",
+        derivatives(idm_x1, 5e-4, 1e-8, a.rtol, 1e-11, extra),
+    )
 
 
 if __name__ == "__main__":

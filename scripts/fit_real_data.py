@@ -35,8 +35,15 @@ def _starts(V, x):
     out = []
     for a in (0.1, 0.5, 0.9):
         for b in (2.0,):
-            out.append({"d33": d33, "alpha": a, "beta": b / span_V, "gamma": 0.1 * b / span_V,
-                        "x0": float(np.mean(x))})
+            out.append(
+                {
+                    "d33": d33,
+                    "alpha": a,
+                    "beta": b / span_V,
+                    "gamma": 0.1 * b / span_V,
+                    "x0": float(np.mean(x)),
+                }
+            )
     return out
 
 
@@ -82,19 +89,24 @@ def main(argv=None):
         r_val = _rmse_pct(pred, rec.x, val_mask)
         lin = np.polyfit(rec.V[fit_mask], rec.x[fit_mask], 1)
         r_lin = _rmse_pct(np.polyval(lin, rec.V), rec.x, val_mask)
-        entry = {"params": {k: {"value": res.values[k], "stderr": res.stderr[k]}
-                            for k in res.names},
-                 "fit": {"file": rec.name, "rmse": r_fit[0], "pct": r_fit[1]},
-                 "validate": {"file": rec.name, "rmse": r_val[0], "pct": r_val[1],
-                              "stroke": r_val[2]},
-                 "linear_validate_pct": r_lin[1], "warnings": res.warnings, "time_s": el}
+        entry = {
+            "params": {k: {"value": res.values[k], "stderr": res.stderr[k]} for k in res.names},
+            "fit": {"file": rec.name, "rmse": r_fit[0], "pct": r_fit[1]},
+            "validate": {"file": rec.name, "rmse": r_val[0], "pct": r_val[1], "stroke": r_val[2]},
+            "linear_validate_pct": r_lin[1],
+            "warnings": res.warnings,
+            "time_s": el,
+        }
         rows.append((name, rec.name, "fit", *r_fit, r_lin[1] if False else None))
         rows.append((name, rec.name, "validate", *r_val, r_lin[1]))
         extra = []
         for other in case.recordings[1:]:
             p = res.model
-            pr = np.asarray(quasi_static_bouc_wen(other.V, p["d33"], p["alpha"], p["beta"],
-                                                  p["gamma"], p["x0"])[0])
+            pr = np.asarray(
+                quasi_static_bouc_wen(
+                    other.V, p["d33"], p["alpha"], p["beta"], p["gamma"], p["x0"]
+                )[0]
+            )
             m = np.ones(len(other), bool)
             m[: int(0.05 * len(other))] = False  # the first 5 %: h's unknown start
             r_o = _rmse_pct(pr, other.x, m)
@@ -105,17 +117,25 @@ def main(argv=None):
         out[name] = entry
         if args.plots is not None:
             _plot(args.plots, name, rec, t, pred, fit_mask, val_mask, extra)
-    print("| record | file | part | RMSE [um] | RMSE [% of stroke] | stroke [um] | "
-          "straight line [% of stroke] |")
+    print(
+        "| record | file | part | RMSE [um] | RMSE [% of stroke] | stroke [um] | "
+        "straight line [% of stroke] |"
+    )
     print("|---|---|---|---|---|---|---|")
     for name, f, part, rmse, pct, stroke, lin in rows:
         lin_s = "" if lin is None else f"{lin:.2f}"
-        print(f"| {name} | {f} | {part} | {rmse * 1e6:.3f} | {pct:.2f} | {stroke * 1e6:.1f} | "
-              f"{lin_s} |")
+        print(
+            f"| {name} | {f} | {part} | {rmse * 1e6:.3f} | {pct:.2f} | {stroke * 1e6:.1f} | "
+            f"{lin_s} |"
+        )
     for name, e in out.items():
-        print(f"{name}: " + ", ".join(f"{k} = {v['value']:.5g} +- {v['stderr']:.2g}"
-                                      for k, v in e["params"].items())
-              + f"  ({e['time_s']:.1f} s)")
+        print(
+            f"{name}: "
+            + ", ".join(
+                f"{k} = {v['value']:.5g} +- {v['stderr']:.2g}" for k, v in e["params"].items()
+            )
+            + f"  ({e['time_s']:.1f} s)"
+        )
         for w in e["warnings"]:
             print(f"  warning: {w}")
     if args.json is not None:

@@ -39,12 +39,21 @@ def _identify(folder):
 def _row(seed, truth, res, dt):
     floor = truth["noise"]
     worst_rmse = max(res.fit.rmse.values()) / floor
-    z = {n: (res.values[n] - truth["device"][n]) / res.stderr[n] for n in res.determined
-         if n in truth["device"]}
+    z = {
+        n: (res.values[n] - truth["device"][n]) / res.stderr[n]
+        for n in res.determined
+        if n in truth["device"]
+    }
     worst = max(z, key=lambda n: abs(z[n])) if z else None
-    return {"seed": seed, "rmse_over_floor": worst_rmse, "success": res.success,
-            "determined": res.determined, "worst_z": (worst, z[worst]) if worst else None,
-            "time_s": dt, "drive": res.drive}
+    return {
+        "seed": seed,
+        "rmse_over_floor": worst_rmse,
+        "success": res.success,
+        "determined": res.determined,
+        "worst_z": (worst, z[worst]) if worst else None,
+        "time_s": dt,
+        "drive": res.drive,
+    }
 
 
 def main(argv=None):
@@ -69,14 +78,20 @@ def main(argv=None):
                 est.append([r2.values[n] for n in res.fit.names])
             spread = np.std(np.asarray(est), axis=0, ddof=1)
             ratio = {n: float(res.stderr[n] / s) for n, s in zip(res.fit.names, spread)}
-            print(json.dumps({"seed": seed, "stderr_over_spread": ratio,
-                              "draws": len(est)}), flush=True)
-    print("\n| seed | worst RMSE / noise floor | worst error / stderr (determined) | "
-          "success | drive | time |\n|---|---|---|---|---|---|")
+            print(
+                json.dumps({"seed": seed, "stderr_over_spread": ratio, "draws": len(est)}),
+                flush=True,
+            )
+    print(
+        "\n| seed | worst RMSE / noise floor | worst error / stderr (determined) | "
+        "success | drive | time |\n|---|---|---|---|---|---|"
+    )
     for r in rows:
         wz = f"{r['worst_z'][1]:+.2f} ({r['worst_z'][0]})" if r["worst_z"] else "-"
-        print(f"| {r['seed']} | {r['rmse_over_floor']:.3f} | {wz} | {r['success']} | "
-              f"{r['drive']} | {r['time_s']:.0f} s |")
+        print(
+            f"| {r['seed']} | {r['rmse_over_floor']:.3f} | {wz} | {r['success']} | "
+            f"{r['drive']} | {r['time_s']:.0f} s |"
+        )
 
 
 if __name__ == "__main__":

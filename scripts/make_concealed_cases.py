@@ -13,8 +13,9 @@ import argparse
 
 from idm_jax.synth_cases import make_suite
 
-ap = argparse.ArgumentParser(description=__doc__,
-                             formatter_class=argparse.RawDescriptionHelpFormatter)
+ap = argparse.ArgumentParser(
+    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+)
 ap.add_argument("out")
 ap.add_argument("--size", choices=["full", "short"], default="full")
 ap.add_argument("--seed", type=int, default=0)
@@ -22,8 +23,14 @@ ap.add_argument("--pairs", action="store_true")
 ap.add_argument("--cases", default=None, help="comma-separated subset of case names")
 ap.add_argument("--force", action="store_true", help="overwrite existing cases")
 a = ap.parse_args()
-truth = make_suite(a.out, size=a.size, seed=a.seed, pairs=a.pairs, overwrite=a.force,
-                   cases=a.cases.split(",") if a.cases else None)
+truth = make_suite(
+    a.out,
+    size=a.size,
+    seed=a.seed,
+    pairs=a.pairs,
+    overwrite=a.force,
+    cases=a.cases.split(",") if a.cases else None,
+)
 for name, t in truth.items():
     effs = ", ".join(f"{e['effect']}" for e in t["effects"]) or "none"
     print(f"{name:45s} {effs}")

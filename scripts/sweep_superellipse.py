@@ -25,8 +25,17 @@ from idm_jax import design as D, waveforms as W
 from idm_jax.cli._common import parse_sets
 
 
-def sweep(params, direction="forward", ps=None, rises=None, V_max=100.0, T=3e-3,
-          cycles=8, skip=2, progress=True):
+def sweep(
+    params,
+    direction="forward",
+    ps=None,
+    rises=None,
+    V_max=100.0,
+    T=3e-3,
+    cycles=8,
+    skip=2,
+    progress=True,
+):
     """Step per cycle [m] on the grid ``ps x rises`` (rows: p, columns: t_r/T)."""
     ps = np.geomspace(0.5, 6.0, 12) if ps is None else np.asarray(ps, dtype=float)
     rises = np.linspace(0.05, 0.6, 12) if rises is None else np.asarray(rises, dtype=float)
@@ -37,8 +46,11 @@ def sweep(params, direction="forward", ps=None, rises=None, V_max=100.0, T=3e-3,
             w = W.superellipse(p=float(p), direction=direction, V_max=V_max, T=T, t_r=float(r) * T)
             step[i, j] = D.step_per_cycle(params, w, cycles, skip)["step_per_cycle"]
         if progress:
-            print(f"  p = {p:.3g}: {np.round(step[i] * 1e6, 3)} um  "
-                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
+            print(
+                f"  p = {p:.3g}: {np.round(step[i] * 1e6, 3)} um  "
+                f"({time.perf_counter() - t0:.0f} s)",
+                flush=True,
+            )
     return ps, rises, step
 
 
@@ -91,8 +103,14 @@ def main(argv=None):
     P, R = np.meshgrid(ps, rises, indexing="ij")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     arr = np.column_stack([P.ravel(), R.ravel(), step.ravel() * 1e6, step.ravel() / 3e-3 * 1e3])
-    np.savetxt(args.out, arr, delimiter=",", comments="",
-               header="p,rise_fraction,step_per_cycle_um,mean_velocity_mm_s", fmt="%.10g")
+    np.savetxt(
+        args.out,
+        arr,
+        delimiter=",",
+        comments="",
+        header="p,rise_fraction,step_per_cycle_um,mean_velocity_mm_s",
+        fmt="%.10g",
+    )
     s = step * (1 if args.direction == "forward" else -1)
     i, j = np.unravel_index(np.nanargmax(s), s.shape)
     print(f"best: p = {ps[i]:.3g}, t_r/T = {rises[j]:.3g}: {step[i, j] * 1e6:+.4f} um/cycle")

@@ -41,23 +41,33 @@ def main(argv=None):
             t0 = time.perf_counter()
             out = close_gap_rig(rec, fw, validate_window=vw, max_nfev=args.max_nfev)
             L = out["learned"]
-            row = {"case": case_dir.name, "recording": rec.name, "fit_s": list(fw),
-                   "validate_s": list(vw),
-                   "bw_fit_nm": 1e9 * L["baseline_rmse_train"],
-                   "bw_validate_nm": 1e9 * L["baseline_rmse_heldout"],
-                   "learned_fit_nm": 1e9 * L["rmse_train"],
-                   "learned_validate_nm": 1e9 * L["rmse_heldout"],
-                   "noise_nm": 1e9 * L["noise_floor"],
-                   "inputs": L["inputs"], "asymmetry_share": L["asymmetry_share"],
-                   "dependence": L["dependence"], "expression": L["expression"],
-                   "stroke_nm_rms": 1e9 * L["amplitude"], "time_s": time.perf_counter() - t0}
+            row = {
+                "case": case_dir.name,
+                "recording": rec.name,
+                "fit_s": list(fw),
+                "validate_s": list(vw),
+                "bw_fit_nm": 1e9 * L["baseline_rmse_train"],
+                "bw_validate_nm": 1e9 * L["baseline_rmse_heldout"],
+                "learned_fit_nm": 1e9 * L["rmse_train"],
+                "learned_validate_nm": 1e9 * L["rmse_heldout"],
+                "noise_nm": 1e9 * L["noise_floor"],
+                "inputs": L["inputs"],
+                "asymmetry_share": L["asymmetry_share"],
+                "dependence": L["dependence"],
+                "expression": L["expression"],
+                "stroke_nm_rms": 1e9 * L["amplitude"],
+                "time_s": time.perf_counter() - t0,
+            }
             rows.append(row)
-            print(f"{row['case']}/{row['recording']}: Bouc-Wen {row['bw_fit_nm']:.0f} / "
-                  f"{row['bw_validate_nm']:.0f} nm (fit / validate) -> learned "
-                  f"{row['learned_fit_nm']:.0f} / {row['learned_validate_nm']:.0f} nm; noise "
-                  f"{row['noise_nm']:.0f} nm; follows {row['inputs']}, asymmetry "
-                  f"{row['asymmetry_share']:.2f}, dependence {row['dependence']} "
-                  f"({row['time_s']:.0f} s)", flush=True)
+            print(
+                f"{row['case']}/{row['recording']}: Bouc-Wen {row['bw_fit_nm']:.0f} / "
+                f"{row['bw_validate_nm']:.0f} nm (fit / validate) -> learned "
+                f"{row['learned_fit_nm']:.0f} / {row['learned_validate_nm']:.0f} nm; noise "
+                f"{row['noise_nm']:.0f} nm; follows {row['inputs']}, asymmetry "
+                f"{row['asymmetry_share']:.2f}, dependence {row['dependence']} "
+                f"({row['time_s']:.0f} s)",
+                flush=True,
+            )
     if args.out:
         args.out.write_text(json.dumps(rows, indent=2) + "\n")
     return 0

@@ -31,8 +31,9 @@ def main(argv=None):
     rows = []
     for i, eff in enumerate(neural.UNMODELLED):
         folder = args.out / eff
-        truth = neural.make_unmodelled_case(folder, eff, size=args.size,
-                                            seed=args.seed * 100 + i, overwrite=True)
+        truth = neural.make_unmodelled_case(
+            folder, eff, size=args.size, seed=args.seed * 100 + i, overwrite=True
+        )
         case = io.read_case(folder)
         t0 = time.perf_counter()
         if args.no_diagnose:
@@ -41,13 +42,19 @@ def main(argv=None):
         else:
             rep = diagnose(case, learn=True).report()
             unmodelled, L = rep["unmodelled"], rep.get("learned", {})
-        row = {"effect": eff, "truth": truth["params"], "unmodelled": unmodelled,
-               "dependence_true": truth["dependence"], "dependence": L.get("dependence"),
-               "placement": L.get("placement"), "expression": L.get("expression"),
-               "baseline_heldout_nm": 1e9 * (L.get("baseline_rmse_heldout") or float("nan")),
-               "learned_heldout_nm": 1e9 * (L.get("rmse_heldout") or float("nan")),
-               "noise_floor_nm": 1e9 * truth["noise_floor"],
-               "time_s": time.perf_counter() - t0}
+        row = {
+            "effect": eff,
+            "truth": truth["params"],
+            "unmodelled": unmodelled,
+            "dependence_true": truth["dependence"],
+            "dependence": L.get("dependence"),
+            "placement": L.get("placement"),
+            "expression": L.get("expression"),
+            "baseline_heldout_nm": 1e9 * (L.get("baseline_rmse_heldout") or float("nan")),
+            "learned_heldout_nm": 1e9 * (L.get("rmse_heldout") or float("nan")),
+            "noise_floor_nm": 1e9 * truth["noise_floor"],
+            "time_s": time.perf_counter() - t0,
+        }
         row["ratio"] = row["learned_heldout_nm"] / row["noise_floor_nm"]
         rows.append(row)
         print(json.dumps(row), flush=True)

@@ -32,8 +32,9 @@ def main(argv=None):
     ap.add_argument("--direction", default="forward")
     args = ap.parse_args(argv)
     rows = json.loads(args.json.read_text())["rows"]
-    d = next(r for r in rows
-             if r["family"] == "freeform" and r["direction"] == args.direction)["waveform"]
+    d = next(r for r in rows if r["family"] == "freeform" and r["direction"] == args.direction)[
+        "waveform"
+    ]
     w = I.Fourier(d["a0"], d["a"], d["b"], d["T"])
     T = d["T"]
     P = {**DEFAULTS, "alpha": 0.0, "beta": 0.0, "gamma": 0.0}
@@ -49,14 +50,15 @@ def main(argv=None):
         return rhs_stepping(u * scale, V, dV, P) / scale
 
     ts = np.arange(args.cycles + 1) * T
-    sol = solve_ivp(f, (0, ts[-1]), np.zeros(6), method="DOP853", rtol=1e-11, atol=1e-11,
-                    t_eval=ts)
+    sol = solve_ivp(f, (0, ts[-1]), np.zeros(6), method="DOP853", rtol=1e-11, atol=1e-11, t_eval=ts)
     ref = sol.y[0] * 1e-6
     x1, ok, _ = D.boundary_positions(I.IDMParams(alpha=0.0, beta=0.0, gamma=0.0), w, args.cycles)
     x1 = np.asarray(x1)
     for i in range(args.cycles + 1):
-        print(f"t = {ts[i] * 1e3:5.1f} ms  idm_jax {x1[i] * 1e6:+.6f} um  reference "
-              f"{ref[i] * 1e6:+.6f} um  diff {(x1[i] - ref[i]) * 1e9:+.3f} nm")
+        print(
+            f"t = {ts[i] * 1e3:5.1f} ms  idm_jax {x1[i] * 1e6:+.6f} um  reference "
+            f"{ref[i] * 1e6:+.6f} um  diff {(x1[i] - ref[i]) * 1e9:+.3f} nm"
+        )
     print(f"max |diff| = {np.max(np.abs(x1 - ref)) * 1e9:.3f} nm")
 
 

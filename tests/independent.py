@@ -86,8 +86,9 @@ def respond(t, V, experiment, P, rtol=1e-10):
     """The clean response at the sample times: x1 (stepping) or x_p (fixed body)."""
     fixed = experiment == "fixed_body"
     rhs = rhs_fixed if fixed else rhs_stepping
-    scale = (np.array([1e-6, 1e-3, 1e-6]) if fixed
-             else np.array([1e-6, 1e-3, 1e-6, 1e-3, 1e-6, 1e-6]))
+    scale = (
+        np.array([1e-6, 1e-3, 1e-6]) if fixed else np.array([1e-6, 1e-3, 1e-6, 1e-3, 1e-6, 1e-6])
+    )
     ih = 2 if fixed else 4
     y = np.zeros(scale.size)
     x = np.zeros(t.size)
@@ -95,8 +96,14 @@ def respond(t, V, experiment, P, rtol=1e-10):
     for k in range(t.size - 1):
         y[ih] = _bouc_wen_jump(y[ih], Vprev, V[k], P)
         Vk = Vprev = V[k]
-        sol = solve_ivp(lambda _t, u: rhs(u * scale, Vk, 0.0, P) / scale, (t[k], t[k + 1]),
-                        y / scale, method="DOP853", rtol=rtol, atol=1e-7)
+        sol = solve_ivp(
+            lambda _t, u: rhs(u * scale, Vk, 0.0, P) / scale,
+            (t[k], t[k + 1]),
+            y / scale,
+            method="DOP853",
+            rtol=rtol,
+            atol=1e-7,
+        )
         if not sol.success:
             raise RuntimeError(sol.message)
         y = sol.y[:, -1] * scale
@@ -169,8 +176,18 @@ PLAN_SMALL = [
 ]
 
 
-def make(folder, seed, *, plan=PLAN_FULL, fs=100e3, white=3e-9, coloured=1.5e-9,
-         device=None, drive_object=True, noise_seeds=None):
+def make(
+    folder,
+    seed,
+    *,
+    plan=PLAN_FULL,
+    fs=100e3,
+    white=3e-9,
+    coloured=1.5e-9,
+    device=None,
+    drive_object=True,
+    noise_seeds=None,
+):
     """Simulate a device and write its case. Returns the truth (not written to folder).
 
     `noise_seeds` (optional) lists extra noise draws: for each, the same clean
@@ -182,15 +199,29 @@ def make(folder, seed, *, plan=PLAN_FULL, fs=100e3, white=3e-9, coloured=1.5e-9,
     clean = []
     for name, shape, direction, V_max, cycles, experiment in plan:
         t, V = command(shape, direction, V_max, cycles, fs)
-        clean.append((name, t, V, respond(t, V, experiment, P), experiment,
-                      {"shape": shape, "direction": direction, "V_max": V_max,
-                       "T": 3e-3, "t_r": 5e-4, "cycles": cycles}))
-    folders = [(Path(folder), seed)] + [(Path(folder) / f"noise_{k}", s)
-                                        for k, s in enumerate(noise_seeds or ())]
+        clean.append(
+            (
+                name,
+                t,
+                V,
+                respond(t, V, experiment, P),
+                experiment,
+                {
+                    "shape": shape,
+                    "direction": direction,
+                    "V_max": V_max,
+                    "T": 3e-3,
+                    "t_r": 5e-4,
+                    "cycles": cycles,
+                },
+            )
+        )
+    folders = [(Path(folder), seed)] + [
+        (Path(folder) / f"noise_{k}", s) for k, s in enumerate(noise_seeds or ())
+    ]
     for out, nseed in folders:
         nrng = np.random.default_rng(10_000 + nseed)
-        recs = [(n, t, V, sense(x, nrng, white, coloured), e, d)
-                for n, t, V, x, e, d in clean]
+        recs = [(n, t, V, sense(x, nrng, white, coloured), e, d) for n, t, V, x, e, d in clean]
         write_case(out, recs, drive_object=drive_object)
     floor = math.sqrt(white**2 + coloured**2 + QUANTUM**2 / 12)
     return {"device": dev, "noise": floor, "seed": seed}
@@ -209,8 +240,10 @@ def write_case(folder, recs, *, drive_object=True, known=None):
         if drive_object:
             e["drive"] = drive
         entries.append(e)
-    meta = {"description": "independent IDM case",
-            "parameters": known if known is not None else {"m1": 0.17575, "m2": 0.015},
-            "recordings": entries}
+    meta = {
+        "description": "independent IDM case",
+        "parameters": known if known is not None else {"m1": 0.17575, "m2": 0.015},
+        "recordings": entries,
+    }
     (folder / "case.json").write_text(json.dumps(meta, indent=2) + "\n")
     return folder

@@ -13,9 +13,23 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 DEFAULTS = dict(
-    c_p=25.0, d33=1.24e-7, k_p=2.77e7, m1=175.75e-3, m2=15e-3, m_p=19.25e-3, n=1.0,
-    mu_s=0.55, mu_k=0.45, N=1.871, sigma0=1e6, v_s=1e-3, sigma1=300.0, sigma2=1.0,
-    alpha=10.0, beta=0.06, gamma=-0.06,
+    c_p=25.0,
+    d33=1.24e-7,
+    k_p=2.77e7,
+    m1=175.75e-3,
+    m2=15e-3,
+    m_p=19.25e-3,
+    n=1.0,
+    mu_s=0.55,
+    mu_k=0.45,
+    N=1.871,
+    sigma0=1e6,
+    v_s=1e-3,
+    sigma1=300.0,
+    sigma2=1.0,
+    alpha=10.0,
+    beta=0.06,
+    gamma=-0.06,
 )
 
 
@@ -51,9 +65,19 @@ def _segments(shape, direction, V_max, T, t_r):
     return [("mirror_" + shape, a, 0.0, V_max), ("lin", t_r, V_max, 0.0)]
 
 
-def integrate(shape="ellipse", direction="forward", cycles=10, V_max=100.0, T=3e-3,
-              t_r=5e-4, fixed_body=False, rtol=1e-11, atol_scale=1e-12, method="Radau",
-              **overrides):
+def integrate(
+    shape="ellipse",
+    direction="forward",
+    cycles=10,
+    V_max=100.0,
+    T=3e-3,
+    t_r=5e-4,
+    fixed_body=False,
+    rtol=1e-11,
+    atol_scale=1e-12,
+    method="Radau",
+    **overrides,
+):
     """Final state and x at every period boundary: returns (t_k, y_k) at t = k T.
 
     `method` is any scipy ``solve_ivp`` method: Radau (the default, implicit) or, about
@@ -75,8 +99,14 @@ def integrate(shape="ellipse", direction="forward", cycles=10, V_max=100.0, T=3e
                     V = V0 + slope * (t - t0)
                     return rhs(u * scale, V, slope, P) / scale
 
-                sol = solve_ivp(f, (t0, t0 + dur), y / scale, method=method,
-                                rtol=rtol, atol=atol_scale / 1e-6 * 1e-6)
+                sol = solve_ivp(
+                    f,
+                    (t0, t0 + dur),
+                    y / scale,
+                    method=method,
+                    rtol=rtol,
+                    atol=atol_scale / 1e-6 * 1e-6,
+                )
             else:  # quarter ellipse, in theta
                 mirror = kind.startswith("mirror")
 
@@ -88,8 +118,14 @@ def integrate(shape="ellipse", direction="forward", cycles=10, V_max=100.0, T=3e
                         V, dV = V_max * np.cos(th), -V_max * np.sin(th)
                     return rhs(u * scale, V, dV, P, dt=dt) / scale
 
-                sol = solve_ivp(f, (0.0, np.pi / 2), y / scale, method=method,
-                                rtol=rtol, atol=atol_scale / 1e-6 * 1e-6)
+                sol = solve_ivp(
+                    f,
+                    (0.0, np.pi / 2),
+                    y / scale,
+                    method=method,
+                    rtol=rtol,
+                    atol=atol_scale / 1e-6 * 1e-6,
+                )
             assert sol.success, sol.message
             y = sol.y[:, -1] * scale
             t0 += dur

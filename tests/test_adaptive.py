@@ -61,8 +61,16 @@ def test_savitzky_golay_matches_polynomial_derivatives_exactly():
 
 
 def test_h_recovered_through_eq6_identifies_alpha_and_beta_from_a_fast_record():
-    rec = synth.measure(I.FixedBody(P), I.waveforms.triangle(), 8, fs=1e6, noise=0.0,
-                        quantum=0.0, da_bits=None, experiment="fixed_body")
+    rec = synth.measure(
+        I.FixedBody(P),
+        I.waveforms.triangle(),
+        8,
+        fs=1e6,
+        noise=0.0,
+        quantum=0.0,
+        da_bits=None,
+        experiment="fixed_body",
+    )
     t, V, h = A.recover_h(rec, P, window=3, polyorder=2)
     tr = I.simulate_fixed_body(P, I.waveforms.triangle(), 8, ts=rec.t)
     assert np.sqrt(np.mean((h - np.asarray(tr.h)) ** 2)) < 0.01 * np.max(np.abs(tr.h))
@@ -78,7 +86,6 @@ def test_bad_adaptive_input_is_refused():
     with pytest.raises(A.AdaptiveError, match="constant"):
         A.adaptive_identify((np.arange(5.0), np.zeros(5), np.zeros(5)), P)
     with pytest.raises(A.AdaptiveError, match="regressor"):
-        A.adaptive_identify((np.arange(5.0), np.arange(5.0), np.arange(5.0)), P,
-                            regressor="rk4")
+        A.adaptive_identify((np.arange(5.0), np.arange(5.0), np.arange(5.0)), P, regressor="rk4")
     with pytest.raises(A.AdaptiveError, match="odd"):
         A.savgol(np.arange(10.0), 4, 2)

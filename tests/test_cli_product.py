@@ -36,8 +36,14 @@ _PROBE = (
 def _idm(*args, cwd=ROOT):
     """`idm ARGS` in a fresh process: (exit status, stdout, stderr, jax imported?)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    r = subprocess.run([sys.executable, "-c", _PROBE, *map(str, args)], capture_output=True,
-                       text=True, env=env, cwd=cwd, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-c", _PROBE, *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=cwd,
+        timeout=300,
+    )
     flag = [ln for ln in r.stderr.splitlines() if ln.startswith("JAX_IMPORTED")]
     err = "\n".join(ln for ln in r.stderr.splitlines() if not ln.startswith("JAX_IMPORTED"))
     return r.returncode, r.stdout, err, bool(flag) and flag[-1].endswith("True")
@@ -49,21 +55,36 @@ def _idm(*args, cwd=ROOT):
 def test_help_lists_the_commands_without_importing_jax():
     rc, out, err, jax_loaded = _idm("--help")
     assert rc == 0, err
-    for cmd in ("simulate", "simulate-fixed", "reproduce", "identify", "optimize-waveform",
-                "diagnose", "sweep"):
+    for cmd in (
+        "simulate",
+        "simulate-fixed",
+        "reproduce",
+        "identify",
+        "optimize-waveform",
+        "diagnose",
+        "sweep",
+    ):
         assert cmd in out
     assert not jax_loaded  # the start-up cost is JAX's import (seconds): never for --help
 
 
 def test_import_idm_jax_is_lazy_and_still_turns_on_float64():
-    code = ("import sys, idm_jax\n"
-            "assert 'jax' not in sys.modules, 'import idm_jax imported jax'\n"
-            "import jax\n"
-            "assert jax.config.read('jax_enable_x64')\n"
-            "assert idm_jax.IDMParams().k_p.dtype.name == 'float64'\n")
+    code = (
+        "import sys, idm_jax\n"
+        "assert 'jax' not in sys.modules, 'import idm_jax imported jax'\n"
+        "import jax\n"
+        "assert jax.config.read('jax_enable_x64')\n"
+        "assert idm_jax.IDMParams().k_p.dtype.name == 'float64'\n"
+    )
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
-                       env={**env, "PYTHONPATH": str(ROOT)}, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={**env, "PYTHONPATH": str(ROOT)},
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
 
 
@@ -121,8 +142,11 @@ def test_help_texts_are_complete_and_formatted():
             entries[key] = ln
         elif ln.startswith("    ") and entries:
             entries[key] += ln
-    for opt, words in (("--dt-save", "sample spacing"), ("--out", "output CSV"),
-                       ("--force", "overwrite")):
+    for opt, words in (
+        ("--dt-save", "sample spacing"),
+        ("--out", "output CSV"),
+        ("--force", "overwrite"),
+    ):
         assert words in " ".join(entries[opt].split()), (opt, entries.get(opt))
 
 
@@ -163,8 +187,7 @@ def _forbid(monkeypatch, *targets):
         monkeypatch.setattr(mod, name, no_work)
 
 
-def test_simulate_refuses_to_write_over_its_input_or_into_a_file(tmp_path, capsys,
-                                                                 monkeypatch):
+def test_simulate_refuses_to_write_over_its_input_or_into_a_file(tmp_path, capsys, monkeypatch):
     _forbid(monkeypatch, (I, "simulate"))
     wave = tmp_path / "wave.csv"
     wave.write_text("t,V\n0,0\n0.001,50\n0.002,0\n")
@@ -193,14 +216,21 @@ def test_optimize_checks_both_outputs_before_optimising(tmp_path, capsys, monkey
 @pytest.fixture(scope="module")
 def small_case(tmp_path_factory):
     d = tmp_path_factory.mktemp("case")
-    rec = synth.measure(I.FixedBody(I.IDMParams()), I.waveforms.ellipse(V_max=10.0), 1, fs=5e3,
-                        noise=5e-9, experiment="fixed_body", seed=3, name="fixed.csv")
+    rec = synth.measure(
+        I.FixedBody(I.IDMParams()),
+        I.waveforms.ellipse(V_max=10.0),
+        1,
+        fs=5e3,
+        noise=5e-9,
+        experiment="fixed_body",
+        seed=3,
+        name="fixed.csv",
+    )
     io.write_case(d, [rec], description="a tiny case")
     return d
 
 
-def test_diagnose_checks_report_and_plots_before_fitting(small_case, tmp_path, capsys,
-                                                        monkeypatch):
+def test_diagnose_checks_report_and_plots_before_fitting(small_case, tmp_path, capsys, monkeypatch):
     import idm_jax.diagnose as DG
 
     _forbid(monkeypatch, (DG, "diagnose"))
@@ -213,10 +243,8 @@ def test_diagnose_checks_report_and_plots_before_fitting(small_case, tmp_path, c
     assert not report.exists() and (plots / "fits_and_residuals.png").read_bytes() == b"old"
     (plots / "fits_and_residuals.png").unlink()
     (plots / "learned_term.png").write_bytes(b"old")  # the learned term's plot too
-    assert main(["diagnose", str(small_case), "--report", str(report), "--plots",
-                 str(plots)]) == 2
-    rc = main(["diagnose", str(small_case), "--report", str(small_case / "fixed.csv"),
-               "--force"])
+    assert main(["diagnose", str(small_case), "--report", str(report), "--plots", str(plots)]) == 2
+    rc = main(["diagnose", str(small_case), "--report", str(small_case / "fixed.csv"), "--force"])
     assert rc == 2 and "input" in capsys.readouterr().err
 
 
@@ -237,8 +265,17 @@ def test_sweep_checks_its_output_before_loading_jax(tmp_path):
 
 def test_simulate_report_records_version_and_command(tmp_path, capsys):
     out, rep = tmp_path / "t.csv", tmp_path / "t.json"
-    args = ["simulate", "--cycles", "1", "--set", "alpha=0", "--out", str(out), "--report",
-            str(rep)]
+    args = [
+        "simulate",
+        "--cycles",
+        "1",
+        "--set",
+        "alpha=0",
+        "--out",
+        str(out),
+        "--report",
+        str(rep),
+    ]
     assert main(args) == 0
     r = json.loads(rep.read_text())
     assert r["idm_jax_version"] == version("idm_jax")

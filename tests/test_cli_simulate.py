@@ -21,8 +21,23 @@ def _read_csv(path):
 
 def test_simulate_writes_the_trajectory_and_prints_the_step(tmp_path, capsys):
     out = tmp_path / "traj.csv"
-    rc = main(["simulate", "--waveform", "triangle", "--cycles", "2", "--dt-save", "3e-5",
-               "--set", "alpha=0.05", "--set", "sigma0=2e6", "--out", str(out)])
+    rc = main(
+        [
+            "simulate",
+            "--waveform",
+            "triangle",
+            "--cycles",
+            "2",
+            "--dt-save",
+            "3e-5",
+            "--set",
+            "alpha=0.05",
+            "--set",
+            "sigma0=2e6",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     header, data = _read_csv(out)
     assert header == ["t", "V", "x1", "v1", "x2", "v2", "h", "z"]
@@ -70,8 +85,19 @@ def test_bad_arguments_exit_2_with_one_line_reason(tmp_path, capsys, args, match
 
 def test_simulate_fixed_writes_the_rig_trajectory(tmp_path):
     out = tmp_path / "fixed.csv"
-    rc = main(["simulate-fixed", "--cycles", "2", "--dt-save", "3e-5", "--set", "alpha=0",
-               "--out", str(out)])
+    rc = main(
+        [
+            "simulate-fixed",
+            "--cycles",
+            "2",
+            "--dt-save",
+            "3e-5",
+            "--set",
+            "alpha=0",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     header, data = _read_csv(out)
     assert header == ["t", "V", "xp", "vp", "h"]
@@ -115,8 +141,12 @@ def test_reproduce_writes_figures_and_the_reproduction_table(reproduction, capsy
         assert (out / name).stat().st_size > 5000, name  # a real PNG
     summary = json.loads((out / "reproduction.json").read_text())
     steps = summary["step_per_cycle_um"]
-    assert set(steps) == {"ellipse_forward", "triangle_forward", "ellipse_backward",
-                          "triangle_backward"}
+    assert set(steps) == {
+        "ellipse_forward",
+        "triangle_forward",
+        "ellipse_backward",
+        "triangle_backward",
+    }
     # the paper's claims hold in the model with the chosen Bouc-Wen values
     assert steps["ellipse_forward"] > steps["triangle_forward"] > 0
     assert steps["ellipse_backward"] < steps["triangle_backward"] < 0

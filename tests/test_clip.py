@@ -18,17 +18,29 @@ from idm_jax._clip import CornerClipController, PeriodicCornerClip
 class _DiffraxClip(I.SolverConfig):
     def controller(self, waveform, cycles):
         return diffrax.ClipStepSizeController(
-            diffrax.PIDController(rtol=self.rtol, atol=self.atol, pcoeff=self.pcoeff,
-                                  icoeff=self.icoeff, dtmax=self.dtmax),
-            jump_ts=waveform.corners(cycles))
+            diffrax.PIDController(
+                rtol=self.rtol,
+                atol=self.atol,
+                pcoeff=self.pcoeff,
+                icoeff=self.icoeff,
+                dtmax=self.dtmax,
+            ),
+            jump_ts=waveform.corners(cycles),
+        )
 
 
 class _TableClip(I.SolverConfig):
     def controller(self, waveform, cycles):
         return CornerClipController(
-            diffrax.PIDController(rtol=self.rtol, atol=self.atol, pcoeff=self.pcoeff,
-                                  icoeff=self.icoeff, dtmax=self.dtmax),
-            jump_ts=waveform.corners(cycles))
+            diffrax.PIDController(
+                rtol=self.rtol,
+                atol=self.atol,
+                pcoeff=self.pcoeff,
+                icoeff=self.icoeff,
+                dtmax=self.dtmax,
+            ),
+            jump_ts=waveform.corners(cycles),
+        )
 
 
 @pytest.mark.parametrize("shape", ["ellipse", "triangle"])
@@ -62,10 +74,20 @@ def test_steps_over_a_jump_of_the_right_hand_side(kind):
     # slope 1 before t = 1 and 3 after, corners at 0.5 (no jump there) and 1: y(2) = 4
     f = lambda t, y, args: jnp.where(t < 1.0, 1.0, 3.0) * jnp.ones_like(y)  # noqa: E731
     pid = diffrax.PIDController(rtol=1e-8, atol=1e-8)
-    ctrl = (CornerClipController(pid, jump_ts=jnp.array([0.5, 1.0])) if kind == "table"
-            else PeriodicCornerClip(pid, 1.0, [0.0, 0.5]))
-    sol = diffrax.diffeqsolve(diffrax.ODETerm(f), I.UnrolledTsit5(), 0.0, 2.0, None,
-                              jnp.array([0.0]), stepsize_controller=ctrl)
+    ctrl = (
+        CornerClipController(pid, jump_ts=jnp.array([0.5, 1.0]))
+        if kind == "table"
+        else PeriodicCornerClip(pid, 1.0, [0.0, 0.5])
+    )
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(f),
+        I.UnrolledTsit5(),
+        0.0,
+        2.0,
+        None,
+        jnp.array([0.0]),
+        stepsize_controller=ctrl,
+    )
     assert float(sol.ys[-1, 0]) == pytest.approx(4.0, abs=1e-12)
 
 
@@ -94,7 +116,8 @@ def test_the_guarded_private_helpers_agree_with_their_public_fallbacks():
             assert a[0] == b[0] and bool(a[1]) == bool(b[1])
         for i in range(5):
             for pb in (True, False):
-                assert C.clip_t(x + 1.0, jnp.asarray(i), ts, pb) == \
-                    C.public_clip_t(x + 1.0, jnp.asarray(i), ts, pb)
+                assert C.clip_t(x + 1.0, jnp.asarray(i), ts, pb) == C.public_clip_t(
+                    x + 1.0, jnp.asarray(i), ts, pb
+                )
     need = jnp.asarray([False, True])
     assert bool(C.unvmap_any(need)) == bool(C.public_unvmap_any(need))

@@ -36,8 +36,19 @@ def _error_classes():
     from idm_jax.neural import NeuralError
     from idm_jax.sweep import GridError
 
-    return [I.X64Error, I.SimulationError, I.DesignError, AdaptiveError, CLIError, CLIFailure,
-            CompensatorClipWarning, DataError, SensorRangeWarning, NeuralError, GridError]
+    return [
+        I.X64Error,
+        I.SimulationError,
+        I.DesignError,
+        AdaptiveError,
+        CLIError,
+        CLIFailure,
+        CompensatorClipWarning,
+        DataError,
+        SensorRangeWarning,
+        NeuralError,
+        GridError,
+    ]
 
 
 @pytest.mark.parametrize("cls", _error_classes(), ids=lambda c: c.__name__)
@@ -61,8 +72,12 @@ def test_no_error_class_is_left_outside_the_hierarchy():
             if "IDMError" in bases or rel in EXEMPT or rel == "_errors.py":
                 continue
             # a subclass of another of the project's errors inherits the base
-            if not re.search(r"(Error|Warning)\b", bases.replace("ValueError", "")
-                             .replace("RuntimeError", "").replace("UserWarning", "")):
+            if not re.search(
+                r"(Error|Warning)\b",
+                bases.replace("ValueError", "")
+                .replace("RuntimeError", "")
+                .replace("UserWarning", ""),
+            ):
                 outside.append(f"{rel}: {name}({bases})")
     assert not outside
 
@@ -85,8 +100,7 @@ def test_abstract_effect_declares_the_fitting_contract_with_defaults():
     class Bare(I.AbstractEffect):
         k: float = 0.0
 
-    for attr, default in (("param_info", {}), ("probe", {}), ("fit_fields", ()),
-                          ("units", {})):
+    for attr, default in (("param_info", {}), ("probe", {}), ("fit_fields", ()), ("units", {})):
         assert getattr(I.AbstractEffect, attr) == default
         assert getattr(Bare, attr) == default
     assert Bare(0.25).report() == {"k": 0.25}  # the default report: scalar fields
@@ -109,8 +123,12 @@ def test_every_library_effect_fills_the_contract(name):
 def test_no_hasattr_probes_of_the_effect_contract():
     contract = ("param_info", "probe", "fit_fields", "units", "report")
     probe = re.compile(r"(hasattr|getattr)\([^)]*[\"'](%s)[\"']" % "|".join(contract))
-    found = [f"{rel}: {m.group(0)}" for rel, src in _modules() if rel not in EXEMPT
-             for m in probe.finditer(src)]
+    found = [
+        f"{rel}: {m.group(0)}"
+        for rel, src in _modules()
+        if rel not in EXEMPT
+        for m in probe.finditer(src)
+    ]
     assert not found
 
 
@@ -123,8 +141,11 @@ def test_no_backend_switch_or_pyplot_in_library_code():
         if rel in EXEMPT:
             continue
         for node in ast.walk(ast.parse(src)):
-            if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "use" and \
-                    getattr(node.func.value, "id", None) == "matplotlib":
+            if (
+                isinstance(node, ast.Call)
+                and getattr(node.func, "attr", None) == "use"
+                and getattr(node.func.value, "id", None) == "matplotlib"
+            ):
                 bad.append(f"{rel}:{node.lineno} matplotlib.use")
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 names = [a.name for a in node.names] + [getattr(node, "module", None) or ""]

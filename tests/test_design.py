@@ -23,8 +23,9 @@ CYC, SKIP = 2, 1
 @pytest.fixture(scope="module")
 def se_family():
     cons = D.Constraints(v_limit=100.0)
-    return D.SuperellipseFamily(constraints=cons, direction="forward", fixed=("V_max",),
-                                start=(2.0, 1 / 6, 100.0, 3e-3))
+    return D.SuperellipseFamily(
+        constraints=cons, direction="forward", fixed=("V_max",), start=(2.0, 1 / 6, 100.0, 3e-3)
+    )
 
 
 def test_objective_gradient_matches_central_differences(se_family):
@@ -48,8 +49,9 @@ def test_objective_gradient_matches_central_differences(se_family):
 
 
 def test_optimizer_improves_the_ellipse(se_family):
-    res = D.optimize(se_family, NO_HYST, steps=4, learning_rate=0.1, cycles=CYC, skip=SKIP,
-                     config=TIGHT)
+    res = D.optimize(
+        se_family, NO_HYST, steps=4, learning_rate=0.1, cycles=CYC, skip=SKIP, config=TIGHT
+    )
     v0 = res.history[0]["mean_velocity"]
     assert v0 == pytest.approx(res.start_velocity)
     assert res.best_velocity > v0 * 1.01  # at least 1 % faster than the paper's ellipse
@@ -58,15 +60,20 @@ def test_optimizer_improves_the_ellipse(se_family):
 
 def _random_theta(family, rng, scale=4.0):
     th = family.init()
-    return {k: jnp.asarray(np.asarray(v) + scale * rng.standard_normal(np.shape(v)))
-            for k, v in th.items()}
+    return {
+        k: jnp.asarray(np.asarray(v) + scale * rng.standard_normal(np.shape(v)))
+        for k, v in th.items()
+    }
 
 
-@pytest.mark.parametrize("cons", [
-    D.Constraints(),
-    D.Constraints(v_limit=120.0, v_min=-30.0, slew_limit=1.5e5),
-    D.Constraints(v_limit=80.0, v_min=10.0, slew_limit=4e4, period=None),
-])
+@pytest.mark.parametrize(
+    "cons",
+    [
+        D.Constraints(),
+        D.Constraints(v_limit=120.0, v_min=-30.0, slew_limit=1.5e5),
+        D.Constraints(v_limit=80.0, v_min=10.0, slew_limit=4e4, period=None),
+    ],
+)
 def test_freeform_waveforms_never_violate_the_constraints(cons):
     fam = D.FreeformFamily(constraints=cons, direction="forward", K=12)
     rng = np.random.default_rng(0)
@@ -79,10 +86,13 @@ def test_freeform_waveforms_never_violate_the_constraints(cons):
         assert chk["V_min"] == pytest.approx(cons.v_min, abs=1e-6 * cons.v_limit)
 
 
-@pytest.mark.parametrize("cons", [
-    D.Constraints(v_limit=150.0),
-    D.Constraints(v_limit=150.0, slew_limit=1e5, period=None),
-])
+@pytest.mark.parametrize(
+    "cons",
+    [
+        D.Constraints(v_limit=150.0),
+        D.Constraints(v_limit=150.0, slew_limit=1e5, period=None),
+    ],
+)
 def test_superellipse_waveforms_never_violate_the_constraints(cons):
     with pytest.warns(UserWarning) if cons.slew_limit else _nullcontext():
         fam = D.make_family("superellipse", "backward", cons)
@@ -132,9 +142,29 @@ def test_fourier_fit_reproduces_the_ellipse_in_the_mean():
 
 def test_optimize_waveform_csv_replays_the_reported_step(tmp_path, capsys):
     wave, rep = tmp_path / "wave.csv", tmp_path / "opt.json"
-    args = ["optimize-waveform", "--direction", "forward", "--family", "superellipse",
-            "--amplitude-limit", "100", "--steps", "1", "--cycles", "2", "--skip", "1",
-            "--final-cycles", "3", "--set", "alpha=0", "--out", str(wave), "--report", str(rep)]
+    args = [
+        "optimize-waveform",
+        "--direction",
+        "forward",
+        "--family",
+        "superellipse",
+        "--amplitude-limit",
+        "100",
+        "--steps",
+        "1",
+        "--cycles",
+        "2",
+        "--skip",
+        "1",
+        "--final-cycles",
+        "3",
+        "--set",
+        "alpha=0",
+        "--out",
+        str(wave),
+        "--report",
+        str(rep),
+    ]
     assert cli_main(args) == 0
     assert "iter   1/1" in capsys.readouterr().out  # progress is shown
     report = json.loads(rep.read_text())
@@ -143,8 +173,22 @@ def test_optimize_waveform_csv_replays_the_reported_step(tmp_path, capsys):
     # the same command again refuses to overwrite
     assert cli_main(args) == 2
     out = tmp_path / "sim.csv"
-    assert cli_main(["simulate", "--waveform-file", str(wave), "--cycles", "3",
-                     "--set", "alpha=0", "--out", str(out)]) == 0
+    assert (
+        cli_main(
+            [
+                "simulate",
+                "--waveform-file",
+                str(wave),
+                "--cycles",
+                "3",
+                "--set",
+                "alpha=0",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     d = np.genfromtxt(out, delimiter=",", names=True)
     T = d["t"][-1] / 3
     x1 = np.interp(np.array([1, 3]) * T, d["t"], d["x1"])
@@ -169,8 +213,11 @@ def test_freeform_gradient_matches_central_differences():
     h = 1e-3
 
     def at(s):
-        return float(D.objective({k: theta[k] + s * h * u[k] for k in theta}, fam, NO_HYST,
-                                 CYC, SKIP, TIGHT)[0])
+        return float(
+            D.objective(
+                {k: theta[k] + s * h * u[k] for k in theta}, fam, NO_HYST, CYC, SKIP, TIGHT
+            )[0]
+        )
 
     lp, lm = at(1.0), at(-1.0)
     ad = sum(float(jnp.vdot(g[k], u[k])) for k in theta)
@@ -182,7 +229,11 @@ def test_robust_objective_is_the_batch_mean(se_family):
     batch = D.sample_params(NO_HYST, n=3, seed=0)
     theta = se_family.init()
     lb = float(D.objective(theta, se_family, batch, CYC, SKIP, TIGHT)[0])
-    singles = [float(D.objective(theta, se_family, jax.tree.map(lambda x: x[i], batch),
-                                 CYC, SKIP, TIGHT)[0]) for i in range(3)]
+    singles = [
+        float(
+            D.objective(theta, se_family, jax.tree.map(lambda x: x[i], batch), CYC, SKIP, TIGHT)[0]
+        )
+        for i in range(3)
+    ]
     assert lb == pytest.approx(np.mean(singles), rel=1e-6)
     assert np.std(singles) > 0  # the friction spread changes the velocity

@@ -91,8 +91,7 @@ def test_located_shares_sum_to_one_per_view(blind):
     _, d, _ = blind("external_force", ["external_force"], SEEDS["external_force"])
     from idm_jax.diagnose import locate
 
-    loc = locate(d.case.recordings, d.baseline.residuals, d.baseline.predictions,
-                 min_share=0.0)
+    loc = locate(d.case.recordings, d.baseline.residuals, d.baseline.predictions, min_share=0.0)
     # docs/data-formats.md: each entry's `share` is the share of the case's residual energy in that
     # (recording, phase). Two views label the samples: the drive phase (every sample of
     # every recording) sums to one over the case; the motion view (stick/slip) exists
@@ -137,8 +136,7 @@ def _effect_case(e):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("effect", [_effect_case(e) for e in VOCABULARY
-                                    if e != "external_force"])
+@pytest.mark.parametrize("effect", [_effect_case(e) for e in VOCABULARY if e != "external_force"])
 def test_every_concealed_effect_is_named_first(blind, effect):
     seed = 400 + VOCABULARY.index(effect)
     truth, d, _ = blind(effect, [effect], seed)

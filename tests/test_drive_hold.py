@@ -43,8 +43,9 @@ def test_non_uniform_sample_times_give_the_same_staircase_as_a_table():
     g = W.held(t2, V)
     assert isinstance(h, W.Held) and isinstance(g, W.Sampled)
     probe = np.array([t[3] + 3e-6, t[7] + 3e-6, t[20] - 4e-6])  # off the edges
-    np.testing.assert_allclose(np.asarray(h.voltage(probe)), np.asarray(g.voltage(probe)),
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        np.asarray(h.voltage(probe)), np.asarray(g.voltage(probe)), atol=1e-9
+    )
     np.testing.assert_allclose(np.asarray(h.voltage(probe)), [V[3], V[7], V[19]], atol=1e-9)
 
 

@@ -30,9 +30,17 @@ def _null_state(eff, core, V):
 
 def test_vocabulary_is_data_md():
     assert E.VOCABULARY == (
-        "amplifier_bandwidth", "piezo_creep", "external_force", "preload_spring",
-        "friction_position_dependence", "normal_force_modulation", "mount_compliance",
-        "rate_dependent_hysteresis", "sensor_lowpass", "sensor_gain")
+        "amplifier_bandwidth",
+        "piezo_creep",
+        "external_force",
+        "preload_spring",
+        "friction_position_dependence",
+        "normal_force_modulation",
+        "mount_compliance",
+        "rate_dependent_hysteresis",
+        "sensor_lowpass",
+        "sensor_gain",
+    )
     for name, cls in E.EFFECTS.items():
         assert cls.name == name
         assert issubclass(cls, I.AbstractEffect)
@@ -154,8 +162,9 @@ def test_rate_dependent_hysteresis_scales_with_rate_and_saturates():
 def test_sensor_gain_reads_gain_and_square():
     e = E.SensorGain(g=0.02, c2=0.01)
     x = 5e-6
-    np.testing.assert_allclose(float(e.measure(0.0, x, None, None, P)),
-                               1.02 * x + 0.01 * x**2 / 1e-5, rtol=1e-14)
+    np.testing.assert_allclose(
+        float(e.measure(0.0, x, None, None, P)), 1.02 * x + 0.01 * x**2 / 1e-5, rtol=1e-14
+    )
 
 
 @pytest.fixture(scope="module")
@@ -169,8 +178,9 @@ def test_amplifier_and_sensor_lag_follow_the_first_order_ramp_response(ramp_hold
     w, ts = ramp_hold
     tau_a, tau_s = 5e-5, 8e-5
     p0 = I.IDMParams(alpha=0.0)
-    tr = I.simulate_fixed_body(I.IDM(p0, [E.AmplifierBandwidth(tau_a), E.SensorLowpass(tau_s)]),
-                               w, 1, ts=ts)
+    tr = I.simulate_fixed_body(
+        I.IDM(p0, [E.AmplifierBandwidth(tau_a), E.SensorLowpass(tau_s)]), w, 1, ts=ts
+    )
     a = 100.0 / 5e-4
     m = ts <= 5e-4
     u_exact = a * (ts[m] - tau_a * (1 - np.exp(-ts[m] / tau_a)))

@@ -17,9 +17,16 @@ NOISE = 5e-9
 
 
 def _rec(seed, params=TRUE, cycles=2, name=None):
-    return synth.measure(I.FixedBody(params), I.waveforms.ellipse(), cycles, fs=20e3,
-                         noise=NOISE, experiment="fixed_body", seed=seed,
-                         name=name or f"fixed_{seed}.csv")
+    return synth.measure(
+        I.FixedBody(params),
+        I.waveforms.ellipse(),
+        cycles,
+        fs=20e3,
+        noise=NOISE,
+        experiment="fixed_body",
+        seed=seed,
+        name=name or f"fixed_{seed}.csv",
+    )
 
 
 @pytest.fixture(scope="module")
@@ -99,9 +106,12 @@ def test_bad_fit_requests_raise_fit_error():
 def test_stepping_fit_recovers_friction_and_hysteresis_jointly():
     true = I.IDMParams(alpha=0.5, beta=0.01, gamma=0.002, mu_s=0.5, mu_k=0.4, sigma1=200.0)
     w = I.waveforms.ellipse(V_max=100.0)
-    recs = [synth.measure(true, w, 2, fs=20e3, noise=2e-9, seed=3, name="fwd.csv"),
-            synth.measure(true, I.waveforms.ellipse("backward"), 2, fs=20e3, noise=2e-9,
-                          seed=4, name="bwd.csv")]
+    recs = [
+        synth.measure(true, w, 2, fs=20e3, noise=2e-9, seed=3, name="fwd.csv"),
+        synth.measure(
+            true, I.waveforms.ellipse("backward"), 2, fs=20e3, noise=2e-9, seed=4, name="bwd.csv"
+        ),
+    ]
     start = true.replace(mu_s=0.55, mu_k=0.45, sigma1=250.0, alpha=0.45)
     free = ("mu_s", "mu_k", "sigma1", "alpha")
     res = fit(start, recs, free, max_steps=40)

@@ -14,8 +14,19 @@ START = I.FixedBody(I.IDMParams(alpha=0.4, beta=0.012, gamma=0.001))
 
 @pytest.fixture(scope="module")
 def recs():
-    return [synth.measure(I.FixedBody(TRUE), I.waveforms.ellipse(), 2, fs=20e3, noise=5e-9,
-                          experiment="fixed_body", seed=s, name=f"r{s}.csv") for s in range(2)]
+    return [
+        synth.measure(
+            I.FixedBody(TRUE),
+            I.waveforms.ellipse(),
+            2,
+            fs=20e3,
+            noise=5e-9,
+            experiment="fixed_body",
+            seed=s,
+            name=f"r{s}.csv",
+        )
+        for s in range(2)
+    ]
 
 
 def test_dogleg_reaches_the_levenberg_marquardt_optimum_in_fewer_steps(recs):

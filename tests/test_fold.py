@@ -17,8 +17,9 @@ from idm_jax._fold import folds_for, with_folds
 from idm_jax._simulate import DEFAULT_SOLVER, _simulate_final_jit, resolve_adjoint, step_budget
 from idm_jax.waveforms import _fall_with_rates
 
-SIGMA = jnp.concatenate([jnp.linspace(-0.1, 1.1, 1201),
-                         jnp.array([0.0, 1.0, 1e-12, 1.0 - 1e-12, 1.0 - 1e-9])])
+SIGMA = jnp.concatenate(
+    [jnp.linspace(-0.1, 1.1, 1201), jnp.array([0.0, 1.0, 1e-12, 1.0 - 1e-12, 1.0 - 1e-9])]
+)
 
 
 @pytest.mark.parametrize("p", [1.0, 2.0])
@@ -81,6 +82,7 @@ def test_a_folded_program_used_with_other_values_fails_loudly():
     assert np.all(np.isfinite(np.asarray(ok.x1)))
     bad = _simulate_final_jit(m, w_tri, 1, None, cfg, step_budget(w_tri, 1, cfg))
     assert np.all(np.isnan(np.asarray(bad.x1)))  # -> SimulationError at every entry point
-    bad_n = _simulate_final_jit(I.IDM(I.IDMParams(alpha=0.0, n=2.0)), w_ell, 1, None, cfg,
-                                step_budget(w_ell, 1, cfg))
+    bad_n = _simulate_final_jit(
+        I.IDM(I.IDMParams(alpha=0.0, n=2.0)), w_ell, 1, None, cfg, step_budget(w_ell, 1, cfg)
+    )
     assert np.all(np.isnan(np.asarray(bad_n.x1)))

@@ -16,8 +16,16 @@ TRUE = I.IDMParams(alpha=0.5, beta=0.01, gamma=0.002)
 def case(tmp_path_factory):
     # the same problem shape as tests/test_fit.py (2 cycles, 20 kHz): one compile
     d = tmp_path_factory.mktemp("case")
-    rec = synth.measure(I.FixedBody(TRUE), I.waveforms.ellipse(), 2, fs=20e3, noise=5e-9,
-                        experiment="fixed_body", seed=11, name="fixed_100V.csv")
+    rec = synth.measure(
+        I.FixedBody(TRUE),
+        I.waveforms.ellipse(),
+        2,
+        fs=20e3,
+        noise=5e-9,
+        experiment="fixed_body",
+        seed=11,
+        name="fixed_100V.csv",
+    )
     io.write_case(d, [rec], description="synthetic fixed-body case")
     return d
 
@@ -25,16 +33,24 @@ def case(tmp_path_factory):
 @pytest.fixture(scope="module")
 def report(case, tmp_path_factory):
     out = tmp_path_factory.mktemp("out")
-    rc = main(["identify", str(case), "--report", str(out / "fit.json"), "--plots",
-               str(out / "plots"), "--quiet"])
+    rc = main(
+        [
+            "identify",
+            str(case),
+            "--report",
+            str(out / "fit.json"),
+            "--plots",
+            str(out / "plots"),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     return json.loads((out / "fit.json").read_text()), out
 
 
 def test_report_has_the_contract_keys_and_recovers_the_parameters(report):
     rep, out = report
-    assert set(rep) >= {"params", "rmse", "warnings", "noise", "success", "starts",
-                        "determined"}
+    assert set(rep) >= {"params", "rmse", "warnings", "noise", "success", "starts", "determined"}
     # every parameter a fixed body excites, no friction
     assert set(rep["params"]) == {"d33", "c_p", "alpha", "beta", "gamma"}
     assert rep["success"] is True and rep["starts"] > 1
@@ -62,8 +78,17 @@ def test_identify_refuses_to_overwrite_an_input_or_an_existing_report(case, repo
 
 
 def test_adaptive_method_reports_the_same_keys(case, tmp_path):
-    rc = main(["identify", str(case), "--report", str(tmp_path / "a.json"), "--method",
-               "adaptive", "--quiet"])
+    rc = main(
+        [
+            "identify",
+            str(case),
+            "--report",
+            str(tmp_path / "a.json"),
+            "--method",
+            "adaptive",
+            "--quiet",
+        ]
+    )
     assert rc == 0
     rep = json.loads((tmp_path / "a.json").read_text())
     assert rep["method"] == "adaptive" and set(rep["params"]) == {"alpha", "beta", "gamma"}
@@ -79,8 +104,17 @@ def test_bad_case_gives_a_one_line_error(tmp_path, capsys):
 
 def test_a_fit_stopped_short_of_the_noise_fails_unless_allowed(case, tmp_path, capsys):
     rep_path = tmp_path / "short.json"
-    args = ["identify", str(case), "--report", str(rep_path), "--max-steps", "1",
-            "--starts", "4", "--quiet"]
+    args = [
+        "identify",
+        str(case),
+        "--report",
+        str(rep_path),
+        "--max-steps",
+        "1",
+        "--starts",
+        "4",
+        "--quiet",
+    ]
     assert main(args) == 1  # a runtime failure, not a usage error
     rep = json.loads(rep_path.read_text())  # the report is written all the same
     assert rep["success"] is False
@@ -93,10 +127,22 @@ def test_plots_and_start_values_are_checked_before_any_fit(case, report, tmp_pat
     _, out = report
     # an existing plot: refused before fitting (no report written)
     r = tmp_path / "r.json"
-    assert main(["identify", str(case), "--report", str(r), "--plots",
-                 str(out / "plots")]) == 2
+    assert main(["identify", str(case), "--report", str(r), "--plots", str(out / "plots")]) == 2
     assert not r.exists() and "exists" in capsys.readouterr().err
     # a start value for a parameter that is not fitted is refused, not silently applied
-    assert main(["identify", str(case), "--report", str(r), "--free", "alpha,beta",
-                 "--start", "gamma=0.001"]) == 2
+    assert (
+        main(
+            [
+                "identify",
+                str(case),
+                "--report",
+                str(r),
+                "--free",
+                "alpha,beta",
+                "--start",
+                "gamma=0.001",
+            ]
+        )
+        == 2
+    )
     assert "not fitted" in capsys.readouterr().err and not r.exists()

@@ -160,6 +160,12 @@ def test_synth_rejects_an_impossible_measurement_chain(kw, match):
 def test_synth_warns_when_the_sensor_range_clips():
     # a PE with 40 um free stroke at 200 V: the 25 um sensor clips the top of the stroke
     with pytest.warns(SensorRangeWarning, match="clipped"):
-        rec = synth.measure(I.IDMParams(alpha=0.0, d33=2e-7), I.waveforms.triangle(V_max=200.0),
-                            1, fs=20e3, experiment="fixed_body", noise=0.0)
+        rec = synth.measure(
+            I.IDMParams(alpha=0.0, d33=2e-7),
+            I.waveforms.triangle(V_max=200.0),
+            1,
+            fs=20e3,
+            experiment="fixed_body",
+            noise=0.0,
+        )
     assert np.max(np.abs(rec.x)) == pytest.approx(25e-6)

@@ -14,38 +14,60 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from idm_jax import io
 
-SETTINGS = settings(max_examples=120, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 # --- recordings -----------------------------------------------------------------
 
 _cells = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
-    st.integers(-10**400, 10**400).map(str),
-    st.sampled_from(["", " ", "nan", "inf", "-inf", "1e-6", "1e400", "0x10", "1_0", '"1"',
-                     '"', "a,b", "\x00", "é", "\ufeff"]),
+    st.integers(-(10**400), 10**400).map(str),
+    st.sampled_from(
+        [
+            "",
+            " ",
+            "nan",
+            "inf",
+            "-inf",
+            "1e-6",
+            "1e400",
+            "0x10",
+            "1_0",
+            '"1"',
+            '"',
+            "a,b",
+            "\x00",
+            "é",
+            "\ufeff",
+        ]
+    ),
     st.text(max_size=6),
 )
-_names = st.one_of(st.sampled_from(["t", "V", "x", "T", "volt", "x_um", " t ", "extra", ""]),
-                   st.text(max_size=4))
+_names = st.one_of(
+    st.sampled_from(["t", "V", "x", "T", "volt", "x_um", " t ", "extra", ""]), st.text(max_size=4)
+)
 
 
 @st.composite
 def csv_texts(draw):
     """Text near the recording format: comments, a header, rows (some broken)."""
     lines = draw(st.lists(st.sampled_from(["# a comment", "", "#"]), max_size=2))
-    header = draw(st.one_of(
-        st.just(["t", "V", "x"]),
-        st.permutations(["t", "V", "x", "extra"]),
-        st.lists(_names, min_size=0, max_size=5),
-    ))
+    header = draw(
+        st.one_of(
+            st.just(["t", "V", "x"]),
+            st.permutations(["t", "V", "x", "extra"]),
+            st.lists(_names, min_size=0, max_size=5),
+        )
+    )
     lines.append(",".join(header))
     n = draw(st.integers(0, 6))
     if draw(st.booleans()):  # a plausible recording, maybe broken afterwards
         t = np.cumsum(draw(st.lists(st.floats(-1e-4, 1e-3), min_size=n, max_size=n)))
         for k in range(n):
-            row = [repr(float(t[k])), repr(draw(st.floats(-300, 300))),
-                   repr(draw(st.floats(-1e-4, 1e-4)))] + ["0"] * (len(header) - 3)
+            row = [
+                repr(float(t[k])),
+                repr(draw(st.floats(-300, 300))),
+                repr(draw(st.floats(-1e-4, 1e-4))),
+            ] + ["0"] * (len(header) - 3)
             lines.append(",".join(row[: max(len(header), 0)] if draw(st.booleans()) else row))
     else:
         for _ in range(n):
@@ -54,8 +76,10 @@ def csv_texts(draw):
 
 
 def _snapshot(folder: Path) -> dict:
-    return {p.relative_to(folder).as_posix(): (p.read_bytes() if p.is_file() else None)
-            for p in sorted(folder.rglob("*"))}
+    return {
+        p.relative_to(folder).as_posix(): (p.read_bytes() if p.is_file() else None)
+        for p in sorted(folder.rglob("*"))
+    }
 
 
 def _loads_or_data_error(fn, folder):
@@ -95,57 +119,100 @@ def test_any_bytes_load_or_raise_data_error(data):
 # --- cases ----------------------------------------------------------------------
 
 _json = st.recursive(
-    st.one_of(st.none(), st.booleans(), st.integers(-10**30, 10**30),
-              st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8)),
-    lambda children: st.one_of(st.lists(children, max_size=3),
-                               st.dictionaries(st.text(max_size=6), children, max_size=3)),
+    st.one_of(
+        st.none(),
+        st.booleans(),
+        st.integers(-(10**30), 10**30),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.text(max_size=8),
+    ),
+    lambda children: st.one_of(
+        st.lists(children, max_size=3), st.dictionaries(st.text(max_size=6), children, max_size=3)
+    ),
     max_leaves=8,
 )
+
+
 def _mostly(common, rare):
     """`common` three times in four, else `rare` (hypothesis' one_of draws evenly)."""
     return st.integers(0, 3).flatmap(lambda k: common if k else rare)
 
 
-_files = _mostly(st.sampled_from(["good.csv", "big.csv"]),
-                 st.one_of(st.sampled_from(["missing.csv", "../outside.csv", "sub", "",
-                                            "good.csv\x00", "a" * 300]), _json))
+_files = _mostly(
+    st.sampled_from(["good.csv", "big.csv"]),
+    st.one_of(
+        st.sampled_from(["missing.csv", "../outside.csv", "sub", "", "good.csv\x00", "a" * 300]),
+        _json,
+    ),
+)
 _finite = st.floats(-1e3, 1e3)
 _drive = _mostly(
-    st.fixed_dictionaries({}, optional={
-        "shape": _mostly(st.sampled_from(["ellipse", "triangle", "superellipse"]),
-                         st.one_of(st.just("sine"), _json)),
-        "p": _mostly(st.floats(0.1, 5), st.one_of(st.floats(), _json)),
-        "direction": _mostly(st.sampled_from(["forward", "backward"]),
-                             st.one_of(st.just("up"), _json)),
-        "V_max": _mostly(st.floats(-300, 300),
-                         st.one_of(st.integers(-10**400, 10**400), st.floats(), _json)),
-        "T": _mostly(st.floats(1e-4, 1e-2), st.one_of(st.floats(), _json)),
-        "t_r": _mostly(st.floats(0, 1e-2), st.one_of(st.floats(), _json)),
-        "cycles": _mostly(st.integers(-2, 20), _json),
-    }),
+    st.fixed_dictionaries(
+        {},
+        optional={
+            "shape": _mostly(
+                st.sampled_from(["ellipse", "triangle", "superellipse"]),
+                st.one_of(st.just("sine"), _json),
+            ),
+            "p": _mostly(st.floats(0.1, 5), st.one_of(st.floats(), _json)),
+            "direction": _mostly(
+                st.sampled_from(["forward", "backward"]), st.one_of(st.just("up"), _json)
+            ),
+            "V_max": _mostly(
+                st.floats(-300, 300),
+                st.one_of(st.integers(-(10**400), 10**400), st.floats(), _json),
+            ),
+            "T": _mostly(st.floats(1e-4, 1e-2), st.one_of(st.floats(), _json)),
+            "t_r": _mostly(st.floats(0, 1e-2), st.one_of(st.floats(), _json)),
+            "cycles": _mostly(st.integers(-2, 20), _json),
+        },
+    ),
     _json,
 )
-_item = _mostly(st.fixed_dictionaries(
-    {"file": _files},
-    optional={"experiment": _mostly(st.sampled_from(["stepping", "fixed_body"]),
-                                    st.one_of(st.just("bench"), _json)),
-              "drive": _drive}), _json)
-_values = _mostly(_finite, st.one_of(st.floats(), st.integers(-10**400, 10**400), _json))
-_case = _mostly(st.fixed_dictionaries(
-    {"recordings": _mostly(st.lists(_item, min_size=1, max_size=3), _json)},
-    optional={
-        "parameters": _mostly(
-            st.dictionaries(_mostly(st.sampled_from(["alpha", "m1", "sigma0"]),
-                                    st.one_of(st.just("mass"), st.text(max_size=3))),
-                            _values, max_size=3),
-            _json),
-        "limits": _mostly(
-            st.dictionaries(_mostly(st.sampled_from(["V_max", "x_max"]),
-                                    st.one_of(st.just("I_max"), st.text(max_size=3))),
-                            _values, max_size=2),
-            _json),
-        "description": _json,
-    }), _json)
+_item = _mostly(
+    st.fixed_dictionaries(
+        {"file": _files},
+        optional={
+            "experiment": _mostly(
+                st.sampled_from(["stepping", "fixed_body"]), st.one_of(st.just("bench"), _json)
+            ),
+            "drive": _drive,
+        },
+    ),
+    _json,
+)
+_values = _mostly(_finite, st.one_of(st.floats(), st.integers(-(10**400), 10**400), _json))
+_case = _mostly(
+    st.fixed_dictionaries(
+        {"recordings": _mostly(st.lists(_item, min_size=1, max_size=3), _json)},
+        optional={
+            "parameters": _mostly(
+                st.dictionaries(
+                    _mostly(
+                        st.sampled_from(["alpha", "m1", "sigma0"]),
+                        st.one_of(st.just("mass"), st.text(max_size=3)),
+                    ),
+                    _values,
+                    max_size=3,
+                ),
+                _json,
+            ),
+            "limits": _mostly(
+                st.dictionaries(
+                    _mostly(
+                        st.sampled_from(["V_max", "x_max"]),
+                        st.one_of(st.just("I_max"), st.text(max_size=3)),
+                    ),
+                    _values,
+                    max_size=2,
+                ),
+                _json,
+            ),
+            "description": _json,
+        },
+    ),
+    _json,
+)
 
 
 def _good_csv(V_max=100.0, x_max=2e-5):
@@ -204,10 +271,16 @@ def test_case_json_limits_admit_a_rig_beyond_200_V_and_25_um(tmp_path):
         io.read_case(case)
 
 
-@pytest.mark.parametrize("limits, match", [
-    ({"V_max": -1}, "positive"), ({"V_max": "300"}, "positive"), ({"I_max": 1}, "unknown"),
-    ([300], "object"), ({"x_max": float("inf")}, "positive"),
-])
+@pytest.mark.parametrize(
+    "limits, match",
+    [
+        ({"V_max": -1}, "positive"),
+        ({"V_max": "300"}, "positive"),
+        ({"I_max": 1}, "unknown"),
+        ([300], "object"),
+        ({"x_max": float("inf")}, "positive"),
+    ],
+)
 def test_bad_limits_are_data_errors(tmp_path, limits, match):
     with pytest.raises(io.DataError, match=match):
         io.read_case(_case_with(tmp_path, limits))

@@ -22,16 +22,21 @@ def _drifted(rec, rate, t_mid):
 def test_library_scan_finds_a_sensor_drift_and_its_rate_exactly():
     rate = 2e-6  # [m/s]: a sensor drift, 6 nm over the 3 ms cycle
     model = IDM(P)
-    train = [measure(model, W.ellipse("forward", 100.0), 1, fs=25e3, noise=0.0, quantum=0.0,
-                     name="a.csv")]
-    held = [measure(model, W.ellipse("forward", 70.0), 1, fs=25e3, noise=0.0, quantum=0.0,
-                    name="b.csv")]
+    train = [
+        measure(
+            model, W.ellipse("forward", 100.0), 1, fs=25e3, noise=0.0, quantum=0.0, name="a.csv"
+        )
+    ]
+    held = [
+        measure(model, W.ellipse("forward", 70.0), 1, fs=25e3, noise=0.0, quantum=0.0, name="b.csv")
+    ]
     span = max(float(r.t[-1] - r.t[0]) for r in train + held)
     train = [_drifted(r, rate, span / 2) for r in train]
     held = [_drifted(r, rate, span / 2) for r in held]
     noise = 1e-9
-    scores, fits = library_scan(model, train, held, free=(), noise=noise,
-                                placements=("measurement",), top=1)
+    scores, fits = library_scan(
+        model, train, held, free=(), noise=noise, placements=("measurement",), top=1
+    )
     best = max(scores, key=scores.get)
     assert best == ("measurement", "t")
     (f,) = fits
@@ -49,16 +54,43 @@ def test_library_scan_refits_given_pairs_from_given_starts():
     # `pairs`: refit exactly these (placement, column[, start]) in this order
     rate = 2e-6
     model = IDM(P)
-    train = [_drifted(measure(model, W.ellipse("forward", 100.0), 1, fs=25e3, noise=0.0,
-                              quantum=0.0, name="a.csv"), rate, 1.5e-3)]
-    held = [_drifted(measure(model, W.ellipse("forward", 70.0), 1, fs=25e3, noise=0.0,
-                             quantum=0.0, name="b.csv"), rate, 1.5e-3)]
+    train = [
+        _drifted(
+            measure(
+                model, W.ellipse("forward", 100.0), 1, fs=25e3, noise=0.0, quantum=0.0, name="a.csv"
+            ),
+            rate,
+            1.5e-3,
+        )
+    ]
+    held = [
+        _drifted(
+            measure(
+                model, W.ellipse("forward", 70.0), 1, fs=25e3, noise=0.0, quantum=0.0, name="b.csv"
+            ),
+            rate,
+            1.5e-3,
+        )
+    ]
     with pytest.raises(ValueError, match="no column 'nope' at placement 'measurement'"):
-        library_scan(model, train, held, free=(), noise=1e-9, placements=("measurement",),
-                     pairs=[("measurement", "nope")])
-    scores, fits = library_scan(model, train, held, free=(), noise=1e-9,
-                                placements=("measurement",),
-                                pairs=[("measurement", "t", -3 * rate), ("measurement", "x")])
+        library_scan(
+            model,
+            train,
+            held,
+            free=(),
+            noise=1e-9,
+            placements=("measurement",),
+            pairs=[("measurement", "nope")],
+        )
+    scores, fits = library_scan(
+        model,
+        train,
+        held,
+        free=(),
+        noise=1e-9,
+        placements=("measurement",),
+        pairs=[("measurement", "t", -3 * rate), ("measurement", "x")],
+    )
     assert [scan_key(f) for f in fits] == ["library:measurement:t", "library:measurement:x"]
     # linear in the coefficient: from a start of the wrong sign it still lands on the rate
     assert fits[0].term.coefficients()["t"] == pytest.approx(rate, rel=1e-6)

@@ -18,8 +18,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def _compiled_bytes(cycles):
     w, cfg = W.ellipse(), resolve_adjoint(I.FAST_SOLVER)
-    low = _simulate_final_jit.lower(IDM(I.IDMParams(alpha=0.0)), w, cycles, None, cfg,
-                                    step_budget(w, cycles, cfg))
+    low = _simulate_final_jit.lower(
+        IDM(I.IDMParams(alpha=0.0)), w, cycles, None, cfg, step_budget(w, cycles, cfg)
+    )
     m = low.compile().memory_analysis()
     return m.temp_size_in_bytes + m.output_size_in_bytes + m.argument_size_in_bytes
 
@@ -54,12 +55,18 @@ _SCRIPT = textwrap.dedent(
 @pytest.mark.slow
 @pytest.mark.long  # ~1-2 min: run with IDM_LONG_TESTS=1; the buffer-size test above runs always
 def test_ten_thousand_cycle_final_state_solve_runs_in_bounded_memory():
-    r = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True,
-                       cwd=ROOT, timeout=1200)
+    r = subprocess.run(
+        [sys.executable, "-c", _SCRIPT], capture_output=True, text=True, cwd=ROOT, timeout=1200
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT")][-1].split()
-    x1, steps, s10, rss0, rss1 = float(line[1]), int(line[2]), int(line[3]), int(line[4]), \
-        int(line[5])
+    x1, steps, s10, rss0, rss1 = (
+        float(line[1]),
+        int(line[2]),
+        int(line[3]),
+        int(line[4]),
+        int(line[5]),
+    )
     # the drive keeps stepping: ~0.42 um per cycle forward (ellipse, no hysteresis)
     assert 0.35e-6 * 10_000 < x1 < 0.5e-6 * 10_000
     # cost linear in cycles: steps per cycle as in a 10-cycle run (to 10 %)

@@ -64,8 +64,9 @@ def default_errors(fd_gradient):
     return _relative_errors(I.SolverConfig(), fd_gradient)
 
 
-def test_grad_of_final_x1_matches_finite_differences_at_default_tolerances(fd_gradient,
-                                                                          default_errors):
+def test_grad_of_final_x1_matches_finite_differences_at_default_tolerances(
+    fd_gradient, default_errors
+):
     # every sensitivity is really there (not a zero from a stop_gradient)
     assert np.all(np.abs(fd_gradient * X0) > 1e-10)  # > 0.1 nm per unit relative change
     err_sigma0, err_alpha, err_tr = default_errors
@@ -99,8 +100,12 @@ def test_vmap_over_a_batch_of_parameters_and_waveforms_equals_the_loop():
     rises = jnp.array([5e-4, 4e-4, 6e-4, 5e-4])
 
     def run(a, s, v, tr):
-        return I.simulate(I.IDMParams(**{**SCALED, "alpha": a, "sigma0": s}),
-                          W.triangle(V_max=v, t_r=tr), 2, n_per_cycle=20).x1
+        return I.simulate(
+            I.IDMParams(**{**SCALED, "alpha": a, "sigma0": s}),
+            W.triangle(V_max=v, t_r=tr),
+            2,
+            n_per_cycle=20,
+        ).x1
 
     batched = np.asarray(jax.vmap(run)(alphas, sigma0s, amplitudes, rises))
     looped = np.stack([np.asarray(run(*args)) for args in zip(alphas, sigma0s, amplitudes, rises)])
@@ -117,16 +122,22 @@ def test_repeated_calls_of_the_same_shape_compile_once():
     I.simulate(I.IDMParams(), w, 2, n_per_cycle=20)
     before = _simulate._simulate_jit._cache_size()
     for alpha, V_max, t_r in [(0.0, 100.0, 5e-4), (0.05, 80.0, 4e-4), (1.0, 120.0, 7e-4)]:
-        I.simulate(I.IDMParams(alpha=alpha, sigma0=2e6), W.triangle(V_max=V_max, t_r=t_r), 2,
-                   n_per_cycle=20)
+        I.simulate(
+            I.IDMParams(alpha=alpha, sigma0=2e6),
+            W.triangle(V_max=V_max, t_r=t_r),
+            2,
+            n_per_cycle=20,
+        )
     assert _simulate._simulate_jit._cache_size() == before
     # a new shape (more save times) is a new compile: the counter does count
     I.simulate(I.IDMParams(), w, 2, n_per_cycle=21)
     assert _simulate._simulate_jit._cache_size() == before + 1
 
 
-@pytest.mark.parametrize("name, value", [("m1", -1.0), ("m2", 0.0), ("k_p", -2.77e7),
-                                         ("mu_s", -0.1), ("sigma0", float("nan"))])
+@pytest.mark.parametrize(
+    "name, value",
+    [("m1", -1.0), ("m2", 0.0), ("k_p", -2.77e7), ("mu_s", -0.1), ("sigma0", float("nan"))],
+)
 def test_bad_parameters_raise_parameter_error_naming_the_parameter(name, value):
     with pytest.raises(I.ParameterError, match=name):
         I.IDMParams(**{name: value})
@@ -146,8 +157,9 @@ def test_bad_waveforms_raise_waveform_error():
 
 def test_too_small_step_budget_raises_simulation_error_with_the_fix():
     with pytest.raises(I.SimulationError, match="max_steps"):
-        I.simulate(I.IDMParams(), W.triangle(), 2, n_per_cycle=20,
-                   config=I.SolverConfig(max_steps=50))
+        I.simulate(
+            I.IDMParams(), W.triangle(), 2, n_per_cycle=20, config=I.SolverConfig(max_steps=50)
+        )
 
 
 def test_bad_call_arguments_raise_clear_errors():

@@ -41,12 +41,14 @@ class EnergyLedger(I.AbstractEffect):
         F_pe = p.k_p * (u - (x1 - x2))  # the PE's spring force, pushing the masses apart
         zdot = I.leuven_bristle_rate(z, v1, p.sigma0, p.F_s, p.F_c, p.v_s, p.n)
         F_f = I.leuven_force(z, zdot, v1, p.sigma0, p.sigma1, p.sigma2)
-        return jnp.stack([
-            F_pe * du,
-            p.c_p * (v1 - v2) ** 2 * dt,
-            v1 * F_f * dt,
-            F_f * dt,
-        ])
+        return jnp.stack(
+            [
+                F_pe * du,
+                p.c_p * (v1 - v2) ** 2 * dt,
+                v1 * F_f * dt,
+                F_f * dt,
+            ]
+        )
 
 
 @pytest.fixture(scope="module")
@@ -55,8 +57,7 @@ def ledger_run():
 
     def run(**overrides):
         params = I.IDMParams(**{**SCALED, **overrides})
-        tr = I.simulate(I.IDM(params, effects=(EnergyLedger(),)), W.ellipse(), 2,
-                        n_per_cycle=150)
+        tr = I.simulate(I.IDM(params, effects=(EnergyLedger(),)), W.ellipse(), 2, n_per_cycle=150)
         return params, tr
 
     return run
@@ -86,10 +87,10 @@ def test_momentum_changes_by_the_friction_impulse(ledger_run):
 
 
 @pytest.mark.parametrize("hysteresis", ["off", "scaled", "literal"])
-def test_energy_balance_work_of_pe_is_kinetic_plus_elastic_plus_dissipated(ledger_run,
-                                                                          hysteresis):
-    bw = {"off": dict(alpha=0.0, beta=0.0, gamma=0.0), "scaled": SCALED,
-          "literal": LITERAL}[hysteresis]
+def test_energy_balance_work_of_pe_is_kinetic_plus_elastic_plus_dissipated(ledger_run, hysteresis):
+    bw = {"off": dict(alpha=0.0, beta=0.0, gamma=0.0), "scaled": SCALED, "literal": LITERAL}[
+        hysteresis
+    ]
     p, tr = ledger_run(**bw)
     W_pe, D_cp, W_f = (np.asarray(tr.extra[:, i]) for i in range(3))
     kinetic = 0.5 * p.m1 * tr.v1**2 + 0.5 * p.m2 * tr.v2**2
@@ -122,8 +123,7 @@ def test_fixed_body_rig_matches_closed_form_linear_response():
     p = I.IDMParams(alpha=0.0, beta=0.0, gamma=0.0)
     V_max, T, t_r = 100.0, 3e-3, 5e-4
     ts = np.linspace(0.0, 2 * T, 401)
-    tr = I.simulate_fixed_body(p, W.triangle(V_max=V_max, T=T, t_r=t_r), 2, ts=ts,
-                               config=FIXED_CFG)
+    tr = I.simulate_fixed_body(p, W.triangle(V_max=V_max, T=T, t_r=t_r), 2, ts=ts, config=FIXED_CFG)
     up, down = V_max / t_r, V_max / (T - t_r)
     x = sum(
         slope * _ramp_response(ts - t0, p)
@@ -267,7 +267,6 @@ def test_time_reversed_ellipse_still_steps_forward():
     w = W.ellipse()
     V_rev = np.array(w.voltage(T - t))
     V_rev[0] = V_rev[-1] = 0.0
-    tr = I.simulate(I.IDMParams(alpha=0.0), W.Sampled(t, V_rev, periodic=True), 6,
-                    n_per_cycle=1)
+    tr = I.simulate(I.IDMParams(alpha=0.0), W.Sampled(t, V_rev, periodic=True), 6, n_per_cycle=1)
     step = float(np.mean(np.diff(np.asarray(tr.x1))[-3:]))
     assert step > 0.05e-6

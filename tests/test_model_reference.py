@@ -69,8 +69,7 @@ def test_x1_after_10_cycles_matches_dop853_reference_within_1nm(shape, direction
 
 @pytest.mark.slow
 @pytest.mark.parametrize("shape,direction,hyst", SLOW)
-def test_x1_after_10_cycles_matches_dop853_reference_within_1nm_more_cases(shape, direction,
-                                                                           hyst):
+def test_x1_after_10_cycles_matches_dop853_reference_within_1nm_more_cases(shape, direction, hyst):
     _check(shape, direction, hyst, "DOP853")
 
 
@@ -83,8 +82,9 @@ def test_x1_after_10_cycles_matches_radau_reference_within_1nm(shape, direction,
 def test_fixed_body_rig_matches_reference():
     # eq. (6) with the literal (strong) hysteresis, 3 ellipse cycles.
     bw = HYSTERESIS["literal"]
-    t_ref, y = reference.integrate("ellipse", "forward", cycles=3, fixed_body=True,
-                                   method="DOP853", **bw)
+    t_ref, y = reference.integrate(
+        "ellipse", "forward", cycles=3, fixed_body=True, method="DOP853", **bw
+    )
     tr = I.simulate_fixed_body(I.IDMParams(**bw), W.ellipse(), 3, ts=t_ref)
     assert np.ptp(y[:, 2]) > 1e-5
     np.testing.assert_allclose(tr.xp, y[:, 0], rtol=0, atol=1e-10)

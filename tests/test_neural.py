@@ -23,7 +23,7 @@ from idm_jax.neural._describe import describe
 from idm_jax.neural._rig import close_gap_rig
 from idm_jax.neural._term import INPUTS
 
-P = IDMParams(alpha=0.3)
+P = IDMParams(alpha=0.3, beta=0.06, gamma=-0.06)
 WAVE = W.ellipse("forward", 100.0)
 
 
@@ -90,8 +90,14 @@ def test_stlsq_recovers_a_quadratic_drag_among_distractors():
     v = rng.uniform(-0.03, 0.03, 4000)
     x = rng.uniform(0, 2e-6, 4000)
     f = -3e3 * v * np.abs(v) + 1e-3
-    cols = {"1": np.ones_like(v), "v": v, "v|v|": v * np.abs(v), "sign(v)": np.tanh(v / 1e-3),
-            "|v|": np.abs(v), "x1": x}
+    cols = {
+        "1": np.ones_like(v),
+        "v": v,
+        "v|v|": v * np.abs(v),
+        "sign(v)": np.tanh(v / 1e-3),
+        "|v|": np.abs(v),
+        "x1": x,
+    }
     coefs, r2 = stlsq(cols, f)
     assert set(coefs) == {"1", "v|v|"}
     assert coefs["v|v|"] == pytest.approx(-3e3, rel=1e-6)

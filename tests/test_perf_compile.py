@@ -42,8 +42,7 @@ def test_simulate_compiles_once_for_new_parameter_and_waveform_values():
     I.simulate(I.IDMParams(alpha=0.0), W.ellipse(), 1, ts=ts)
     n0 = _simulate_jit._cache_size()
     for k, (s0, v) in enumerate([(8e5, 90.0), (1.2e6, 70.0), (1e6, 100.0)]):
-        tr = I.simulate(I.IDMParams(alpha=0.1 * k, sigma0=s0), W.ellipse(V_max=v), 1,
-                        ts=ts + 0.0)
+        tr = I.simulate(I.IDMParams(alpha=0.1 * k, sigma0=s0), W.ellipse(V_max=v), 1, ts=ts + 0.0)
         assert np.isfinite(float(tr.x1[-1]))
     assert _simulate_jit._cache_size() == n0  # same shapes: no new trace, no new compile
 
@@ -80,8 +79,11 @@ def test_batched_simulation_compiles_once_per_batch_shape():
 def _cli(cache_dir, out):
     # every compilation is written to the cache (no minimum compile time: what is
     # cached does not depend on how fast this machine compiles)
-    env = {**os.environ, "IDM_JAX_CACHE_DIR": str(cache_dir),
-           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
+    env = {
+        **os.environ,
+        "IDM_JAX_CACHE_DIR": str(cache_dir),
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+    }
     code = (
         "import sys, jax\n"
         "n = {'request': 0, 'hit': 0, 'miss': 0}\n"
@@ -94,8 +96,9 @@ def _cli(cache_dir, out):
         f"rc = main(['simulate', '--cycles', '2', '--set', 'alpha=0', '--out', {str(out)!r}])\n"
         "print('RESULT', rc, n['request'], n['hit'], n['miss'])\n"
     )
-    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                       cwd=ROOT, timeout=600)
+    r = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, cwd=ROOT, timeout=600
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT")][-1].split()
     return tuple(int(v) for v in line[1:])

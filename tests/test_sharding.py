@@ -34,10 +34,19 @@ _SCRIPT = textwrap.dedent(
 
 
 def _run(n_devices):
-    env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={n_devices}",
-           "JAX_PLATFORMS": "cpu"}
-    out = subprocess.run([sys.executable, "-c", _SCRIPT], env=env, capture_output=True,
-                         text=True, cwd=ROOT, timeout=600)
+    env = {
+        **os.environ,
+        "XLA_FLAGS": f"--xla_force_host_platform_device_count={n_devices}",
+        "JAX_PLATFORMS": "cpu",
+    }
+    out = subprocess.run(
+        [sys.executable, "-c", _SCRIPT],
+        env=env,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -65,8 +74,10 @@ def test_sharded_batch_equals_single_device_batch(runs):
 def test_batched_simulation_equals_a_loop_of_single_simulations():
     sig = [7e5, 1.3e6]
     tr = I.simulate_batch([I.IDMParams(alpha=0.0, sigma0=s) for s in sig], W.ellipse(), 2)
-    loop = [float(I.simulate_final(I.IDMParams(alpha=0.0, sigma0=s), W.ellipse(), 2).x1[-1])
-            for s in sig]
+    loop = [
+        float(I.simulate_final(I.IDMParams(alpha=0.0, sigma0=s), W.ellipse(), 2).x1[-1])
+        for s in sig
+    ]
     # vmapped lanes take their own steps; they agree to the solver's tolerance (~pm)
     np.testing.assert_allclose(np.asarray(tr.x1)[:, -1], loop, rtol=0, atol=2e-11)
 
@@ -110,10 +121,19 @@ _FIT_SCRIPT = textwrap.dedent(
 
 @pytest.fixture(scope="module")
 def fit_runs():
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4",
-           "JAX_PLATFORMS": "cpu"}
-    out = subprocess.run([sys.executable, "-c", _FIT_SCRIPT], env=env, capture_output=True,
-                         text=True, cwd=ROOT, timeout=600)
+    env = {
+        **os.environ,
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=4",
+        "JAX_PLATFORMS": "cpu",
+    }
+    out = subprocess.run(
+        [sys.executable, "-c", _FIT_SCRIPT],
+        env=env,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -148,29 +168,43 @@ def test_sharded_batch_fit_compiles_once_per_shape(fit_runs):
     # a second sharded batch from other start values reuses the compiled fit and lands
     # on the same optima (to LM's tolerance)
     assert fit_runs["recompiled"] == 0
-    np.testing.assert_allclose(fit_runs["again"]["values"], fit_runs["many"]["values"],
-                               rtol=1e-5)
+    np.testing.assert_allclose(fit_runs["again"]["values"], fit_runs["many"]["values"], rtol=1e-5)
 
 
 def test_sweep_cli_writes_one_row_per_grid_point_with_step_per_cycle(tmp_path):
-    grid = {"waveform": {"shape": "ellipse", "direction": "forward", "amplitude": 100,
-                         "period": 0.003, "rise": 0.0005},
-            "cycles": 2, "set": {"alpha": 0.0},
-            "grid": {"amplitude": [60, 100], "p": [1, 2], "direction": ["forward", "backward"]}}
+    grid = {
+        "waveform": {
+            "shape": "ellipse",
+            "direction": "forward",
+            "amplitude": 100,
+            "period": 0.003,
+            "rise": 0.0005,
+        },
+        "cycles": 2,
+        "set": {"alpha": 0.0},
+        "grid": {"amplitude": [60, 100], "p": [1, 2], "direction": ["forward", "backward"]},
+    }
     gpath = tmp_path / "grid.json"
     gpath.write_text(json.dumps(grid))
     out = tmp_path / "results.csv"
-    r = subprocess.run([sys.executable, "-m", "idm_jax", "sweep", str(gpath), "--out", str(out)],
-                       capture_output=True, text=True, cwd=ROOT, timeout=600,
-                       env={**os.environ, "IDM_JAX_CACHE_DIR": "off"})
+    r = subprocess.run(
+        [sys.executable, "-m", "idm_jax", "sweep", str(gpath), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+        env={**os.environ, "IDM_JAX_CACHE_DIR": "off"},
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     import csv
 
     rows = list(csv.DictReader(open(out)))
     assert len(rows) == 8
     assert {"amplitude", "p", "direction", "step_per_cycle_um", "success"} <= set(rows[0])
-    step = {(float(x["amplitude"]), float(x["p"]), x["direction"]): float(x["step_per_cycle_um"])
-            for x in rows}
+    step = {
+        (float(x["amplitude"]), float(x["p"]), x["direction"]): float(x["step_per_cycle_um"])
+        for x in rows
+    }
     for (a, p, d), s in step.items():
         assert (s > 0) == (d == "forward"), (a, p, d, s)  # backward drives step back
         if a == 60:
@@ -183,9 +217,13 @@ def test_sweep_cli_writes_one_row_per_grid_point_with_step_per_cycle(tmp_path):
 def test_sweep_rejects_unknown_grid_keys_with_a_clear_message(tmp_path):
     gpath = tmp_path / "grid.json"
     gpath.write_text(json.dumps({"grid": {"sigma_0": [1e6]}}))
-    r = subprocess.run([sys.executable, "-m", "idm_jax", "sweep", str(gpath), "--out",
-                        str(tmp_path / "o.csv")], capture_output=True, text=True, cwd=ROOT,
-                       timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "idm_jax", "sweep", str(gpath), "--out", str(tmp_path / "o.csv")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert r.returncode == 2
     assert "sigma_0" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "o.csv").exists()

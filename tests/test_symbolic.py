@@ -59,8 +59,9 @@ def test_mount_saturation_is_the_backlash_in_the_vector_field():
     k = len(INPUTS["weight_force"])
     spread = [1e-3] * k
     spread[INPUTS["weight_force"].index("delta")] = b / 0.01
-    term = make_symbolic_term("weight_force", {"sign(delta)@0.01": float(P.k_p) * b},
-                              [0.0] * k, spread, {})
+    term = make_symbolic_term(
+        "weight_force", {"sign(delta)@0.01": float(P.k_p) * b}, [0.0] * k, spread, {}
+    )
     a = I.simulate(IDM(P, [term]), WAVE, 2, n_per_cycle=60)
     ref = I.simulate(IDM(P, [MountBacklash(b=b)]), WAVE, 2, n_per_cycle=60)
     # equal up to rounding (the adaptive mesh follows the last bits: 3.8 pm after 2 cycles
@@ -78,8 +79,14 @@ def test_library_columns_agree_between_numpy_and_one_jax_instant():
     center, spread = U.mean(axis=1), U.std(axis=1)
     cols = library_columns(INPUTS["main_force"], U, center, spread, f_extra=700.0)
     for j in range(U.shape[1]):
-        one = library_columns(INPUTS["main_force"], jnp.asarray(U[:, j]), jnp.asarray(center),
-                              jnp.asarray(spread), 700.0, jnp)
+        one = library_columns(
+            INPUTS["main_force"],
+            jnp.asarray(U[:, j]),
+            jnp.asarray(center),
+            jnp.asarray(spread),
+            700.0,
+            jnp,
+        )
         for n, col in cols.items():
             assert float(one[n]) == pytest.approx(col[j], rel=1e-12, abs=1e-300), n
     assert {"v|v|", "sign(v)", "t*x1", "sin", "cos"} <= set(cols)
@@ -95,22 +102,44 @@ def test_refit_symbolic_recovers_a_concealed_drag_and_the_hysteresis(tmp_path):
     # truth: alpha 0.2 and a drag c_d = 1.5e4; the refit starts at alpha 0.3 and a formula
     # with a third of the drag (what an MLP that traded the drag against the loop gives)
     truth = IDM(IDMParams(alpha=0.2), [QuadraticDrag(c_d=1.5e4)])
-    recs = [measure(truth, W.ellipse("forward", A), 2, fs=25e3, noise=1e-9, seed=k,
-                    name=f"fwd_{A:.0f}V.csv") for k, A in enumerate((100.0, 70.0))]
+    recs = [
+        measure(
+            truth, W.ellipse("forward", A), 2, fs=25e3, noise=1e-9, seed=k, name=f"fwd_{A:.0f}V.csv"
+        )
+        for k, A in enumerate((100.0, 70.0))
+    ]
     io.write_case(tmp_path / "c", recs, parameters={})
     recs = io.read_case(tmp_path / "c").recordings
     term = make_term("main_force", [0.0] * 3, [1e-3] * 3)
     model = IDM(P, [term])
-    fit = NeuralFit(placement="main_force", model=model, term=term, values={"alpha": 0.3},
-                    rmse_train=math.nan, rmse_heldout=math.nan, rmse={}, residuals={},
-                    predictions={}, n_data=0, df=0.0, bic=0.0, lm_steps=0, time_s=0.0)
+    fit = NeuralFit(
+        placement="main_force",
+        model=model,
+        term=term,
+        values={"alpha": 0.3},
+        rmse_train=math.nan,
+        rmse_heldout=math.nan,
+        rmse={},
+        residuals={},
+        predictions={},
+        n_data=0,
+        df=0.0,
+        bic=0.0,
+        lm_steps=0,
+        time_s=0.0,
+    )
     tr = I.simulate(IDM(P), recs[0].waveform(), 2, ts=recs[0].t - recs[0].t[0])
     v = np.asarray(tr.v1)
-    analysis = {"terms": {"v|v|": -5e3}, "center": [0.0, 0.0, 0.0], "f_extra": None,
-                "col_std": {"v|v|": float(np.std(v * np.abs(v)))}}
+    analysis = {
+        "terms": {"v|v|": -5e3},
+        "center": [0.0, 0.0, 0.0],
+        "f_extra": None,
+        "col_std": {"v|v|": float(np.std(v * np.abs(v)))},
+    }
     floor = math.sqrt(1e-9**2 + SENSOR_QUANTUM**2 / 12)
-    s = refit_symbolic(fit, analysis, recs[:1], recs[1:], prior={"alpha": 0.3}, noise=floor,
-                       prior_rel=10.0)
+    s = refit_symbolic(
+        fit, analysis, recs[:1], recs[1:], prior={"alpha": 0.3}, noise=floor, prior_rel=10.0
+    )
     assert s.kind == "symbolic" and s.placement == "main_force"
     c = s.term.coefficients()
     assert set(c) == {"v|v|"}  # only the formula's columns move
@@ -129,9 +158,23 @@ def test_described_drift_reads_back_the_rate_of_d33(tmp_path):
     rec = measure(model, WAVE, 2, fs=25e3, noise=0.0, seed=0, name="r.csv")
     io.write_case(tmp_path / "c", [rec], parameters={})
     rec = io.read_case(tmp_path / "c").recordings[0]
-    fit = NeuralFit(placement="stroke", model=model, term=term, values={}, rmse_train=0.0,
-                    rmse_heldout=0.0, rmse={}, residuals={}, predictions={}, n_data=0,
-                    df=0.0, bic=0.0, lm_steps=0, time_s=0.0, kind="symbolic")
+    fit = NeuralFit(
+        placement="stroke",
+        model=model,
+        term=term,
+        values={},
+        rmse_train=0.0,
+        rmse_heldout=0.0,
+        rmse={},
+        residuals={},
+        predictions={},
+        n_data=0,
+        df=0.0,
+        bic=0.0,
+        lm_steps=0,
+        time_s=0.0,
+        kind="symbolic",
+    )
     L = describe(fit, [rec])
     assert L["model"] == "symbolic" and L["dependence"] == "time_drift"
     assert L["d33_drift_per_s"] == pytest.approx(kappa, rel=1e-9)

@@ -16,10 +16,16 @@ from idm_jax import UnrolledTsit5
 
 def _solve(solver, f, t1, y0, *, dt0=None, controller=None, ts=None):
     return diffrax.diffeqsolve(
-        diffrax.ODETerm(f), solver, t0=0.0, t1=t1, dt0=dt0, y0=jnp.asarray(y0),
+        diffrax.ODETerm(f),
+        solver,
+        t0=0.0,
+        t1=t1,
+        dt0=dt0,
+        y0=jnp.asarray(y0),
         stepsize_controller=controller or diffrax.ConstantStepSize(),
         saveat=diffrax.SaveAt(ts=ts) if ts is not None else diffrax.SaveAt(t1=True),
-        max_steps=100_000)
+        max_steps=100_000,
+    )
 
 
 def _forced(t, y, args):
@@ -38,8 +44,9 @@ def test_fifth_order_on_a_closed_form():
     f = lambda t, y, args: -y + jnp.cos(t)  # noqa: E731
     exact = (np.sin(3.0) + np.cos(3.0) - np.exp(-3.0)) / 2
     hs = np.array([0.2, 0.1, 0.05])
-    err = np.array([abs(float(_solve(UnrolledTsit5(), f, 3.0, 0.0, dt0=h).ys[-1]) - exact)
-                    for h in hs])
+    err = np.array(
+        [abs(float(_solve(UnrolledTsit5(), f, 3.0, 0.0, dt0=h).ys[-1]) - exact) for h in hs]
+    )
     order = np.polyfit(np.log(hs), np.log(err), 1)[0]
     assert 4.5 < order < 6.0, (order, err)
     ref = abs(float(_solve(diffrax.Tsit5(), f, 3.0, 0.0, dt0=0.1).ys[-1]) - exact)
@@ -50,8 +57,9 @@ def test_fsal_value_is_refreshed_after_a_jump():
     # the right-hand side jumps from 1 to 3 at t = 1: a stale first stage after the jump
     # would integrate the old slope over part of the next step
     f = lambda t, y, args: jnp.where(t < 1.0, 1.0, 3.0) * jnp.ones_like(y)  # noqa: E731
-    ctrl = diffrax.ClipStepSizeController(diffrax.PIDController(rtol=1e-8, atol=1e-8),
-                                          jump_ts=jnp.array([1.0]))
+    ctrl = diffrax.ClipStepSizeController(
+        diffrax.PIDController(rtol=1e-8, atol=1e-8), jump_ts=jnp.array([1.0])
+    )
     y = _solve(UnrolledTsit5(), f, 2.0, [0.0], controller=ctrl).ys[-1, 0]
     assert float(y) == pytest.approx(4.0, abs=1e-12)
 
@@ -73,8 +81,9 @@ def test_idm_solution_matches_diffrax_tsit5_and_vmaps():
         assert float(jnp.abs(batch.x1[i, -1] - one.x1[-1])) < 1e-11
 
 
-@pytest.mark.parametrize("unrolled, rolled", [(I.UnrolledDopri5, diffrax.Dopri5),
-                                              (I.UnrolledDopri8, diffrax.Dopri8)])
+@pytest.mark.parametrize(
+    "unrolled, rolled", [(I.UnrolledDopri5, diffrax.Dopri5), (I.UnrolledDopri8, diffrax.Dopri8)]
+)
 def test_unrolled_dormand_prince_pairs_take_diffraxs_steps(unrolled, rolled):
     # adaptive, with dense output at save times between the steps: the same steps, the
     # same interpolant, the same numbers to rounding

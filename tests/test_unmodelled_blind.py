@@ -44,8 +44,9 @@ CASES = [("quadratic_drag", 2), ("d33_drift", 1), ("mount_backlash", 1)]
 
 def _close_gap_blind(tmp_path, effect, seed, **kw):
     truth = make_unmodelled_case(tmp_path / effect, effect, seed=seed)
-    L = neural.report_section(neural.close_gap(io.read_case(tmp_path / effect),
-                                               IDM(IDMParams(alpha=0.3)), **kw))
+    L = neural.report_section(
+        neural.close_gap(io.read_case(tmp_path / effect), IDM(IDMParams(alpha=0.3)), **kw)
+    )
     assert L["dependence"] == truth["dependence"], L
     assert L["heldout"] == [truth["heldout"]]
     assert L["rmse_heldout"] <= 1.5 * truth["noise_floor"], L
@@ -55,13 +56,18 @@ def _close_gap_blind(tmp_path, effect, seed, **kw):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("effect,seed", [
-    # CI runs two cases (the suite must stay well under 20 min on 2 cores); the backlash
-    # runs with IDM_LONG_TESTS=1 and, at three strengths, in the long test below. Drag
-    # seed 1 is the drag seed whose score test ranks the main-body force in the first
-    # two (seeds 2-4 rank it third: they need close_gap's default top=4, long tests)
-    pytest.param("mount_backlash", 1, marks=pytest.mark.long), ("d33_drift", 1),
-    ("quadratic_drag", 1)])
+@pytest.mark.parametrize(
+    "effect,seed",
+    [
+        # CI runs two cases (the suite must stay well under 20 min on 2 cores); the backlash
+        # runs with IDM_LONG_TESTS=1 and, at three strengths, in the long test below. Drag
+        # seed 1 is the drag seed whose score test ranks the main-body force in the first
+        # two (seeds 2-4 rank it third: they need close_gap's default top=4, long tests)
+        pytest.param("mount_backlash", 1, marks=pytest.mark.long),
+        ("d33_drift", 1),
+        ("quadratic_drag", 1),
+    ],
+)
 def test_learned_term_names_the_dependence_and_reaches_the_noise(tmp_path, effect, seed):
     # CI size: the placement the score test ranks first is fitted (24 LM steps), its
     # formula refitted, the physics-library scan's best four refitted, and the held-out
@@ -98,9 +104,17 @@ def test_learned_term_all_placements_drag(tmp_path, effect, seed):
 
 @pytest.mark.slow
 @pytest.mark.long
-@pytest.mark.parametrize("effect,seed", [("mount_backlash", 1), ("mount_backlash", 2),
-                                         ("mount_backlash", 4), ("d33_drift", 1),
-                                         ("d33_drift", 3), ("d33_drift", 4)])
+@pytest.mark.parametrize(
+    "effect,seed",
+    [
+        ("mount_backlash", 1),
+        ("mount_backlash", 2),
+        ("mount_backlash", 4),
+        ("d33_drift", 1),
+        ("d33_drift", 3),
+        ("d33_drift", 4),
+    ],
+)
 def test_learned_term_all_placements_three_strengths(tmp_path, effect, seed):
     # close_gap's default (all four placements fitted), at three drawn strengths per
     # effect (backlash b = 4.3 / 3.6 / 5.8 nm, drift kappa = 16.8 / 12.1 / 21.6 /s;
@@ -119,8 +133,9 @@ def test_library_diagnosis_calls_the_residual_unmodelled(tmp_path, effect, seed)
     # is test_learned_term_names_* above.
     truth = make_unmodelled_case(tmp_path / effect, effect, seed=seed)
     learn = effect == "mount_backlash"
-    d = diagnose(io.read_case(tmp_path / effect), learn=learn, max_effects=1,
-                 learn_options={"top": 1})
+    d = diagnose(
+        io.read_case(tmp_path / effect), learn=learn, max_effects=1, learn_options={"top": 1}
+    )
     assert d.unmodelled is True
     assert [st.effect for st in d.detected] == []
     # the estimated floor is within 20 % of the truth (measured: +14 % backlash, +8 %

@@ -55,8 +55,9 @@ def test_ellipse_is_the_quarter_ellipse_centred_at_t_r():
 def test_backward_is_the_voltage_mirror_not_the_time_reversal(p):
     fwd, bwd = W.superellipse(p=p), W.superellipse(p=p, direction="backward")
     t = np.linspace(0.0, 3 * T, 3001)
-    np.testing.assert_allclose(volt(bwd, t), VMAX - np.asarray(volt(fwd, t + TR)),
-                               rtol=0, atol=1e-8)
+    np.testing.assert_allclose(
+        volt(bwd, t), VMAX - np.asarray(volt(fwd, t + TR)), rtol=0, atol=1e-8
+    )
     assert float(volt(bwd, 0.0)) == pytest.approx(0.0, abs=1e-12)
     if p != 1.0:  # for the triangle the mirror and the time reversal coincide
         rev = np.asarray(volt(fwd, (T - t[:1000]) % T))
@@ -73,9 +74,12 @@ def test_phase_time_maps_back_and_its_rates_match_the_voltage_slope(direction, p
     np.testing.assert_allclose(d.t, t, rtol=0, atol=1e-15)  # t(tau(t)) = t
     assert np.all(np.isfinite(np.asarray(d.dV))) and np.all(np.asarray(d.dt) >= 0)
     # dV/dtau = (dV/dt)(dt/dtau): check against the derivative of V(t(tau)) by autodiff
-    dV_ad, dt_ad = eqx.filter_jit(lambda w, tau: (
-        jax.vmap(jax.grad(lambda x: w.drive(x).V))(tau),
-        jax.vmap(jax.grad(lambda x: w.drive(x).t))(tau)))(w, tau)
+    dV_ad, dt_ad = eqx.filter_jit(
+        lambda w, tau: (
+            jax.vmap(jax.grad(lambda x: w.drive(x).V))(tau),
+            jax.vmap(jax.grad(lambda x: w.drive(x).t))(tau),
+        )
+    )(w, tau)
     # (away from the corners, where the derivative is one-sided and either side is right)
     corners = np.asarray(w.corners(2))
     off = np.min(np.abs(np.asarray(tau)[:, None] - corners[None, :]), axis=1) > 1e-9
@@ -109,8 +113,9 @@ def test_sampled_periodic_repeats_and_interpolates_linearly():
     t = np.array([0.0, 1e-3, 3e-3])
     V = np.array([0.0, 50.0, 0.0])
     w = W.Sampled(t, V, periodic=True)
-    np.testing.assert_allclose(volt(w, np.array([0.5e-3, 3.5e-3, 5e-3, 7.0e-3])),
-                               [25.0, 25.0, 25.0, 50.0], atol=1e-9)
+    np.testing.assert_allclose(
+        volt(w, np.array([0.5e-3, 3.5e-3, 5e-3, 7.0e-3])), [25.0, 25.0, 25.0, 50.0], atol=1e-9
+    )
     assert float(w.duration(4)) == pytest.approx(12e-3)
 
 

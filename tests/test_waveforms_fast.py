@@ -69,8 +69,12 @@ def fns():
         out[d] = dict(
             val=jax.jit(jax.vmap(f, in_axes=(None, 0))),
             jac=jax.jit(jax.vmap(jax.jacfwd(f, argnums=(0, 1)), in_axes=(None, 0))),
-            grad=jax.jit(jax.vmap(jax.grad(lambda th, x, f=f: jnp.sum(f(th, x)), argnums=(0, 1)),
-                                  in_axes=(None, 0))),
+            grad=jax.jit(
+                jax.vmap(
+                    jax.grad(lambda th, x, f=f: jnp.sum(f(th, x)), argnums=(0, 1)),
+                    in_axes=(None, 0),
+                )
+            ),
         )
     return out
 
@@ -94,8 +98,13 @@ def test_drive_matches_a_straightforward_numpy_superellipse(fns, p, direction):
     inner = (sig > 1e-3) & (sig < 1 - 1e-3) | ((sig < 0) | (sig > 1))
     for i, (name, atol) in enumerate([("t", 1e-18), ("dt", 1e-15), ("V", 1e-11), ("dV", 1e-9)]):
         mask = inner if i in (1, 3) else np.ones_like(inner)
-        np.testing.assert_allclose(got[mask, i], ref[i][mask], rtol=1e-11, atol=atol,
-                                   err_msg=f"{name}, p = {p}, {direction}")
+        np.testing.assert_allclose(
+            got[mask, i],
+            ref[i][mask],
+            rtol=1e-11,
+            atol=atol,
+            err_msg=f"{name}, p = {p}, {direction}",
+        )
         assert np.all(np.isfinite(got[:, i]))
 
 
@@ -120,9 +129,15 @@ def test_exact_corners(fns, p, direction):
 @pytest.mark.parametrize("p", (1.0, 1.0001, 2.0, 5.0, 0.7))
 def test_derivatives_are_finite_at_and_next_to_every_segment_end(fns, p, direction):
     eps = np.array([0.0, 1e-15, 1e-12, 1e-9])
-    tau = np.concatenate([CORNERS, np.nextafter(CORNERS, 3.0), np.nextafter(CORNERS[1:], -1.0),
-                          (CORNERS[:, None] + eps[None, 1:]).ravel(),
-                          (CORNERS[1:, None] - eps[None, 1:]).ravel()])
+    tau = np.concatenate(
+        [
+            CORNERS,
+            np.nextafter(CORNERS, 3.0),
+            np.nextafter(CORNERS[1:], -1.0),
+            (CORNERS[:, None] + eps[None, 1:]).ravel(),
+            (CORNERS[1:, None] - eps[None, 1:]).ravel(),
+        ]
+    )
     th = _theta(p)
     jth, jtau = fns[direction]["jac"](th, tau)
     gth, gtau = fns[direction]["grad"](th, tau)
@@ -141,7 +156,9 @@ def test_parameter_derivatives_match_finite_differences_of_numpy(fns, p, directi
     jth, _ = fns[direction]["jac"](_theta(p), tau)
     d_p = np.asarray(jth)[:, :, 0]
     h = 1e-6 * p
-    fd = (np.stack(numpy_drive(tau, p + h, direction), 1)
-          - np.stack(numpy_drive(tau, p - h, direction), 1)) / (2 * h)
+    fd = (
+        np.stack(numpy_drive(tau, p + h, direction), 1)
+        - np.stack(numpy_drive(tau, p - h, direction), 1)
+    ) / (2 * h)
     scale = np.max(np.abs(fd), axis=0)
     np.testing.assert_allclose(d_p, fd, rtol=1e-6, atol=1e-7 * np.max(scale))

@@ -109,7 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="idm",
         description="Simulate, identify and design the piezoelectric impact drive mechanism.",
         epilog="Run `idm COMMAND --help` for a command's options. Exit status: 0 success, "
-               "2 usage error, 1 failure.",
+        "2 usage error, 1 failure.",
     )
     parser.add_argument("--version", action="version", version=f"idm (idm_jax) {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -167,6 +167,7 @@ def main(argv=None) -> int:
             code = EXIT_USAGE
         print(f"idm {args.command}: error: {exc}", file=sys.stderr)
         return code
+
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -19,31 +19,53 @@ if TYPE_CHECKING:
 def add_drive_options(p: argparse.ArgumentParser) -> None:
     """--waveform/--p/--direction/--amplitude/--period/--rise/--cycles/--waveform-file."""
     g = p.add_argument_group("drive")
-    g.add_argument("--waveform", choices=["ellipse", "triangle", "superellipse"],
-                   default="ellipse", help="drive shape (default: ellipse)")
-    g.add_argument("--p", type=float, default=None,
-                   help="superellipse exponent (ellipse 2, triangle 1)")
+    g.add_argument(
+        "--waveform",
+        choices=["ellipse", "triangle", "superellipse"],
+        default="ellipse",
+        help="drive shape (default: ellipse)",
+    )
+    g.add_argument(
+        "--p", type=float, default=None, help="superellipse exponent (ellipse 2, triangle 1)"
+    )
     g.add_argument("--direction", choices=["forward", "backward"], default="forward")
-    g.add_argument("--amplitude", type=float, default=100.0, metavar="V",
-                   help="V_max [V] (default 100)")
-    g.add_argument("--period", type=float, default=3e-3, metavar="T",
-                   help="period [s] (default 3e-3)")
-    g.add_argument("--rise", type=float, default=5e-4, metavar="TR",
-                   help="rise time [s] (default 5e-4)")
-    g.add_argument("--cycles", type=int, default=10, metavar="N",
-                   help="number of periods (default 10)")
-    g.add_argument("--waveform-file", type=Path, default=None, metavar="CSV",
-                   help="replay one period of a waveform from a CSV with columns t,V (SI units)")
+    g.add_argument(
+        "--amplitude", type=float, default=100.0, metavar="V", help="V_max [V] (default 100)"
+    )
+    g.add_argument(
+        "--period", type=float, default=3e-3, metavar="T", help="period [s] (default 3e-3)"
+    )
+    g.add_argument(
+        "--rise", type=float, default=5e-4, metavar="TR", help="rise time [s] (default 5e-4)"
+    )
+    g.add_argument(
+        "--cycles", type=int, default=10, metavar="N", help="number of periods (default 10)"
+    )
+    g.add_argument(
+        "--waveform-file",
+        type=Path,
+        default=None,
+        metavar="CSV",
+        help="replay one period of a waveform from a CSV with columns t,V (SI units)",
+    )
 
 
 def add_set_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="override a model parameter (by its symbol in the documentation's "
-                        "parameter table), e.g. --set alpha=0 (repeatable)")
-    p.add_argument("--literal-bouc-wen", action="store_true",
-                   help="the paper's Bouc-Wen values read literally (alpha=10, beta=0.06, "
-                        "gamma=-0.06: the drive then steps backwards, docs/model.md defect "
-                        "3) instead of the defaults scaled to its 9.4 %% loss")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a model parameter (by its symbol in the documentation's "
+        "parameter table), e.g. --set alpha=0 (repeatable)",
+    )
+    p.add_argument(
+        "--literal-bouc-wen",
+        action="store_true",
+        help="the paper's Bouc-Wen values read literally (alpha=10, beta=0.06, "
+        "gamma=-0.06: the drive then steps backwards, docs/model.md defect "
+        "3) instead of the defaults scaled to its 9.4 %% loss",
+    )
 
 
 def parse_sets(items) -> dict[str, float]:
@@ -110,8 +132,9 @@ def waveform_from_args(args):
         if args.waveform != "superellipse":
             raise ValueError("--p applies to --waveform superellipse only")
         p = args.p
-    return waveforms.superellipse(p=p, direction=args.direction, V_max=args.amplitude,
-                                  T=args.period, t_r=args.rise)
+    return waveforms.superellipse(
+        p=p, direction=args.direction, V_max=args.amplitude, T=args.period, t_r=args.rise
+    )
 
 
 def start_work(args) -> None:
@@ -120,8 +143,9 @@ def start_work(args) -> None:
     args.work_started = True
 
 
-def check_out_path(path: Path, overwrite: bool = False, inputs: Iterable[Path] = (),
-                   option: str = "--out") -> Path:
+def check_out_path(
+    path: Path, overwrite: bool = False, inputs: Iterable[Path] = (), option: str = "--out"
+) -> Path:
     """Validate an output file before any work: never an input, not an existing file
     without ``--force``, not a folder, not below a file. Creates nothing (the writer
     creates the parent folder)."""
@@ -130,13 +154,15 @@ def check_out_path(path: Path, overwrite: bool = False, inputs: Iterable[Path] =
     path = Path(path)
     rp = path.resolve()
     if rp in {Path(q).resolve() for q in inputs}:
-        raise CLIError(f"{option} {path} is an input file: refusing to overwrite it; choose "
-                       f"another path")
+        raise CLIError(
+            f"{option} {path} is an input file: refusing to overwrite it; choose another path"
+        )
     if path.is_dir():
         raise CLIError(f"{option} {path} is a folder, not a file")
     if path.exists() and not overwrite:
-        raise CLIError(f"{path} exists: refusing to overwrite it (pass --force or choose "
-                       f"another path)")
+        raise CLIError(
+            f"{path} exists: refusing to overwrite it (pass --force or choose another path)"
+        )
     for parent in path.parents:  # the first existing ancestor must be a folder
         if parent.exists():
             if not parent.is_dir():
@@ -145,8 +171,13 @@ def check_out_path(path: Path, overwrite: bool = False, inputs: Iterable[Path] =
     return path
 
 
-def check_out_dir(folder: Path, names: Iterable[str], overwrite: bool = False,
-                  inputs: Iterable[Path] = (), option: str = "--plots") -> Path:
+def check_out_dir(
+    folder: Path,
+    names: Iterable[str],
+    overwrite: bool = False,
+    inputs: Iterable[Path] = (),
+    option: str = "--plots",
+) -> Path:
     """Validate an output folder and the files `names` to be written in it."""
     from . import CLIError
 
@@ -158,8 +189,9 @@ def check_out_dir(folder: Path, names: Iterable[str], overwrite: bool = False,
         if q.resolve() in {Path(p).resolve() for p in inputs}:
             raise CLIError(f"{option} would overwrite the input {q}: choose another folder")
         if q.exists() and not overwrite:
-            raise CLIError(f"{q} exists: refusing to overwrite it (pass --force or choose "
-                           f"another folder)")
+            raise CLIError(
+                f"{q} exists: refusing to overwrite it (pass --force or choose another folder)"
+            )
     return folder
 
 
@@ -189,8 +221,10 @@ def report_meta(args) -> dict[str, str]:
     """What every report records of its making: the package version and the command."""
     from . import command_line, version
 
-    return {"idm_jax_version": version(),
-            "command": getattr(args, "command_line", None) or command_line()}
+    return {
+        "idm_jax_version": version(),
+        "command": getattr(args, "command_line", None) or command_line(),
+    }
 
 
 def save_figures(figures: dict, folder: Path, dpi: int = 110) -> list[Path]:

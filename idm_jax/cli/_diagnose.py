@@ -21,24 +21,46 @@ def add_parser(sub):
         "diagnose",
         help="find where the paper's model misses a case and name the missing physics",
         description="Fit the paper's model to every recording of a case folder, locate the "
-                    "residual (recording, drive phase, stick/slip), rank the effects of the "
-                    "library by a score test, refit the best, select by BIC and held-out error, "
-                    "and write the diagnosis report (plus the keys idm_jax_version and "
-                    "command).")
+        "residual (recording, drive phase, stick/slip), rank the effects of the "
+        "library by a score test, refit the best, select by BIC and held-out error, "
+        "and write the diagnosis report (plus the keys idm_jax_version and "
+        "command).",
+    )
     p.add_argument("case", type=Path, metavar="CASE_DIR", help="a case folder holding case.json")
-    p.add_argument("--report", type=Path, required=True, metavar="REPORT.json",
-                   help="where to write the report (refuses to overwrite without --force)")
-    p.add_argument("--plots", type=Path, default=None, metavar="DIR",
-                   help="write before/after fits, residuals and where they live as PNGs here")
-    p.add_argument("--max-effects", type=int, default=2, metavar="K",
-                   help="add at most K effects (default 2)")
-    p.add_argument("--effects", default=None, metavar="NAMES",
-                   help="comma-separated candidate effects (default: the whole vocabulary)")
-    p.add_argument("--no-learn", action="store_true",
-                   help="when the residual is unmodelled, do not fit a learned (neural) term")
+    p.add_argument(
+        "--report",
+        type=Path,
+        required=True,
+        metavar="REPORT.json",
+        help="where to write the report (refuses to overwrite without --force)",
+    )
+    p.add_argument(
+        "--plots",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write before/after fits, residuals and where they live as PNGs here",
+    )
+    p.add_argument(
+        "--max-effects", type=int, default=2, metavar="K", help="add at most K effects (default 2)"
+    )
+    p.add_argument(
+        "--effects",
+        default=None,
+        metavar="NAMES",
+        help="comma-separated candidate effects (default: the whole vocabulary)",
+    )
+    p.add_argument(
+        "--no-learn",
+        action="store_true",
+        help="when the residual is unmodelled, do not fit a learned (neural) term",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.add_argument("--force", action="store_true",
-                   help="overwrite --report and the plots if they exist (never an input file)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="overwrite --report and the plots if they exist (never an input file)",
+    )
     p.set_defaults(run=run_diagnose)
 
 
@@ -73,8 +95,14 @@ def run_diagnose(args):
         if not args.no_learn:
             learn_opts = {"plot_path": pdir / LEARNED_PLOT}
     start_work(args)
-    d = diagnose(case, candidates=cands, max_effects=args.max_effects,
-                 progress=not args.quiet, learn=not args.no_learn, learn_options=learn_opts)
+    d = diagnose(
+        case,
+        candidates=cands,
+        max_effects=args.max_effects,
+        progress=not args.quiet,
+        learn=not args.no_learn,
+        learn_options=learn_opts,
+    )
     write_json(report, {**d.report(), **report_meta(args)})
     print(d.verdict())
     print(f"report: {report}  ({d.time_s:.0f} s)")

@@ -118,8 +118,9 @@ def baseline_start(params: IDMParams, recordings, free) -> IDMParams:
         return params
     # beta, gamma start at the paper's values where they are fitted (the saturating
     # loop that ALPHA_GRID's scan and the thresholds were calibrated with)
-    params = params.replace(**{k: v for k, v in LITERAL_BOUC_WEN.items()
-                               if k in free and k != "alpha"})
+    params = params.replace(
+        **{k: v for k, v in LITERAL_BOUC_WEN.items() if k in free and k != "alpha"}
+    )
     best, best_ssr = params, math.inf
     for a in ALPHA_GRID:
         p = params.replace(alpha=a)
@@ -152,11 +153,22 @@ def _restart(name, res, recs, rtol, atol, max_steps, progress, t0, sigma):
         new = eqx.tree_at(lambda e: tuple(getattr(e, f) for f in kw), eff, tuple(kw.values()))
         effs = tuple(new if e.name == name else e for e in res.model.effects)
         model = IDM(res.model.params, effs)
-        _log(progress, f"restart {name} from " + ", ".join(
-            f"{f}={float(v):.3g}" for f, v in kw.items()), t0)
+        _log(
+            progress,
+            f"restart {name} from " + ", ".join(f"{f}={float(v):.3g}" for f, v in kw.items()),
+            t0,
+        )
         try:
-            r2 = fit(model, recs, list(res.names), max_steps=max_steps, rtol=rtol, atol=atol,
-                     progress=progress, throw=False)
+            r2 = fit(
+                model,
+                recs,
+                list(res.names),
+                max_steps=max_steps,
+                rtol=rtol,
+                atol=atol,
+                progress=progress,
+                throw=False,
+            )
         except FitError:
             continue
         _log(progress, f"  rmse {r2.rmse_total:.3g} m (was {best.rmse_total:.3g} m)", t0)
@@ -181,16 +193,27 @@ def _eliminate(base, current, accepted, recs, n, rtol, atol, max_steps, progress
         model = IDM(current.model.params, effs)
         free = [f for f in current.names if not f.startswith(st.effect + ".")]
         try:
-            res = fit(model, recs, free, max_steps=max_steps, rtol=rtol, atol=atol,
-                      progress=progress, throw=False)
+            res = fit(
+                model,
+                recs,
+                free,
+                max_steps=max_steps,
+                rtol=rtol,
+                atol=atol,
+                progress=progress,
+                throw=False,
+            )
         except FitError:
             continue
         if not np.isfinite(res.cost):
             continue
         cost_of[st.effect] = bic(res.cost, n, len(res.names)) - b_full
         reduced[st.effect] = res
-        _log(progress, f"without {st.effect}: rmse {res.rmse_total:.3g} m, "
-             f"BIC +{cost_of[st.effect]:.1f}", t0)
+        _log(
+            progress,
+            f"without {st.effect}: rmse {res.rmse_total:.3g} m, BIC +{cost_of[st.effect]:.1f}",
+            t0,
+        )
     if cost_of:
         weakest = min(cost_of, key=cost_of.get)
         if cost_of[weakest] < DBIC_MIN:
@@ -205,17 +228,28 @@ def _eliminate(base, current, accepted, recs, n, rtol, atol, max_steps, progress
                 st = accepted[0]
                 st.fit = current
                 st.delta_bic = bic(current.cost, n, len(current.names)) - bic(
-                    base.cost, n, len(base.names))
+                    base.cost, n, len(base.names)
+                )
             cost_of.pop(weakest)
     accepted.sort(key=lambda st: -cost_of.get(st.effect, math.inf))
     return current, accepted
 
 
-def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
-             free=None, max_steps: int = 40, refit_steps: int = 40, rtol: float = 1e-7,
-             atol: float = 3e-5,
-             progress: bool = False, learn: bool = False,
-             learn_options: dict | None = None) -> Diagnosis:
+def diagnose(
+    case: Case,
+    *,
+    candidates=None,
+    max_effects: int = 2,
+    top: int = 2,
+    free=None,
+    max_steps: int = 40,
+    refit_steps: int = 40,
+    rtol: float = 1e-7,
+    atol: float = 3e-5,
+    progress: bool = False,
+    learn: bool = False,
+    learn_options: dict | None = None,
+) -> Diagnosis:
     """Diagnose a case: fit the paper's model, locate the residual, name the missing
     effect(s) of the library, refit, decide.
 
@@ -244,8 +278,12 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
     for r in case.recordings:
         d = None if r.drive else infer_drive(r)
         if d is not None:  # the analytic drive reproduces the V column (see _drive)
-            _log(progress, f"{r.name}: no drive object; the V column is a {d['shape']} "
-                 f"{d['direction']} drive, {d['V_max']:.4g} V, T = {d['T']:.6g} s", t0)
+            _log(
+                progress,
+                f"{r.name}: no drive object; the V column is a {d['shape']} "
+                f"{d['direction']} drive, {d['V_max']:.4g} V, T = {d['T']:.6g} s",
+                t0,
+            )
             r = dataclasses.replace(r, drive=d)
         recs.append(r)
     case = dataclasses.replace(case, recordings=recs)
@@ -263,16 +301,31 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
     n = sum(len(r) for r in recs)
 
     # 1. the paper's model
-    _log(progress, f"{len(recs)} recording(s), {n} samples; fitting the paper's model "
-         f"({', '.join(free)})", t0)
+    _log(
+        progress,
+        f"{len(recs)} recording(s), {n} samples; fitting the paper's model ({', '.join(free)})",
+        t0,
+    )
     start = baseline_start(params, recs, free)
     _log(progress, f"start alpha = {float(start.alpha):g}", t0)
-    base = fit(IDM(start), recs, free, max_steps=max_steps, rtol=rtol, atol=atol,
-               progress=progress, throw=False)
+    base = fit(
+        IDM(start),
+        recs,
+        free,
+        max_steps=max_steps,
+        rtol=rtol,
+        atol=atol,
+        progress=progress,
+        throw=False,
+    )
     timings["baseline_fit"] = time.perf_counter() - t0
     sigma = noise_floor(list(base.residuals.values()))
-    _log(progress, f"baseline rmse {base.rmse_total:.3g} m, noise floor {sigma:.3g} m "
-         f"({base.rmse_total / sigma:.2f}x)", t0)
+    _log(
+        progress,
+        f"baseline rmse {base.rmse_total:.3g} m, noise floor {sigma:.3g} m "
+        f"({base.rmse_total / sigma:.2f}x)",
+        t0,
+    )
 
     # 2. locate
     loc = locate(recs, base.residuals, base.predictions, noise=sigma)
@@ -288,40 +341,68 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
         if not remaining or (rnd > 0 and _rho(current, sigma) <= RHO_OK):
             break
         ts = time.perf_counter()
-        cols = probe_columns(current.model, remaining, recs,
-                             progress=(lambda m: _log(progress, m, t0)) if progress else None)
+        cols = probe_columns(
+            current.model,
+            remaining,
+            recs,
+            progress=(lambda m: _log(progress, m, t0)) if progress else None,
+        )
         scores = score_tests(current, recs, cols, sigma)
         scores_all.append(scores)
         timings[f"score_tests_{rnd + 1}"] = time.perf_counter() - ts
-        _log(progress, "score tests: " + ", ".join(
-            f"{s.effect} LM={s.lm:.3g} ({100 * s.explained:.0f} %)" for s in scores[:4]), t0)
+        _log(
+            progress,
+            "score tests: "
+            + ", ".join(
+                f"{s.effect} LM={s.lm:.3g} ({100 * s.explained:.0f} %)" for s in scores[:4]
+            ),
+            t0,
+        )
         sig = [s for s in scores if s.z > Z_MIN]
         todo = sig[:top]
         if len(todo) > 1 and todo[0].lm > 4 * todo[1].lm:
             todo = todo[:1]  # a clear winner: no need to refit the runner-up
         # confounded candidates (close statistics) are all refitted, up to TOP_CLOSE_MAX:
         # the linearisation at a poor fit can rank the right one third
-        todo += [s for s in sig[len(todo):TOP_CLOSE_MAX] if s.lm >= TOP_CLOSE * todo[0].lm]
+        todo += [s for s in sig[len(todo) : TOP_CLOSE_MAX] if s.lm >= TOP_CLOSE * todo[0].lm]
         fits = []
         ssr0 = current.cost
         loo0 = loo_ssr(current, recs)
         for s in todo:
-            if fits and _rho(fits[-1][1], sigma) <= RHO_DONE and (
-                    ssr0 - fits[-1][1].cost) >= 0.98 * (ssr0 - n * sigma**2):
-                _log(progress, f"{fits[-1][0]} explains the case to the noise: the other "
-                     f"candidates are not refitted", t0)
+            if (
+                fits
+                and _rho(fits[-1][1], sigma) <= RHO_DONE
+                and (ssr0 - fits[-1][1].cost) >= 0.98 * (ssr0 - n * sigma**2)
+            ):
+                _log(
+                    progress,
+                    f"{fits[-1][0]} explains the case to the noise: the other "
+                    f"candidates are not refitted",
+                    t0,
+                )
                 break
             tr = time.perf_counter()
             eff = scan_start(current.model, remaining, s.effect, s.step, recs)
             model = IDM(current.model.params, tuple(current.model.effects) + (eff,))
             efree = [f"{s.effect}.{f}" for f in fit_fields(type(eff))]
-            _log(progress, f"refit with {s.effect} (start "
-                 + ", ".join(f"{f}={float(getattr(eff, f)):.3g}" for f in fit_fields(type(eff)))
-                 + ")", t0)
+            _log(
+                progress,
+                f"refit with {s.effect} (start "
+                + ", ".join(f"{f}={float(getattr(eff, f)):.3g}" for f in fit_fields(type(eff)))
+                + ")",
+                t0,
+            )
             try:
-                res = fit(model, recs, cur_free + efree, max_steps=refit_steps, rtol=rtol,
-                          atol=atol,
-                          progress=progress, throw=False)
+                res = fit(
+                    model,
+                    recs,
+                    cur_free + efree,
+                    max_steps=refit_steps,
+                    rtol=rtol,
+                    atol=atol,
+                    progress=progress,
+                    throw=False,
+                )
             except FitError as exc:
                 _log(progress, f"refit with {s.effect} failed: {exc}", t0)
                 continue
@@ -351,13 +432,22 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
             # and d33 without the fixed-body run)
             loo_ok = loo_ratio < LOO_MAX or _rho(res, sigma) <= RHO_OK
             ok = dbic < -DBIC_MIN and explained >= EXPLAIN_MIN and loo_ok
-            reason = ("accepted" if ok else
-                      "BIC does not improve enough" if dbic >= -DBIC_MIN else
-                      "explains too little of the residual" if explained < EXPLAIN_MIN else
-                      "does not improve the held-out error")
-            _log(progress, f"  {name}: rmse {res.rmse_total:.3g} m, dBIC {dbic:.1f}, "
-                 f"explains {100 * explained:.0f} % of the excess, held-out ratio "
-                 f"{loo_ratio:.2f} -> {reason}", t0)
+            reason = (
+                "accepted"
+                if ok
+                else "BIC does not improve enough"
+                if dbic >= -DBIC_MIN
+                else "explains too little of the residual"
+                if explained < EXPLAIN_MIN
+                else "does not improve the held-out error"
+            )
+            _log(
+                progress,
+                f"  {name}: rmse {res.rmse_total:.3g} m, dBIC {dbic:.1f}, "
+                f"explains {100 * explained:.0f} % of the excess, held-out ratio "
+                f"{loo_ratio:.2f} -> {reason}",
+                t0,
+            )
             tried.append(Step(name, res, dbic, loo_ratio, explained, ok, reason))
         steps.extend(tried)
         good = [st for st in tried if st.accepted]
@@ -372,8 +462,9 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
     # 4. backward elimination: with two effects in, is each still needed? (a confounded
     # effect accepted first can be redundant once the right one is in)
     if len(accepted) > 1:
-        current, accepted = _eliminate(base, current, accepted, recs, n, rtol, atol,
-                                       refit_steps, progress, t0)
+        current, accepted = _eliminate(
+            base, current, accepted, recs, n, rtol, atol, refit_steps, progress, t0
+        )
 
     # 5. decide
     unmodelled = _rho(current, sigma) > RHO_OK
@@ -381,8 +472,12 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
         excess_b = max(base.cost - n * sigma**2, 1e-300)
         share = (base.cost - current.cost) / excess_b
         if share < EXPLAIN_TOTAL_MIN:
-            _log(progress, f"the accepted effects explain only {100 * share:.0f} % of the "
-                 f"baseline's excess residual: withdrawn", t0)
+            _log(
+                progress,
+                f"the accepted effects explain only {100 * share:.0f} % of the "
+                f"baseline's excess residual: withdrawn",
+                t0,
+            )
             for st in accepted:
                 st.accepted = False
                 st.reason = "withdrawn: explains only part of a residual the library cannot"
@@ -393,12 +488,24 @@ def diagnose(case: Case, *, candidates=None, max_effects: int = 2, top: int = 2,
 
         tl = time.perf_counter()
         _log(progress, "unmodelled: fitting a learned term (idm_jax.neural)", t0)
-        learned = close_gap_any(case, current.model, noise=sigma, progress=progress,
-                                **(learn_options or {}))
+        learned = close_gap_any(
+            case, current.model, noise=sigma, progress=progress, **(learn_options or {})
+        )
         timings["learned"] = time.perf_counter() - tl
     timings["total"] = time.perf_counter() - t0
     _log(progress, f"done in {timings['total']:.0f} s", t0)
-    return Diagnosis(case=case, baseline=base, final=current, location=loc, noise=sigma,
-                     scores=scores_all, steps=steps, detected=accepted,
-                     unmodelled=bool(unmodelled), free=free, time_s=timings["total"],
-                     timings=timings, learned=learned)
+    return Diagnosis(
+        case=case,
+        baseline=base,
+        final=current,
+        location=loc,
+        noise=sigma,
+        scores=scores_all,
+        steps=steps,
+        detected=accepted,
+        unmodelled=bool(unmodelled),
+        free=free,
+        time_s=timings["total"],
+        timings=timings,
+        learned=learned,
+    )

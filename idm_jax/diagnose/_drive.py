@@ -56,9 +56,12 @@ def infer_drive(rec, tol: float = 0.75 * LSB) -> dict | None:
         for p0 in (1.0, 2.0):
             th0 = np.array([V_max, T0, t_r0, p0])
             try:
-                sol = least_squares(lambda th: _voltage(th, direction, t) - V, th0,
-                                    x_scale=np.array([10.0, 1e-4, 1e-5, 0.1]),
-                                    max_nfev=60)
+                sol = least_squares(
+                    lambda th: _voltage(th, direction, t) - V,
+                    th0,
+                    x_scale=np.array([10.0, 1e-4, 1e-5, 0.1]),
+                    max_nfev=60,
+                )
             except Exception:
                 continue
             err = float(np.max(np.abs(sol.fun)))
@@ -76,8 +79,14 @@ def infer_drive(rec, tol: float = 0.75 * LSB) -> dict | None:
         V_max, T, t_r, p = snapped
     cycles = max(int(round(t[-1] / T)), 1)
     shape = "ellipse" if abs(p - 2) < 1e-3 else "triangle" if abs(p - 1) < 1e-3 else "superellipse"
-    d = {"shape": shape, "direction": direction, "V_max": float(V_max), "T": float(T),
-         "t_r": float(t_r), "cycles": cycles}
+    d = {
+        "shape": shape,
+        "direction": direction,
+        "V_max": float(V_max),
+        "T": float(T),
+        "t_r": float(t_r),
+        "cycles": cycles,
+    }
     if shape == "superellipse":
         d["p"] = float(p)
     if shape == "ellipse":

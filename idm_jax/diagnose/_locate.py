@@ -27,8 +27,13 @@ from ..io import Recording
 
 REVERSAL_WINDOW = 0.04  # fraction of a period either side of a voltage extremum
 SLIP_VELOCITY = 2e-4  # [m/s]
-DRIVE_LABELS = ("rapid_extension", "slow_contraction", "slow_extension", "rapid_contraction",
-                "reversal")
+DRIVE_LABELS = (
+    "rapid_extension",
+    "slow_contraction",
+    "slow_extension",
+    "rapid_contraction",
+    "reversal",
+)
 MOTION_LABELS = ("stick", "slip")
 
 
@@ -43,12 +48,12 @@ def _period(rec: Recording) -> float:
     # No drive object: the period from the autocorrelation of V.
     V = rec.V - np.mean(rec.V)
     n = V.size
-    ac = np.correlate(V, V, mode="full")[n - 1:]
+    ac = np.correlate(V, V, mode="full")[n - 1 :]
     dt = rec.dt
     lo = max(int(2e-4 / dt), 2)
     if n <= lo + 2:
         return float(rec.t[-1] - rec.t[0])
-    k = lo + int(np.argmax(ac[lo:n // 2 + 1])) if n // 2 + 1 > lo else n - 1
+    k = lo + int(np.argmax(ac[lo : n // 2 + 1])) if n // 2 + 1 > lo else n - 1
     return float(k * dt)
 
 
@@ -74,8 +79,11 @@ def drive_labels(rec: Recording) -> np.ndarray:
         rapid = phi < t_r if fwd else phi >= T - t_r
     else:
         rapid = rate > thr
-    lab = np.where(rapid, np.where(dV >= 0, "rapid_extension", "rapid_contraction"),
-                   np.where(dV >= 0, "slow_extension", "slow_contraction")).astype(object)
+    lab = np.where(
+        rapid,
+        np.where(dV >= 0, "rapid_extension", "rapid_contraction"),
+        np.where(dV >= 0, "slow_extension", "slow_contraction"),
+    ).astype(object)
     # voltage extrema: sign changes of dV (ignoring flat parts)
     s = np.sign(np.where(moving, dV, 0.0))
     nz = np.flatnonzero(s)
@@ -111,8 +119,10 @@ class Location:
             return "no concentration of the residual"
         top = self.located[0]
         pct = 100 * top["share"]
-        return (f"residual concentrated in the {top['phase'].replace('_', ' ')} phase of "
-                f"{top['recording']} ({pct:.0f} % of its energy in the case)")
+        return (
+            f"residual concentrated in the {top['phase'].replace('_', ' ')} phase of "
+            f"{top['recording']} ({pct:.0f} % of its energy in the case)"
+        )
 
 
 def _window(phi, e, T):
@@ -126,8 +136,13 @@ def _window(phi, e, T):
     return float(lo), float(hi)
 
 
-def locate(recordings, residuals: dict, predictions: dict, noise: float | None = None,
-           min_share: float = 0.03) -> Location:
+def locate(
+    recordings,
+    residuals: dict,
+    predictions: dict,
+    noise: float | None = None,
+    min_share: float = 0.03,
+) -> Location:
     """Residual energy by recording and phase, trends and spectrum (module docstring).
 
     `residuals` and `predictions` map recording names to arrays (a FitResult's).
@@ -144,50 +159,84 @@ def locate(recordings, residuals: dict, predictions: dict, noise: float | None =
         T = _period(rec)
         phi = np.mod(t, T) if T > 0 else t
         by_rec[rec.name] = float(e.sum() / total)
-        for labels, out in ((drive_labels(rec), drive_entries),
-                            (motion_labels(rec, predictions[rec.name]), motion_entries)):
+        for labels, out in (
+            (drive_labels(rec), drive_entries),
+            (motion_labels(rec, predictions[rec.name]), motion_entries),
+        ):
             if labels is None:
                 continue
             for lab in np.unique(labels):
                 m = labels == lab
                 share = float(e[m].sum() / total)
                 t0, t1 = _window(phi[m], e[m], T)
-                out.append({"recording": rec.name, "phase": str(lab), "t_start": t0,
-                            "t_end": t1, "share": share})
+                out.append(
+                    {
+                        "recording": rec.name,
+                        "phase": str(lab),
+                        "t_start": t0,
+                        "t_end": t1,
+                        "share": share,
+                    }
+                )
         # trends: rms per cycle against time, correlation of r^2 with |position|
         ncyc = max(int(round(t[-1] / T)), 1) if T > 0 else 1
         k = np.minimum((t / T).astype(int), ncyc - 1) if T > 0 else np.zeros(t.size, int)
-        rms_c = np.array([np.sqrt(np.mean(e[k == j])) if np.any(k == j) else np.nan
-                          for j in range(ncyc)])
-        growth = float(np.nanmean(rms_c[-max(ncyc // 3, 1):]) / max(np.nanmean(
-            rms_c[:max(ncyc // 3, 1)]), 1e-30)) if ncyc >= 2 else 1.0
+        rms_c = np.array(
+            [np.sqrt(np.mean(e[k == j])) if np.any(k == j) else np.nan for j in range(ncyc)]
+        )
+        growth = (
+            float(
+                np.nanmean(rms_c[-max(ncyc // 3, 1) :])
+                / max(np.nanmean(rms_c[: max(ncyc // 3, 1)]), 1e-30)
+            )
+            if ncyc >= 2
+            else 1.0
+        )
         x = np.asarray(predictions[rec.name])
         if np.ptp(x) > 0 and np.ptp(e) > 0:
             cpos = float(np.corrcoef(np.abs(x - x[0]), e)[0, 1])
         else:
             cpos = 0.0
-        trends[rec.name] = {"rms_per_cycle": rms_c.tolist(), "growth_last_over_first": growth,
-                            "corr_energy_position": cpos}
+        trends[rec.name] = {
+            "rms_per_cycle": rms_c.tolist(),
+            "growth_last_over_first": growth,
+            "corr_energy_position": cpos,
+        }
         # spectrum of the residual (mean removed), dominant line
         rr = r - r.mean()
         if rr.size >= 8:
             F = np.abs(np.fft.rfft(rr * np.hanning(rr.size))) ** 2
             f = np.fft.rfftfreq(rr.size, rec.dt)
             j = 1 + int(np.argmax(F[1:])) if F.size > 1 else 0
-            spectrum[rec.name] = {"f_peak": float(f[j]),
-                                  "harmonic": float(f[j] * T) if T > 0 else float("nan"),
-                                  "freqs": f, "power": F}
+            spectrum[rec.name] = {
+                "f_peak": float(f[j]),
+                "harmonic": float(f[j] * T) if T > 0 else float("nan"),
+                "freqs": f,
+                "power": F,
+            }
         V_max = float(rec.drive.get("V_max", np.ptp(rec.V))) if rec.drive else float(np.ptp(rec.V))
-        ampfreq.append({"recording": rec.name, "experiment": rec.experiment, "V_max": V_max,
-                        "frequency": 1.0 / T if T > 0 else float("nan"),
-                        "direction": (rec.drive or {}).get("direction", "unknown"),
-                        "rmse": float(np.sqrt(np.mean(e)))})
+        ampfreq.append(
+            {
+                "recording": rec.name,
+                "experiment": rec.experiment,
+                "V_max": V_max,
+                "frequency": 1.0 / T if T > 0 else float("nan"),
+                "direction": (rec.drive or {}).get("direction", "unknown"),
+                "rmse": float(np.sqrt(np.mean(e))),
+            }
+        )
     entries = sorted(drive_entries, key=lambda d: -d["share"])
     entries = [d for d in entries if d["share"] >= min_share]
     mot = sorted(motion_entries, key=lambda d: -d["share"])
     entries += [d for d in mot if d["share"] >= min_share]
-    return Location(located=entries, by_recording=by_rec, trends=trends, spectrum=spectrum,
-                    amplitude_frequency=ampfreq, noise=float(noise))
+    return Location(
+        located=entries,
+        by_recording=by_rec,
+        trends=trends,
+        spectrum=spectrum,
+        amplitude_frequency=ampfreq,
+        noise=float(noise),
+    )
 
 
 def trend_phrases(loc: Location) -> list[str]:
@@ -204,12 +253,15 @@ def trend_phrases(loc: Location) -> list[str]:
         j = int(np.argmax([a["rmse"] for a in af]))
         a = af[j]
         if a["rmse"] > 1.5 * np.median([b["rmse"] for b in af]):
-            out.append(f"largest at {a['V_max']:.0f} V, {a['frequency']:.0f} Hz, "
-                       f"{a['direction']} ({a['recording']})")
+            out.append(
+                f"largest at {a['V_max']:.0f} V, {a['frequency']:.0f} Hz, "
+                f"{a['direction']} ({a['recording']})"
+            )
     for name, sp in loc.spectrum.items():
         h = sp["harmonic"]
         if np.isfinite(h) and h >= 0.5:
-            out.append(f"spectrum of {name} peaks at {sp['f_peak']:.0f} Hz "
-                       f"({h:.1f}x the drive frequency)")
+            out.append(
+                f"spectrum of {name} peaks at {sp['f_peak']:.0f} Hz ({h:.1f}x the drive frequency)"
+            )
             break
     return out

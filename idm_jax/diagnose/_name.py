@@ -156,8 +156,9 @@ def score_tests(fitres, recordings, cols: dict, sigma: float) -> list[Score]:
         cls = E.get_effect(c)
         null = cls()
         step = {f: float(getattr(null, f)) + float(d) for f, d in zip(fields, delta)}
-        out.append(Score(effect=c, lm=lm, df=df, log10_p=lp, z=z, explained=red / excess,
-                         step=step))
+        out.append(
+            Score(effect=c, lm=lm, df=df, log10_p=lp, z=z, explained=red / excess, step=step)
+        )
     # Rank by the BIC gain the one-step extended model promises (LM - df ln n): for the
     # huge statistics of a strong effect a p-value (or z) would favour more parameters.
     out.sort(key=lambda s: -(s.lm - s.df * math.log(n)))
@@ -212,7 +213,7 @@ def scan_start(model: IDM, candidates, name: str, step: dict, recordings):
     best, best_ssr = base, ssr(base)
     main = fields[0]
     transform, typical = cls.param_info.get(main, ("linear", 1.0))
-    for m in (SCAN_LOG if transform == "log" else SCAN_LINEAR):
+    for m in SCAN_LOG if transform == "log" else SCAN_LINEAR:
         vals = dict(base, **{main: m * typical})
         s = ssr(vals)
         if s < best_ssr:
@@ -239,7 +240,7 @@ def loo_ssr(fitres, recordings) -> float:
     total, i = 0.0, 0
     for rec in recordings:
         m = len(rec)
-        Ji, ri = Jn[i:i + m], np.asarray(fitres.residuals[rec.name])
+        Ji, ri = Jn[i : i + m], np.asarray(fitres.residuals[rec.name])
         Ai = A - Ji.T @ Ji
         d = np.linalg.pinv(Ai, rcond=1e-10) @ (Ji.T @ ri)
         e = ri + Ji @ d

@@ -24,16 +24,31 @@ def make_report(d) -> dict:
     """Exactly the report's keys (docs/data-formats.md): baseline, located, detected,
     unmodelled, final."""
     return {
-        "baseline": {"rmse": float(d.baseline.rmse_total),
-                     "params": {k: float(v) for k, v in d.baseline.values.items()}},
-        "located": [{"recording": e["recording"], "phase": e["phase"],
-                     "t_start": float(e["t_start"]), "t_end": float(e["t_end"]),
-                     "share": float(e["share"])} for e in d.location.located],
+        "baseline": {
+            "rmse": float(d.baseline.rmse_total),
+            "params": {k: float(v) for k, v in d.baseline.values.items()},
+        },
+        "located": [
+            {
+                "recording": e["recording"],
+                "phase": e["phase"],
+                "t_start": float(e["t_start"]),
+                "t_end": float(e["t_end"]),
+                "share": float(e["share"]),
+            }
+            for e in d.location.located
+        ],
         # params at the selected (final) model: with two effects, the second refit
         # also corrects the first one's values
-        "detected": [{"effect": st.effect, "params": effect_params(d.final, st.effect),
-                      "delta_bic": float(st.delta_bic), "rmse": float(st.fit.rmse_total)}
-                     for st in d.detected],
+        "detected": [
+            {
+                "effect": st.effect,
+                "params": effect_params(d.final, st.effect),
+                "delta_bic": float(st.delta_bic),
+                "rmse": float(st.fit.rmse_total),
+            }
+            for st in d.detected
+        ],
         "unmodelled": bool(d.unmodelled),
         "final": {"rmse": float(d.final.rmse_total)},
         **_learned(d),
@@ -68,12 +83,13 @@ def verdict(d) -> str:
     nm = lambda x: f"{x * 1e9:.3g} nm"  # noqa: E731
     lines = []
     b, f = d.baseline, d.final
-    lines.append(f"The paper's model fits with an RMS error of {nm(b.rmse_total)} "
-                 f"(noise floor {nm(d.noise)}, {b.rmse_total / d.noise:.1f}x).")
+    lines.append(
+        f"The paper's model fits with an RMS error of {nm(b.rmse_total)} "
+        f"(noise floor {nm(d.noise)}, {b.rmse_total / d.noise:.1f}x)."
+    )
     rho = b.rmse_total / d.noise
     if not d.detected and not d.unmodelled:
-        lines.append("It explains the recordings to within the noise: no missing physics "
-                     "detected.")
+        lines.append("It explains the recordings to within the noise: no missing physics detected.")
         return "\n".join(lines)
     loc = d.location.headline()
     tr = trend_phrases(d.location)
@@ -81,19 +97,23 @@ def verdict(d) -> str:
     for st in d.detected:
         ps = effect_params(d.final, st.effect)
         shown = [k for k in ps if k not in ("tau", "k_t")] or list(ps)
-        pp = ", ".join(_fmt_param(d.final, st.effect, k, ps[k]) for k in shown
-                       if ps[k] is not None)
-        lines.append(f"Explained by {st.effect.replace('_', ' ')} ({pp}; delta BIC "
-                     f"{st.delta_bic:.0f}).")
+        pp = ", ".join(_fmt_param(d.final, st.effect, k, ps[k]) for k in shown if ps[k] is not None)
+        lines.append(
+            f"Explained by {st.effect.replace('_', ' ')} ({pp}; delta BIC {st.delta_bic:.0f})."
+        )
     if d.detected:
-        lines.append(f"RMS error {nm(b.rmse_total)} -> {nm(f.rmse_total)}"
-                     + (" (the noise floor)." if f.rmse_total <= 1.15 * d.noise else "."))
+        lines.append(
+            f"RMS error {nm(b.rmse_total)} -> {nm(f.rmse_total)}"
+            + (" (the noise floor)." if f.rmse_total <= 1.15 * d.noise else ".")
+        )
     if d.unmodelled:
         rej = ", ".join(sorted({st.effect for st in d.steps if not st.accepted}))
-        lines.append("A significant residual remains that no effect of the library explains "
-                     f"({f.rmse_total / d.noise:.1f}x the noise)"
-                     + (f"; tried and rejected: {rej}" if rej else "")
-                     + ". Physics outside the library is missing (see `unmodelled`).")
+        lines.append(
+            "A significant residual remains that no effect of the library explains "
+            f"({f.rmse_total / d.noise:.1f}x the noise)"
+            + (f"; tried and rejected: {rej}" if rej else "")
+            + ". Physics outside the library is missing (see `unmodelled`)."
+        )
         if d.learned:
             from ..neural import verdict_line
 
@@ -143,8 +163,10 @@ def plot(d) -> dict:
     fig = Figure(figsize=(12, 3.6), layout="tight")
     a1, a2 = fig.subplots(1, 2)
     ent = d.location.located[:12]
-    a1.barh([f"{e['recording']}\n{e['phase']}" for e in ent][::-1],
-            [100 * e["share"] for e in ent][::-1])
+    a1.barh(
+        [f"{e['recording']}\n{e['phase']}" for e in ent][::-1],
+        [100 * e["share"] for e in ent][::-1],
+    )
     a1.set_xlabel("share of residual energy [%]")
     a1.tick_params(axis="y", labelsize=6)
     a1.set_title("where the paper's model misses")

@@ -28,9 +28,16 @@ from .sensor_lowpass import SensorLowpass as SensorLowpass
 EFFECTS = {
     cls.name: cls
     for cls in (
-        AmplifierBandwidth, PiezoCreep, ExternalForce, PreloadSpring,
-        FrictionPositionDependence, NormalForceModulation, MountCompliance,
-        RateDependentHysteresis, SensorLowpass, SensorGain,
+        AmplifierBandwidth,
+        PiezoCreep,
+        ExternalForce,
+        PreloadSpring,
+        FrictionPositionDependence,
+        NormalForceModulation,
+        MountCompliance,
+        RateDependentHysteresis,
+        SensorLowpass,
+        SensorGain,
     )
 }
 VOCABULARY = tuple(EFFECTS)

@@ -59,5 +59,9 @@ class MountCompliance(AbstractEffect):
 
     def report(self) -> dict[str, float]:
         C = float(self.C)
-        return {"C": C, "k_t": 1.0 / C if C > 0 else float("inf"), "m_t": float(self.m_t),
-                "zeta": float(self.zeta)}
+        return {
+            "C": C,
+            "k_t": 1.0 / C if C > 0 else float("inf"),
+            "m_t": float(self.m_t),
+            "zeta": float(self.zeta),
+        }

@@ -62,8 +62,10 @@ class FitResult:
     determined: list[str] = dataclasses.field(default_factory=list)
 
     def summary(self) -> str:
-        lines = [f"fit of {len(self.names)} parameter(s) to {self.n_data} samples: "
-                 f"rmse {self.rmse_total:.4g} m, {self.n_iter} steps, {self.status}"]
+        lines = [
+            f"fit of {len(self.names)} parameter(s) to {self.n_data} samples: "
+            f"rmse {self.rmse_total:.4g} m, {self.n_iter} steps, {self.status}"
+        ]
         for n in self.names:
             v, s = self.values[n], self.stderr[n]
             rel = abs(s / v) * 100 if v != 0 else float("inf")
@@ -72,8 +74,9 @@ class FitResult:
         return "\n".join(lines)
 
 
-def _result(model, problem, recordings, specs, y, n_iter, code, r, J, t_el, y0,
-            at_floor=False) -> FitResult:
+def _result(
+    model, problem, recordings, specs, y, n_iter, code, r, J, t_el, y0, at_floor=False
+) -> FitResult:
     names = tuple(s.name for s in specs)
     y = np.asarray(y)
     values = {s.name: float(s.from_y(y[i])) for i, s in enumerate(specs)}
@@ -98,39 +101,67 @@ def _result(model, problem, recordings, specs, y, n_iter, code, r, J, t_el, y0,
     i = 0
     for rec, x in zip(recordings, problem.data):
         m = len(rec)
-        ri, fi = r_unw[i:i + m], fitted[i:i + m]
+        ri, fi = r_unw[i : i + m], fitted[i : i + m]
         res[rec.name] = ri
         prd[rec.name] = ri + np.asarray(x)
         rmse[rec.name] = float(np.sqrt(np.mean(ri[fi] ** 2))) if fi.any() else float("nan")
         noise[rec.name] = noise_floor([ri[fi]]) if fi.any() else float("nan")
         i += m
     code = int(code)
-    status = (AT_NOISE if at_floor else CONVERGED if code == 0
-              else MAX_STEPS if code == MAX_STEPS_CODE else SOLVER_FAILED)
+    status = (
+        AT_NOISE
+        if at_floor
+        else CONVERGED
+        if code == 0
+        else MAX_STEPS
+        if code == MAX_STEPS_CODE
+        else SOLVER_FAILED
+    )
     if not finite:
         status = SOLVER_FAILED
     if status == MAX_STEPS:
-        warn.insert(0, f"the least-squares solver did not converge in {n_iter} steps: raise "
-                       f"max_steps or start closer")
+        warn.insert(
+            0,
+            f"the least-squares solver did not converge in {n_iter} steps: raise "
+            f"max_steps or start closer",
+        )
     elif status == SOLVER_FAILED:
-        warn.insert(0, f"the least-squares solver failed after {n_iter} steps "
-                       f"({result_message(code)})")
+        warn.insert(
+            0, f"the least-squares solver failed after {n_iter} steps ({result_message(code)})"
+        )
     if not np.all(np.isfinite(r_all)) or np.any(np.abs(r_unw) >= FAILED_PREDICTION * 0.999):
-        warn.append("the ODE solver failed for some samples at the optimum (non-physical "
-                    "parameters?); the fit is not trustworthy")
+        warn.append(
+            "the ODE solver failed for some samples at the optimum (non-physical "
+            "parameters?); the fit is not trustworthy"
+        )
         status = ODE_FAILED
     if all(k == "fixed_body" for k in problem.recording_kinds) and any(
-            not e.acts_on_fixed_body for e in problem.model.effects):
-        warn.append("effects of the main body or the track are ignored for fixed_body "
-                    "recordings")
+        not e.acts_on_fixed_body for e in problem.model.effects
+    ):
+        warn.append("effects of the main body or the track are ignored for fixed_body recordings")
     fitted_model = problem.to_model(jnp.asarray(y))
     r_fit = r_all[fitted]
     return FitResult(
-        model=from_idm(fitted_model, model), values=values, stderr=stderr, corr=corr,
-        names=names, rmse=rmse, rmse_total=float(np.sqrt(np.mean(r_fit**2))),
-        residuals=res, predictions=prd, jacobian=J_phys, cost=float(np.sum(r_fit**2)),
-        n_data=int(r_fit.size), n_iter=int(n_iter), success=status in (CONVERGED, AT_NOISE),
-        warnings=warn, cov=cov, time_s=t_el, start=start, status=status, noise=noise,
+        model=from_idm(fitted_model, model),
+        values=values,
+        stderr=stderr,
+        corr=corr,
+        names=names,
+        rmse=rmse,
+        rmse_total=float(np.sqrt(np.mean(r_fit**2))),
+        residuals=res,
+        predictions=prd,
+        jacobian=J_phys,
+        cost=float(np.sum(r_fit**2)),
+        n_data=int(r_fit.size),
+        n_iter=int(n_iter),
+        success=status in (CONVERGED, AT_NOISE),
+        warnings=warn,
+        cov=cov,
+        time_s=t_el,
+        start=start,
+        status=status,
+        noise=noise,
         determined=determined(values, stderr, specs),
     )
 
@@ -139,9 +170,23 @@ def _solver_of(rtol, atol, solver):
     return check_solver(solver) if solver is not None else default_solver(rtol, atol)
 
 
-def fit(model, recordings, free, *, config=None, max_steps: int = 50, rtol: float = 1e-8,
-        progress: bool = False, throw: bool = True, start=None, atol: float | None = None,
-        solver=None, drive: str = "auto", weights=None, floor=None) -> FitResult:
+def fit(
+    model,
+    recordings,
+    free,
+    *,
+    config=None,
+    max_steps: int = 50,
+    rtol: float = 1e-8,
+    progress: bool = False,
+    throw: bool = True,
+    start=None,
+    atol: float | None = None,
+    solver=None,
+    drive: str = "auto",
+    weights=None,
+    floor=None,
+) -> FitResult:
     """Fit the free parameters of `model` to `recordings` by least squares.
 
     **Arguments:**
@@ -171,22 +216,50 @@ def fit(model, recordings, free, *, config=None, max_steps: int = 50, rtol: floa
 
     **Returns:** a :class:`FitResult`.
     """
-    out = fit_batch(model, [recordings], free, starts=None if start is None else [start],
-                    config=config, max_steps=max_steps, rtol=rtol, progress=progress,
-                    atol=atol, solver=solver, drive=drive,
-                    weights=None if weights is None else [weights],
-                    floor=None if floor is None else [floor], label="fit")[0]
+    out = fit_batch(
+        model,
+        [recordings],
+        free,
+        starts=None if start is None else [start],
+        config=config,
+        max_steps=max_steps,
+        rtol=rtol,
+        progress=progress,
+        atol=atol,
+        solver=solver,
+        drive=drive,
+        weights=None if weights is None else [weights],
+        floor=None if floor is None else [floor],
+        label="fit",
+    )[0]
     if throw and (out.status == ODE_FAILED or not np.isfinite(out.rmse_total)):
         raise FitError("the fit failed: " + "; ".join(out.warnings))
     return out
 
 
-def fit_batch(model, recording_lists, free, *, starts=None, config=None,
-              max_steps: int = 50, rtol: float = 1e-8, progress: bool = False,
-              throw: bool = False, mesh=None, atol: float | None = None, solver=None,
-              drive: str = "auto", weights=None, floor=None, models=None,
-              stretch=None, until: str = "all", chi2_tol: float | None = None,
-              label: str | None = None) -> list[FitResult]:
+def fit_batch(
+    model,
+    recording_lists,
+    free,
+    *,
+    starts=None,
+    config=None,
+    max_steps: int = 50,
+    rtol: float = 1e-8,
+    progress: bool = False,
+    throw: bool = False,
+    mesh=None,
+    atol: float | None = None,
+    solver=None,
+    drive: str = "auto",
+    weights=None,
+    floor=None,
+    models=None,
+    stretch=None,
+    until: str = "all",
+    chi2_tol: float | None = None,
+    label: str | None = None,
+) -> list[FitResult]:
     """Fit many independent problems in ONE vmapped, compiled solver loop.
 
     `recording_lists` is a list of B recording lists (one per fit), each with the same
@@ -208,8 +281,7 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
     accepted step gains less than `chi2_tol` times the residual variance:
     :func:`idm_jax.fit._solve.solve_batch`).
     """
-    recording_lists = [[rl] if isinstance(rl, Recording) else list(rl)
-                       for rl in recording_lists]
+    recording_lists = [[rl] if isinstance(rl, Recording) else list(rl) for rl in recording_lists]
     if not recording_lists:
         raise FitError("fit_batch needs at least one recording list")
     B = len(recording_lists)
@@ -217,15 +289,22 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
     if len(models) != B:
         raise FitError(f"models has {len(models)} entries for {B} fits")
     weights = [None] * B if weights is None else list(weights)
-    built = [build_problem(m, rl, free, config, drive=drive, weights=w)
-             for m, rl, w in zip(models, recording_lists, weights)]
+    built = [
+        build_problem(m, rl, free, config, drive=drive, weights=w)
+        for m, rl, w in zip(models, recording_lists, weights)
+    ]
     p0 = built[0][0]
     shapes0 = [x.shape for x in p0.xs]
     for b, (p, _, _, _) in enumerate(built):
-        if (p.kinds != p0.kinds or p.cycles != p0.cycles or p.specs != p0.specs
-                or p.order != p0.order or [x.shape for x in p.xs] != shapes0
-                or _structure(p.waveforms) != _structure(p0.waveforms)
-                or _structure(p.model) != _structure(p0.model)):
+        if (
+            p.kinds != p0.kinds
+            or p.cycles != p0.cycles
+            or p.specs != p0.specs
+            or p.order != p0.order
+            or [x.shape for x in p.xs] != shapes0
+            or _structure(p.waveforms) != _structure(p0.waveforms)
+            or _structure(p.model) != _structure(p0.model)
+        ):
             raise FitError(
                 f"fit_batch: fit {b} differs in structure from fit 0 (number of "
                 f"recordings, experiments, sample counts, drive type, cycles or effects "
@@ -245,21 +324,42 @@ def fit_batch(model, recording_lists, free, *, starts=None, config=None,
     if floor is not None:
         if len(floor) != B:
             raise FitError(f"floor has {len(floor)} entries for {B} fits")
-        fl = np.array([(float(f) / RESIDUAL_SCALE) ** 2 * p.n_data for f, p in
-                       zip(floor, problems)])
+        fl = np.array(
+            [(float(f) / RESIDUAL_SCALE) ** 2 * p.n_data for f, p in zip(floor, problems)]
+        )
     batched = stack(problems)
     t0 = time.perf_counter()
     solver = _solver_of(rtol, atol, solver)
     name = label or (f"fit_batch ({B} fits)" if B > 1 else "fit")
     with Progress(name, max_steps, enabled=progress) as bar:
-        out = solve_batch(Y0, batched, solver, max_steps=int(max_steps), floor=fl,
-                          progress=bar, mesh=mesh, until=until, chi2_tol=chi2_tol)
+        out = solve_batch(
+            Y0,
+            batched,
+            solver,
+            max_steps=int(max_steps),
+            floor=fl,
+            progress=bar,
+            mesh=mesh,
+            until=until,
+            chi2_tol=chi2_tol,
+        )
     t_el = time.perf_counter() - t0
     results = []
     for b, (p, _, rl, specs) in enumerate(built):
-        res = _result(models[b], problems[b], rl, specs, out.y[b], int(out.n_steps[b]),
-                      out.code[b], out.r[b], out.J[b], t_el, np.asarray(Y0[b]),
-                      at_floor=bool(out.stopped_at_floor[b]))
+        res = _result(
+            models[b],
+            problems[b],
+            rl,
+            specs,
+            out.y[b],
+            int(out.n_steps[b]),
+            out.code[b],
+            out.r[b],
+            out.J[b],
+            t_el,
+            np.asarray(Y0[b]),
+            at_floor=bool(out.stopped_at_floor[b]),
+        )
         if throw and not res.success:
             raise FitError(f"fit {b} of the batch failed: " + "; ".join(res.warnings))
         results.append(res)

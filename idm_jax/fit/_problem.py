@@ -69,19 +69,25 @@ class Problem(eqx.Module):
     def to_model(self, y) -> IDM:
         # log-space values are kept within e^+-LOG_BOUND of their scale (no under- or
         # overflow to 0 or inf while a solver explores)
-        vals = [self.scales[i] * (jnp.exp(jnp.clip(y[i], -LOG_BOUND, LOG_BOUND))
-                                  if s.transform == "log" else y[i])
-                for i, s in enumerate(self.specs)]
+        vals = [
+            self.scales[i]
+            * (jnp.exp(jnp.clip(y[i], -LOG_BOUND, LOG_BOUND)) if s.transform == "log" else y[i])
+            for i, s in enumerate(self.specs)
+        ]
         getters = tuple(self.specs)
-        return eqx.tree_at(lambda m: tuple(s.get(m) for s in getters), self.model,
-                           tuple(jnp.asarray(v, dtype=float) for v in vals))
+        return eqx.tree_at(
+            lambda m: tuple(s.get(m) for s in getters),
+            self.model,
+            tuple(jnp.asarray(v, dtype=float) for v in vals),
+        )
 
     def predict_groups(self, y) -> tuple:
         """The sensor reading of every group, (m, n) each."""
         m = self.to_model(y)
         out = []
-        for kind, w, cyc, ts, ms in zip(self.kinds, self.waveforms, self.cycles, self.ts,
-                                        self.max_steps):
+        for kind, w, cyc, ts, ms in zip(
+            self.kinds, self.waveforms, self.cycles, self.ts, self.max_steps
+        ):
             if kind == "fixed_body":
                 # effects of the PE, the amplifier and the sensor act in the rig too
                 rig = FixedBody(m.params, m.effects)
@@ -89,8 +95,10 @@ class Problem(eqx.Module):
                 def one(w_, ts_, rig=rig, cyc=cyc, ms=ms):
                     return _simulate_fixed_jit(rig, w_, cyc, ts_, self.config, ms).x
             else:
+
                 def one(w_, ts_, m=m, cyc=cyc, ms=ms):
                     return _simulate_jit(m, w_, cyc, ts_, self.config, ms).x
+
             out.append(jax.vmap(one)(w, ts))
         return tuple(out)
 
@@ -196,8 +204,14 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
         if wt.shape != (len(r),):
             raise FitError(f"weights of {r.name}: expected {len(r)} values, got {wt.shape}")
         arrays, static = eqx.partition(w, eqx.is_array)
-        key = (r.experiment, len(r), c, jax.tree.structure(arrays), static,
-               tuple(np.shape(a) for a in jax.tree.leaves(arrays)))
+        key = (
+            r.experiment,
+            len(r),
+            c,
+            jax.tree.structure(arrays),
+            static,
+            tuple(np.shape(a) for a in jax.tree.leaves(arrays)),
+        )
         per.append((key, w, c, r, wt))
     groups: dict = {}
     order = []
@@ -207,8 +221,9 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
         g.append((w, c, r, wt))
     ws, ts, xs, wts, cyc, ms, kinds = [], [], [], [], [], [], []
     for key, members in groups.items():
-        stacked_w = jax.tree.map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]),
-                                 *[m[0] for m in members])
+        stacked_w = jax.tree.map(
+            lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *[m[0] for m in members]
+        )
         ws.append(stacked_w)
         ts.append(jnp.stack([jnp.asarray(m[2].t - m[2].t[0], dtype=float) for m in members]))
         xs.append(jnp.stack([jnp.asarray(m[2].x, dtype=float) for m in members]))
@@ -219,11 +234,21 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
     # exact exponents (p of the drives, n unless fitted) compiled into the solves
     cfg = with_folds(cfg, idm, [p[1] for p in per], exclude=tuple(sp.name for sp in specs))
     structural = tuple(dataclasses.replace(sp, scale=1.0) for sp in specs)
-    problem = Problem(model=idm, scales=jnp.asarray([sp.scale for sp in specs], dtype=float),
-                      stretch=jnp.ones(len(specs)), waveforms=tuple(ws), ts=tuple(ts),
-                      xs=tuple(xs), weights=tuple(wts),
-                      specs=structural, kinds=tuple(kinds), cycles=tuple(cyc),
-                      max_steps=tuple(ms), order=tuple(order), config=cfg)
+    problem = Problem(
+        model=idm,
+        scales=jnp.asarray([sp.scale for sp in specs], dtype=float),
+        stretch=jnp.ones(len(specs)),
+        waveforms=tuple(ws),
+        ts=tuple(ts),
+        xs=tuple(xs),
+        weights=tuple(wts),
+        specs=structural,
+        kinds=tuple(kinds),
+        cycles=tuple(cyc),
+        max_steps=tuple(ms),
+        order=tuple(order),
+        config=cfg,
+    )
     y0 = jnp.asarray([sp.to_y(sp.get(idm)) for sp in specs], dtype=float)
     return problem, y0, recordings, specs
 
@@ -261,6 +286,7 @@ def residual_function(model, recordings, free, *, config=None, drive="auto"):
     ``to_y(values)`` and `names`.
     """
     problem, y0, _, specs = build_problem(model, recordings, free, config, drive=drive)
-    info = ResidualInfo(names=tuple(s.name for s in specs), problem=problem,
-                        specs=specs, template=model)
+    info = ResidualInfo(
+        names=tuple(s.name for s in specs), problem=problem, specs=specs, template=model
+    )
     return residual, y0, info

@@ -23,8 +23,9 @@ class Progress:
         if self.enabled and sys.stderr.isatty():
             from tqdm.auto import tqdm
 
-            self._bar = tqdm(total=self.total, desc=self.label, file=sys.stderr,
-                             leave=False, dynamic_ncols=True)
+            self._bar = tqdm(
+                total=self.total, desc=self.label, file=sys.stderr, leave=False, dynamic_ncols=True
+            )
         return self
 
     def note(self, text: str) -> None:
@@ -44,9 +45,12 @@ class Progress:
             self._bar.update(n - self._bar.n)
             self._bar.set_postfix_str(f"accepted {accepted}, rms {rms:.3e} m")
         else:
-            print(f"{self.label}: step {n}/{self.total} ({accepted} accepted), rms "
-                  f"{rms:.3e} m, {time.perf_counter() - self._t0:.1f} s",
-                  file=sys.stderr, flush=True)
+            print(
+                f"{self.label}: step {n}/{self.total} ({accepted} accepted), rms "
+                f"{rms:.3e} m, {time.perf_counter() - self._t0:.1f} s",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def __exit__(self, *exc):
         if self._bar is not None:

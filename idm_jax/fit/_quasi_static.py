@@ -53,8 +53,13 @@ def quasi_static_bouc_wen(V, d33, alpha, beta, gamma, x0=0.0, h0=0.0, substeps: 
 
 
 #: Quasi-static parameters: name -> (transform, typical scale).
-QS_PARAMS = {"d33": ("log", 1e-7), "alpha": ("linear", 0.1), "beta": ("linear", 1e-3),
-             "gamma": ("linear", 1e-3), "x0": ("linear", 1e-6)}
+QS_PARAMS = {
+    "d33": ("log", 1e-7),
+    "alpha": ("linear", 0.1),
+    "beta": ("linear", 1e-3),
+    "gamma": ("linear", 1e-3),
+    "x0": ("linear", 1e-6),
+}
 
 
 def _qs_residual(y, args):
@@ -62,8 +67,9 @@ def _qs_residual(y, args):
     vals = dict(fixed)
     for i, n in enumerate(names):
         vals[n] = scales[i] * (jnp.exp(y[i]) if QS_PARAMS[n][0] == "log" else y[i])
-    pred, _ = quasi_static_bouc_wen(V, vals["d33"], vals["alpha"], vals["beta"], vals["gamma"],
-                                    vals["x0"])
+    pred, _ = quasi_static_bouc_wen(
+        V, vals["d33"], vals["alpha"], vals["beta"], vals["gamma"], vals["x0"]
+    )
     return jnp.where(mask, pred - x, 0.0) / RESIDUAL_SCALE
 
 
@@ -77,8 +83,16 @@ def _qs_run(y0, V, x, mask, fixed, names, scales, max_steps, rtol):
     return sol.value, sol.stats["num_steps"], sol.result._value, r, J
 
 
-def fit_quasi_static(V, x, start: dict, free=("d33", "alpha", "beta", "gamma", "x0"), *,
-                     mask=None, max_steps: int = 100, rtol: float = 1e-10) -> FitResult:
+def fit_quasi_static(
+    V,
+    x,
+    start: dict,
+    free=("d33", "alpha", "beta", "gamma", "x0"),
+    *,
+    mask=None,
+    max_steps: int = 100,
+    rtol: float = 1e-10,
+) -> FitResult:
     """Fit the quasi-static Bouc-Wen model (:func:`quasi_static_bouc_wen`) to `x` [m].
 
     `start` gives every parameter of ``QS_PARAMS`` (d33, alpha, beta, gamma, x0); those
@@ -95,19 +109,24 @@ def fit_quasi_static(V, x, start: dict, free=("d33", "alpha", "beta", "gamma", "
         raise FitError(f"start needs values for {sorted(missing)}")
     unknown = set(free) - set(QS_PARAMS)
     if unknown:
-        raise FitError(f"unknown quasi-static parameter(s) {sorted(unknown)}; "
-                       f"use {list(QS_PARAMS)}")
+        raise FitError(
+            f"unknown quasi-static parameter(s) {sorted(unknown)}; use {list(QS_PARAMS)}"
+        )
     specs = []
     for n in free:
         tr, typ = QS_PARAMS[n]
-        specs.append(new_spec(n, -1, n, tr, typ if tr == "log" else
-                               (abs(float(start[n])) or typ), float(start[n])))
+        specs.append(
+            new_spec(
+                n, -1, n, tr, typ if tr == "log" else (abs(float(start[n])) or typ), float(start[n])
+            )
+        )
     scales = jnp.asarray([s.scale for s in specs])
     y0 = jnp.asarray([s.to_y(float(start[s.name])) for s in specs])
     fixed = {k: jnp.asarray(float(v)) for k, v in start.items() if k not in free}
     t0 = time.perf_counter()
-    y, n_iter, code, r, J = _qs_run(y0, V, x, mask, fixed, free, scales, int(max_steps),
-                                    float(rtol))
+    y, n_iter, code, r, J = _qs_run(
+        y0, V, x, mask, fixed, free, scales, int(max_steps), float(rtol)
+    )
     t_el = time.perf_counter() - t0
     y = np.asarray(y)
     m = np.asarray(mask)
@@ -118,15 +137,30 @@ def fit_quasi_static(V, x, start: dict, free=("d33", "alpha", "beta", "gamma", "
     J_phys = J / dv[None, :]
     stderr, corr, cov, warn = uncertainty(J_phys, r, values, specs, free)
     allv = {**{k: float(v) for k, v in start.items()}, **values}
-    pred = np.asarray(quasi_static_bouc_wen(V, allv["d33"], allv["alpha"], allv["beta"],
-                                            allv["gamma"], allv["x0"])[0])
+    pred = np.asarray(
+        quasi_static_bouc_wen(
+            V, allv["d33"], allv["alpha"], allv["beta"], allv["gamma"], allv["x0"]
+        )[0]
+    )
     if int(code) != 0:
         warn.insert(0, f"Levenberg-Marquardt did not converge in {int(n_iter)} steps")
     return FitResult(
-        model=allv, values=values, stderr=stderr, corr=corr, names=free,
-        rmse={"fit": float(np.sqrt(np.mean(r**2)))}, rmse_total=float(np.sqrt(np.mean(r**2))),
-        residuals={"fit": r}, predictions={"all": pred}, jacobian=J_phys,
-        cost=float(np.sum(r**2)), n_data=int(r.size), n_iter=int(n_iter),
-        success=int(code) == 0, warnings=warn, cov=cov, time_s=t_el,
+        model=allv,
+        values=values,
+        stderr=stderr,
+        corr=corr,
+        names=free,
+        rmse={"fit": float(np.sqrt(np.mean(r**2)))},
+        rmse_total=float(np.sqrt(np.mean(r**2))),
+        residuals={"fit": r},
+        predictions={"all": pred},
+        jacobian=J_phys,
+        cost=float(np.sum(r**2)),
+        n_data=int(r.size),
+        n_iter=int(n_iter),
+        success=int(code) == 0,
+        warnings=warn,
+        cov=cov,
+        time_s=t_el,
         start={k: float(start[k]) for k in free},
     )

@@ -43,9 +43,11 @@ def default_solver(rtol: float = 1e-8, atol: float | None = None):
 
 def check_solver(solver):
     if not isinstance(solver, optx.AbstractLeastSquaresSolver):
-        raise FitError(f"solver must be an optimistix least-squares solver (e.g. "
-                       f"optimistix.Dogleg(rtol=1e-8, atol=1e-4)), got "
-                       f"{type(solver).__name__}")
+        raise FitError(
+            f"solver must be an optimistix least-squares solver (e.g. "
+            f"optimistix.Dogleg(rtol=1e-8, atol=1e-4)), got "
+            f"{type(solver).__name__}"
+        )
     return solver
 
 
@@ -74,8 +76,12 @@ _STATIC_CACHE: dict = {}
 def _static_state(solver, y0, problem) -> _Holder:
     """The static part of the solver's state, traced once per structure and reused."""
     arrays, static = eqx.partition(problem, eqx.is_array)
-    key = (static, solver, tuple((a.shape, a.dtype) for a in jax.tree.leaves(arrays)),
-           y0.shape[-1:])
+    key = (
+        static,
+        solver,
+        tuple((a.shape, a.dtype) for a in jax.tree.leaves(arrays)),
+        y0.shape[-1:],
+    )
     if key not in _STATIC_CACHE:
         shapes = eqx.filter_eval_shape(_init, solver, y0, problem)[0]
         _, st = eqx.partition(shapes, lambda x: isinstance(x, jax.ShapeDtypeStruct))
@@ -117,8 +123,9 @@ def _init_batch(Y0, problems, solver):
 
 @eqx.filter_jit
 def _step_batch(Y, DYN, problems, done, solver, holder):
-    out = eqx.filter_vmap(_lane_step, in_axes=(0, 0, 0, None, None))(Y, DYN, problems,
-                                                                      solver, holder)
+    out = eqx.filter_vmap(_lane_step, in_axes=(0, 0, 0, None, None))(
+        Y, DYN, problems, solver, holder
+    )
     y_new, dyn_new, term, result, accepted, cost = out
 
     def keep(old, new):
@@ -147,9 +154,19 @@ class LoopResult:
     stopped_at_floor: np.ndarray
 
 
-def solve_batch(Y0, problems: Problem, solver, *, max_steps: int, floor=None,
-                progress: Progress | None = None, mesh=None, until: str = "all",
-                chi2_tol: float | None = None, stall: int = 4) -> LoopResult:
+def solve_batch(
+    Y0,
+    problems: Problem,
+    solver,
+    *,
+    max_steps: int,
+    floor=None,
+    progress: Progress | None = None,
+    mesh=None,
+    until: str = "all",
+    chi2_tol: float | None = None,
+    stall: int = 4,
+) -> LoopResult:
     """Run `solver` on a batch of problems (leading axis B on `Y0` and every data leaf).
 
     `floor` (B,) optional residual sums of squares [um^2] at which a lane stops (its
@@ -175,11 +192,13 @@ def solve_batch(Y0, problems: Problem, solver, *, max_steps: int, floor=None,
     lane0 = jax.tree.map(lambda x: x[0] if eqx.is_array(x) else x, problems)
     holder = _static_state(solver, Y0[0], lane0)
     n = Y0.shape[0]
-    floor_arr = np.full(n, -np.inf) if floor is None else np.pad(
-        np.asarray(floor, float), (0, n - B), mode="edge")
+    floor_arr = (
+        np.full(n, -np.inf)
+        if floor is None
+        else np.pad(np.asarray(floor, float), (0, n - B), mode="edge")
+    )
     if progress is not None:
-        progress.note("compiling (first fit of this shape)" if not _seen(holder)
-                      else "starting")
+        progress.note("compiling (first fit of this shape)" if not _seen(holder) else "starting")
     dyn, term, result = _init_batch(Y0, problems, solver)
     Y = Y0
     term = np.asarray(term)
@@ -196,8 +215,9 @@ def solve_batch(Y0, problems: Problem, solver, *, max_steps: int, floor=None,
     while k < max_steps and not done.all():
         if until == "best" and k > 0 and done[int(np.argmin(last))]:
             break
-        Y, dyn, term, result, accepted, cost = _step_batch(Y, dyn, problems,
-                                                           jnp.asarray(done), solver, holder)
+        Y, dyn, term, result, accepted, cost = _step_batch(
+            Y, dyn, problems, jnp.asarray(done), solver, holder
+        )
         k += 1
         live = ~done
         steps[live] += 1
@@ -226,9 +246,14 @@ def solve_batch(Y0, problems: Problem, solver, *, max_steps: int, floor=None,
     code = np.where(done, np.where(at_floor, 0, code), MAX_STEPS_CODE)
     Y = Y * problems.stretch
     r, J = _final_batch(Y, problems)
-    return LoopResult(y=np.asarray(Y)[:B], n_steps=steps[:B], code=code[:B],
-                      r=np.asarray(r)[:B], J=np.asarray(J)[:B],
-                      stopped_at_floor=at_floor[:B])
+    return LoopResult(
+        y=np.asarray(Y)[:B],
+        n_steps=steps[:B],
+        code=code[:B],
+        r=np.asarray(r)[:B],
+        J=np.asarray(J)[:B],
+        stopped_at_floor=at_floor[:B],
+    )
 
 
 _SEEN: set = set()

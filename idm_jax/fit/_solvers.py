@@ -34,9 +34,15 @@ class GaussNewtonArmijo(optx.AbstractGaussNewton):
     search: optx.BacktrackingArmijo
     verbose: Callable[..., None]
 
-    def __init__(self, rtol: float, atol: float, norm=optx.max_norm,
-                 linear_solver: lx.AbstractLinearSolver = lx.SVD(),
-                 decrease_factor: float = 0.5, slope: float = 0.1):
+    def __init__(
+        self,
+        rtol: float,
+        atol: float,
+        norm=optx.max_norm,
+        linear_solver: lx.AbstractLinearSolver = lx.SVD(),
+        decrease_factor: float = 0.5,
+        slope: float = 0.1,
+    ):
         self.rtol = rtol
         self.atol = atol
         self.norm = norm

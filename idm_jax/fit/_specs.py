@@ -123,8 +123,9 @@ def _effect_spec(idm: IDM, name: str) -> Spec:
     eff = idm.effects[idx[0]]
     fields = [f.name for f in dataclasses.fields(eff)]
     if field not in fields:
-        raise FitError(f"free parameter {name!r}: effect {ename!r} has no field {field!r} "
-                       f"(fields: {fields})")
+        raise FitError(
+            f"free parameter {name!r}: effect {ename!r} has no field {field!r} (fields: {fields})"
+        )
     start = concrete_float(getattr(eff, field), name)
     info = type(eff).param_info
     if field in info:
@@ -132,8 +133,10 @@ def _effect_spec(idm: IDM, name: str) -> Spec:
     else:
         transform, typical = ("log" if start > 0 else "linear"), abs(start) or 1.0
     if transform not in ("log", "linear"):
-        raise FitError(f"{type(eff).__name__}.param_info[{field!r}]: transform "
-                       f"{transform!r} must be 'log' or 'linear'")
+        raise FitError(
+            f"{type(eff).__name__}.param_info[{field!r}]: transform "
+            f"{transform!r} must be 'log' or 'linear'"
+        )
     return new_spec(name, idx[0], field, transform, float(typical), start)
 
 
@@ -171,8 +174,12 @@ def start_vector(specs, y0, start):
         for s in specs:
             if s.name in start and s.transform == "log" and not float(start[s.name]) > 0:
                 raise FitError(f"start value of {s.name!r} must be positive (log space)")
-        return jnp.asarray([s.to_y(float(start[s.name])) if s.name in start else y0[i]
-                            for i, s in enumerate(specs)])
+        return jnp.asarray(
+            [
+                s.to_y(float(start[s.name])) if s.name in start else y0[i]
+                for i, s in enumerate(specs)
+            ]
+        )
     start = np.asarray(start, dtype=float)
     if start.shape != (len(specs),):
         raise FitError(f"start must hold {len(specs)} physical values, got {start.shape}")

@@ -32,8 +32,9 @@ def uncertainty(J, r, values, specs, names):
     ssr = float(np.sum(r**2))
     dof = n - k
     if dof <= 0:
-        warn.append(f"{n} samples for {k} parameters: no degrees of freedom left for "
-                    f"standard errors")
+        warn.append(
+            f"{n} samples for {k} parameters: no degrees of freedom left for standard errors"
+        )
         sigma2 = float("nan")
     else:
         sigma2 = ssr / dof
@@ -44,9 +45,11 @@ def uncertainty(J, r, values, specs, names):
     col = np.linalg.norm(Jn, axis=0)
     dead = [names[j] for j in range(k) if not col[j] > 0]
     if dead:
-        warn.append(f"the data carry no information about {', '.join(dead)} (the "
-                    f"prediction does not change with them): fix them or add recordings "
-                    f"that excite them")
+        warn.append(
+            f"the data carry no information about {', '.join(dead)} (the "
+            f"prediction does not change with them): fix them or add recordings "
+            f"that excite them"
+        )
     U, s, Vt = np.linalg.svd(Jn, full_matrices=False)
     smax = s[0] if s.size else 0.0
     tiny = s <= max(smax, 1e-300) * 1e-13
@@ -75,20 +78,32 @@ def uncertainty(J, r, values, specs, names):
             parts.append(f"{', '.join(names[i] for i in big)} (direction {combo})")
         warn.append(
             f"near-singular Gauss-Newton matrix (condition number of J^T J "
-            f"{cond**2:.2g}): the data cannot separate " + "; ".join(parts)
+            f"{cond**2:.2g}): the data cannot separate "
+            + "; ".join(parts)
             + ". Their standard errors are not meaningful: fix some of them, or add "
             "recordings that excite them differently"
         )
-    pairs = [(names[i], names[j], corr[i, j]) for i in range(k) for j in range(i + 1, k)
-             if np.isfinite(corr[i, j]) and abs(corr[i, j]) > CORR_WARN]
+    pairs = [
+        (names[i], names[j], corr[i, j])
+        for i in range(k)
+        for j in range(i + 1, k)
+        if np.isfinite(corr[i, j]) and abs(corr[i, j]) > CORR_WARN
+    ]
     if pairs:
-        warn.append("strongly correlated estimates (the data trade one for the other): "
-                    + ", ".join(f"{a}/{b} (corr {c:+.4f})" for a, b, c in pairs))
-    loose = [names[i] for i in range(k)
-             if np.isfinite(std[i]) and values[names[i]] != 0 and std[i] > abs(values[names[i]])]
+        warn.append(
+            "strongly correlated estimates (the data trade one for the other): "
+            + ", ".join(f"{a}/{b} (corr {c:+.4f})" for a, b, c in pairs)
+        )
+    loose = [
+        names[i]
+        for i in range(k)
+        if np.isfinite(std[i]) and values[names[i]] != 0 and std[i] > abs(values[names[i]])
+    ]
     if loose:
-        warn.append(f"standard error larger than the value for {', '.join(loose)}: the "
-                    f"data do not determine them")
+        warn.append(
+            f"standard error larger than the value for {', '.join(loose)}: the "
+            f"data do not determine them"
+        )
     return {n_: float(x) for n_, x in zip(names, std)}, corr, cov, warn
 
 

@@ -88,19 +88,32 @@ UNMODELLED = {
 def unmodelled_plan(size: str = "short"):
     """[(name, waveform, cycles)] of a case's stepping recordings; the last is held out."""
     if size == "short":
-        return [("fwd_ellipse_100V.csv", W.ellipse("forward", 100.0), 3),
-                ("fwd_ellipse_70V.csv", W.ellipse("forward", 70.0), 3),
-                ("fwd_ellipse_85V_heldout.csv", W.ellipse("forward", 85.0), 3)]
+        return [
+            ("fwd_ellipse_100V.csv", W.ellipse("forward", 100.0), 3),
+            ("fwd_ellipse_70V.csv", W.ellipse("forward", 70.0), 3),
+            ("fwd_ellipse_85V_heldout.csv", W.ellipse("forward", 85.0), 3),
+        ]
     if size == "full":
-        return [("fwd_ellipse_100V.csv", W.ellipse("forward", 100.0), 8),
-                ("bwd_ellipse_100V.csv", W.ellipse("backward", 100.0), 8),
-                ("fwd_ellipse_70V_500Hz.csv", W.ellipse("forward", 70.0, T=2e-3, t_r=3.3e-4), 8),
-                ("fwd_ellipse_85V_heldout.csv", W.ellipse("forward", 85.0), 8)]
+        return [
+            ("fwd_ellipse_100V.csv", W.ellipse("forward", 100.0), 8),
+            ("bwd_ellipse_100V.csv", W.ellipse("backward", 100.0), 8),
+            ("fwd_ellipse_70V_500Hz.csv", W.ellipse("forward", 70.0, T=2e-3, t_r=3.3e-4), 8),
+            ("fwd_ellipse_85V_heldout.csv", W.ellipse("forward", 85.0), 8),
+        ]
     raise ValueError(f"size must be 'short' or 'full', got {size!r}")
 
 
-def make_unmodelled_case(out, effect: str | AbstractEffect, *, size: str = "short",
-                         device=None, noise=None, fs=None, seed=0, overwrite=False):
+def make_unmodelled_case(
+    out,
+    effect: str | AbstractEffect,
+    *,
+    size: str = "short",
+    device=None,
+    noise=None,
+    fs=None,
+    seed=0,
+    overwrite=False,
+):
     """Write a case (docs/data-formats.md) with an out-of-library `effect` concealed in it.
 
     **Arguments:** `out` case folder; `effect` a name of :data:`UNMODELLED` (drawn at a
@@ -115,8 +128,10 @@ def make_unmodelled_case(out, effect: str | AbstractEffect, *, size: str = "shor
     rng = np.random.default_rng(seed)
     if isinstance(effect, str):
         if effect not in UNMODELLED:
-            raise ValueError(f"unknown out-of-library effect {effect!r}: use one of "
-                             f"{', '.join(UNMODELLED)} or pass an effect instance")
+            raise ValueError(
+                f"unknown out-of-library effect {effect!r}: use one of "
+                f"{', '.join(UNMODELLED)} or pass an effect instance"
+            )
         make, dependence = UNMODELLED[effect]
         if effect == "d33_drift":
             dur = max(float(w.duration(c)) for _, w, c in unmodelled_plan(size))
@@ -131,14 +146,28 @@ def make_unmodelled_case(out, effect: str | AbstractEffect, *, size: str = "shor
     model = IDM(IDMParams(**device), [eff])
     recs = []
     for k, (name, w, cycles) in enumerate(unmodelled_plan(size)):
-        r = measure(model, w, cycles, fs=fs, noise=noise, seed=int(rng.integers(2**31)) + k,
-                    name=name)
+        r = measure(
+            model, w, cycles, fs=fs, noise=noise, seed=int(rng.integers(2**31)) + k, name=name
+        )
         r.comments = ["synthetic recording (idm_jax.neural)"]
         recs.append(r)
-    write_case(out, recs, description="IDM recordings (the last one is held out)",
-               parameters={"m1": 0.17575, "m2": 0.015}, overwrite=overwrite)
+    write_case(
+        out,
+        recs,
+        description="IDM recordings (the last one is held out)",
+        parameters={"m1": 0.17575, "m2": 0.015},
+        overwrite=overwrite,
+    )
     params = eff.report()
-    return {"effect": eff.name, "params": params, "dependence": dependence,
-            "device": device, "noise": noise,
-            "noise_floor": float(np.sqrt(noise**2 + SENSOR_QUANTUM**2 / 12)),
-            "fs": fs, "size": size, "seed": seed, "heldout": recs[-1].name}
+    return {
+        "effect": eff.name,
+        "params": params,
+        "dependence": dependence,
+        "device": device,
+        "noise": noise,
+        "noise_floor": float(np.sqrt(noise**2 + SENSOR_QUANTUM**2 / 12)),
+        "fs": fs,
+        "size": size,
+        "seed": seed,
+        "heldout": recs[-1].name,
+    }

@@ -31,16 +31,32 @@ from .._simulate import simulate
 from ._symbolic import _fmt, expression, library_columns
 from ._term import INPUT_KIND, OUT_UNITS, bounded_rate, input_columns
 
-PLACEMENT_PHRASE = {"main_force": "a force on the main body",
-                    "weight_force": "a force in the weight's mount",
-                    "stroke": "an extra stroke of the PE",
-                    "measurement": "an error of the displacement sensor"}
-TERM_KIND = {"1": "constant", "v": "velocity", "v|v|": "velocity", "sign(v)": "velocity",
-             "|v|": "velocity", "x1": "position", "x": "position", "delta": "position",
-             "sign(delta)": "position", "V": "voltage", "dV/dt": "voltage_rate",
-             "h": "hysteresis", "t": "time_drift", "t*V": "time_drift", "t*x": "time_drift",
-             "t*x1": "time_drift",
-             "sin": "periodic_time", "cos": "periodic_time"}
+PLACEMENT_PHRASE = {
+    "main_force": "a force on the main body",
+    "weight_force": "a force in the weight's mount",
+    "stroke": "an extra stroke of the PE",
+    "measurement": "an error of the displacement sensor",
+}
+TERM_KIND = {
+    "1": "constant",
+    "v": "velocity",
+    "v|v|": "velocity",
+    "sign(v)": "velocity",
+    "|v|": "velocity",
+    "x1": "position",
+    "x": "position",
+    "delta": "position",
+    "sign(delta)": "position",
+    "V": "voltage",
+    "dV/dt": "voltage_rate",
+    "h": "hysteresis",
+    "t": "time_drift",
+    "t*V": "time_drift",
+    "t*x": "time_drift",
+    "t*x1": "time_drift",
+    "sin": "periodic_time",
+    "cos": "periodic_time",
+}
 PERIODIC_SHARE = 0.6
 V_REF = 0.01  # [m/s]: "at 10 mm/s"
 
@@ -58,10 +74,18 @@ def term_along(fit_model, term, recordings, trajs=None):
         rate = np.asarray(bounded_rate(d.dV, d.dt))
         # x (sensor placement): the reading before the correction (x1, for a model
         # without sensor effects)
-        U = input_columns(term.input_names, t=np.asarray(tr.t), x1=np.asarray(tr.x1),
-                          v1=np.asarray(tr.v1), x2=np.asarray(tr.x2), h=np.asarray(tr.h),
-                          V=np.asarray(tr.V), rate=rate, d33=float(fit_model.params.d33),
-                          xp=np)
+        U = input_columns(
+            term.input_names,
+            t=np.asarray(tr.t),
+            x1=np.asarray(tr.x1),
+            v1=np.asarray(tr.v1),
+            x2=np.asarray(tr.x2),
+            h=np.asarray(tr.h),
+            V=np.asarray(tr.V),
+            rate=rate,
+            d33=float(fit_model.params.d33),
+            xp=np,
+        )
         Us.append(U)
         fs.append(np.asarray(jax.vmap(term.value)(jnp.asarray(U.T))))
         ts.append(np.asarray(t))
@@ -125,8 +149,9 @@ def stlsq(cols: dict, f, thresholds=(0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5), iters
                 break
             keep = new
         r2 = 1.0 - float(np.mean((f - Xn @ c) ** 2)) / var
-        results.append((int(np.count_nonzero(c[[i for i, n in enumerate(names) if n != "1"]])),
-                        r2, c))
+        results.append(
+            (int(np.count_nonzero(c[[i for i, n in enumerate(names) if n != "1"]])), r2, c)
+        )
     best_r2 = max(r for _, r, _ in results)
     ok = [res for res in results if res[1] >= best_r2 - 0.05]
     nz, r2, c = min(ok, key=lambda res: (res[0], -res[1]))
@@ -137,30 +162,41 @@ def stlsq(cols: dict, f, thresholds=(0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5), iters
 def _hint(placement, dependence, coefs, sens):
     where = PLACEMENT_PHRASE[placement]
     if dependence == "velocity":
-        quad = "v|v|" in coefs and (abs(coefs.get("v|v|", 0)) * V_REF**2
-                                    >= abs(coefs.get("v", 0)) * V_REF)
-        val = sum(coefs.get(n, 0.0) * g for n, g in (
-            ("v", V_REF), ("v|v|", V_REF**2), ("|v|", V_REF), ("sign(v)", 1.0)))
+        quad = "v|v|" in coefs and (
+            abs(coefs.get("v|v|", 0)) * V_REF**2 >= abs(coefs.get("v", 0)) * V_REF
+        )
+        val = sum(
+            coefs.get(n, 0.0) * g
+            for n, g in (("v", V_REF), ("v|v|", V_REF**2), ("|v|", V_REF), ("sign(v)", 1.0))
+        )
         grow = "grows with the square of its velocity" if quad else "depends on velocity"
-        tail = ("a drag the friction model lacks?" if placement == "main_force" else
-                "a velocity-dependent loss the model lacks?")
+        tail = (
+            "a drag the friction model lacks?"
+            if placement == "main_force"
+            else "a velocity-dependent loss the model lacks?"
+        )
         return f"{where} that {grow}, {_fmt(abs(val))} {OUT_UNITS[placement]} at 10 mm/s: {tail}"
     if dependence == "time_drift":
-        return (f"{where} that drifts slowly in time (not periodic with the drive): the PE "
-                f"warming up (a drift of d33), creep, or thermal expansion?")
+        return (
+            f"{where} that drifts slowly in time (not periodic with the drive): the PE "
+            f"warming up (a drift of d33), creep, or thermal expansion?"
+        )
     if dependence == "position":
         if any(n.split("@")[0] in ("delta", "sign(delta)") for n in coefs) or sens.get(
-                "delta", 0) > sens.get(
-                "x1", 0):
-            return (f"{where} that depends on the PE's compression (a relative position of "
-                    f"weight and main body): play (backlash) or a nonlinear stiffness where "
-                    f"the PE meets the weight?")
+            "delta", 0
+        ) > sens.get("x1", 0):
+            return (
+                f"{where} that depends on the PE's compression (a relative position of "
+                f"weight and main body): play (backlash) or a nonlinear stiffness where "
+                f"the PE meets the weight?"
+            )
         return f"{where} that varies with position: a force that changes along the track?"
     if dependence == "voltage":
         return f"{where} that depends on the voltage: a nonlinear stroke or an asymmetry?"
     if dependence == "voltage_rate":
-        return (f"{where} that depends on the voltage rate: rate-dependent hysteresis or "
-                f"the amplifier?")
+        return (
+            f"{where} that depends on the voltage rate: rate-dependent hysteresis or the amplifier?"
+        )
     if dependence == "hysteresis":
         return f"{where} that follows the hysteresis state: a hysteresis shape Bouc-Wen lacks?"
     if dependence == "periodic_time":
@@ -201,11 +237,23 @@ def analyse(fit, recordings) -> dict:
         coefs, r2 = term.coefficients(), 1.0
     else:
         coefs, r2 = stlsq({n: c for n, c in cols.items() if "@" not in n}, f)
-    return {"U": U, "f": f, "t": t, "idx": idx, "sens": sens, "f0": f0,
-            "periodic": bool(periodic), "periodic_share": float(per_share),
-            "f_peak": f_peak, "f_extra": f_extra, "cols": cols, "terms": coefs,
-            "r2": float(r2), "center": center,
-            "col_std": {n: float(np.std(c)) for n, c in cols.items()}}
+    return {
+        "U": U,
+        "f": f,
+        "t": t,
+        "idx": idx,
+        "sens": sens,
+        "f0": f0,
+        "periodic": bool(periodic),
+        "periodic_share": float(per_share),
+        "f_peak": f_peak,
+        "f_extra": f_extra,
+        "cols": cols,
+        "terms": coefs,
+        "r2": float(r2),
+        "center": center,
+        "col_std": {n: float(np.std(c)) for n, c in cols.items()},
+    }
 
 
 def describe(fit, recordings=None, *, plot_path=None, analysis=None) -> dict:
@@ -236,8 +284,7 @@ def describe(fit, recordings=None, *, plot_path=None, analysis=None) -> dict:
         dependence = INPUT_KIND[top]
         if dependence == "time":
             dependence = "periodic_time" if periodic and a["f_extra"] else "time_drift"
-    main = max((n for n in sens if n != "t"), key=sens.get) if dependence != "time_drift" \
-        else "t"
+    main = max((n for n in sens if n != "t"), key=sens.get) if dependence != "time_drift" else "t"
     learned = {
         "placement": term.placement,
         "model": getattr(fit, "kind", "mlp"),
@@ -262,34 +309,39 @@ def describe(fit, recordings=None, *, plot_path=None, analysis=None) -> dict:
     # a force F in the weight's mount acts between the weight and the main body, as the PE
     # does: one that does not depend on the compression is a stroke S = -F / k_p
     k_p = float(fit.model.params.k_p)
-    as_stroke = (term.placement == "stroke" or (
+    as_stroke = term.placement == "stroke" or (
         term.placement == "weight_force"
-        and not any(n.split("@")[0] in ("delta", "sign(delta)") for n in coefs)))
+        and not any(n.split("@")[0] in ("delta", "sign(delta)") for n in coefs)
+    )
     if dependence == "time_drift" and as_stroke and "t*V" in coefs and d33:
         # a stroke c t V is d33(1 + kappa t) V with kappa = c / d33
         c = coefs["t*V"] if term.placement == "stroke" else -coefs["t*V"] / k_p
         kappa = c / d33
         if term.placement == "weight_force":
-            learned["verdict"] += (f" A force in the mount that does not depend on the "
-                                   f"compression is an extra stroke S = -F / k_p "
-                                   f"({_fmt(c)} t V m).")
+            learned["verdict"] += (
+                f" A force in the mount that does not depend on the "
+                f"compression is an extra stroke S = -F / k_p "
+                f"({_fmt(c)} t V m)."
+            )
         learned["d33_drift_per_s"] = float(kappa)
-        learned["verdict"] += (f" Its t V term is d33 changing by {100 * kappa * 1e-3:.3g} % "
-                               f"per ms.")
+        learned["verdict"] += f" Its t V term is d33 changing by {100 * kappa * 1e-3:.3g} % per ms."
     sat = [n for n in coefs if n.split("@")[0] == "sign(delta)"]
     if dependence == "position" and term.placement == "weight_force" and len(sat) == 1:
         # a mount force c tanh(delta / w) is what a play withholds from the PE's spring,
         # k_p b tanh(delta / b): its half-width b = c / k_p (and ~ w)
         n = sat[0]
         w = (float(n.split("@")[1]) if "@" in n else 0.1) * float(
-            term.spread[list(term.input_names).index("delta")])
+            term.spread[list(term.input_names).index("delta")]
+        )
         b = abs(coefs[n]) / float(fit.model.params.k_p)
         learned["play_half_width_m"] = b
         learned["saturation_width_m"] = w
-        learned["verdict"] += (f" Read as a play in the mount: a force {_fmt(abs(coefs[n]))} N "
-                               f"that saturates within {_fmt(w * 1e9)} nm of compression is "
-                               f"what a play of half-width {_fmt(b * 1e9)} nm withholds from "
-                               f"the PE's spring (c / k_p).")
+        learned["verdict"] += (
+            f" Read as a play in the mount: a force {_fmt(abs(coefs[n]))} N "
+            f"that saturates within {_fmt(w * 1e9)} nm of compression is "
+            f"what a play of half-width {_fmt(b * 1e9)} nm withholds from "
+            f"the PE's spring (c / k_p)."
+        )
     if plot_path is not None:
         plot_term(U, f, idx, term, main, recs, plot_path)
         learned["plot"] = str(plot_path)

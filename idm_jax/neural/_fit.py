@@ -79,10 +79,15 @@ class _Problem(eqx.Module):
         k = len(self.free)
         m = self.model
         if k:
-            vals = [v0 + max(abs(v0), 0.05) * y[i] if f in SIGNED else v0 * jnp.exp(y[i])
-                    for i, (f, v0) in enumerate(zip(self.free, self.v0))]
-            m = eqx.tree_at(lambda mm: tuple(getattr(mm.params, f) for f in self.free), m,
-                            tuple(jnp.asarray(v, dtype=float) for v in vals))
+            vals = [
+                v0 + max(abs(v0), 0.05) * y[i] if f in SIGNED else v0 * jnp.exp(y[i])
+                for i, (f, v0) in enumerate(zip(self.free, self.v0))
+            ]
+            m = eqx.tree_at(
+                lambda mm: tuple(getattr(mm.params, f) for f in self.free),
+                m,
+                tuple(jnp.asarray(v, dtype=float) for v in vals),
+            )
         i0 = len(m.effects) - self.n_terms
         _, unravel = ravel_pytree([e.weights for e in m.effects[i0:]])
         ws = unravel(y[k:])
@@ -90,12 +95,16 @@ class _Problem(eqx.Module):
 
     def predict(self, y):
         m = self.to_model(y)
-        return tuple(_simulate_jit(m, w, c, ts, self.config, ms).x for w, c, ts, ms in
-                     zip(self.waveforms, self.cycles, self.ts, self.max_steps))
+        return tuple(
+            _simulate_jit(m, w, c, ts, self.config, ms).x
+            for w, c, ts, ms in zip(self.waveforms, self.cycles, self.ts, self.max_steps)
+        )
 
     def residuals(self, y):
-        out = [jnp.where(jnp.isfinite(p), p - x, FAILED) / RESIDUAL_SCALE
-               for p, x in zip(self.predict(y), self.xs)]
+        out = [
+            jnp.where(jnp.isfinite(p), p - x, FAILED) / RESIDUAL_SCALE
+            for p, x in zip(self.predict(y), self.xs)
+        ]
         k = len(self.free)
         out.append(jnp.sqrt(self.lam_w) * y[k:])
         out.append(jnp.sqrt(self.lam_p) * (y[:k] - self.y_prior))
@@ -176,8 +185,10 @@ def _stepping(recs, what):
     recs = [recs] if isinstance(recs, Recording) else list(recs)
     bad = [r.name for r in recs if r.experiment != "stepping"]
     if bad:
-        raise NeuralError(f"{what}: the learned term is fitted to stepping recordings "
-                          f"(the main body free on its track); {bad} are not")
+        raise NeuralError(
+            f"{what}: the learned term is fitted to stepping recordings "
+            f"(the main body free on its track); {bad} are not"
+        )
     return recs
 
 
@@ -192,25 +203,36 @@ def _problem(model, recs, free, n_terms, lam_w, lam_p=0.0, y_prior=None):
         ms.append(step_budget(w, int(c), FIT_SOLVER))
     v0 = tuple(float(getattr(model.params, f)) for f in free)
     yp = jnp.zeros(len(free)) if y_prior is None else jnp.asarray(y_prior)
-    return _Problem(model=model, waveforms=tuple(ws), ts=tuple(ts), xs=tuple(xs),
-                    lam_w=jnp.asarray(float(lam_w)), lam_p=jnp.asarray(float(lam_p)),
-                    y_prior=yp, free=tuple(free), v0=v0, n_terms=n_terms,
-                    cycles=tuple(cyc), max_steps=tuple(ms),
-                    # exact exponents (the drives' p, n unless fitted): compiled in
-                    config=with_folds(FIT_SOLVER, model, ws, exclude=tuple(free)))
+    return _Problem(
+        model=model,
+        waveforms=tuple(ws),
+        ts=tuple(ts),
+        xs=tuple(xs),
+        lam_w=jnp.asarray(float(lam_w)),
+        lam_p=jnp.asarray(float(lam_p)),
+        y_prior=yp,
+        free=tuple(free),
+        v0=v0,
+        n_terms=n_terms,
+        cycles=tuple(cyc),
+        max_steps=tuple(ms),
+        # exact exponents (the drives' p, n unless fitted): compiled in
+        config=with_folds(FIT_SOLVER, model, ws, exclude=tuple(free)),
+    )
 
 
 def trajectories(model: IDM, recs):
     """(trajectory, params) of `model` at every recording's samples."""
-    return [(simulate(model, r.waveform(), r.cycles(), ts=r.t - r.t[0]), model.params)
-            for r in recs]
+    return [
+        (simulate(model, r.waveform(), r.cycles(), ts=r.t - r.t[0]), model.params) for r in recs
+    ]
 
 
 def _split(res_vec, recs):
     """recording name -> its residuals [m] from the stacked residual vector."""
     out, i = {}, 0
     for rec in recs:
-        out[rec.name] = np.asarray(res_vec[i:i + len(rec)]) * RESIDUAL_SCALE
+        out[rec.name] = np.asarray(res_vec[i : i + len(rec)]) * RESIDUAL_SCALE
         i += len(rec)
     return out
 
@@ -221,8 +243,26 @@ def _heldout_residuals(hprob, y, heldout):
     return _split(np.asarray(_residuals(jnp.asarray(y), hprob)), heldout)
 
 
-def evaluate_fit(prob, hprob, yf, rf, Jf, E, train, heldout, free, lam_p, lam_w, *,
-                 placement, term_index, nsteps, t0, score=math.nan, kind="mlp") -> NeuralFit:
+def evaluate_fit(
+    prob,
+    hprob,
+    yf,
+    rf,
+    Jf,
+    E,
+    train,
+    heldout,
+    free,
+    lam_p,
+    lam_w,
+    *,
+    placement,
+    term_index,
+    nsteps,
+    t0,
+    score=math.nan,
+    kind="mlp",
+) -> NeuralFit:
     """The :class:`NeuralFit` at the LM solution `yf` of `prob` (residuals `rf`,
     Jacobian `Jf` along the rows of `E`): errors on the training and held-out
     recordings, effective degrees of freedom, BIC. `term_index`: which of the
@@ -238,8 +278,11 @@ def evaluate_fit(prob, hprob, yf, rf, Jf, E, train, heldout, free, lam_p, lam_w,
     rmse = {nm: float(np.sqrt(np.mean(e**2))) for nm, e in res.items()}
     rtr = np.concatenate([res[rec.name] for rec in train])
     rmse_tr = float(np.sqrt(np.mean(rtr**2)))
-    rmse_h = (float(np.sqrt(np.mean(np.concatenate([res[rec.name] for rec in heldout]) ** 2)))
-              if heldout else math.nan)
+    rmse_h = (
+        float(np.sqrt(np.mean(np.concatenate([res[rec.name] for rec in heldout]) ** 2)))
+        if heldout
+        else math.nan
+    )
     live = np.any(np.asarray(E) != 0, axis=1)
     Jd = Jf[:n, live]
     pen = np.array([lam_p] * k + [lam_w] * (int(live.sum()) - k))
@@ -248,11 +291,24 @@ def evaluate_fit(prob, hprob, yf, rf, Jf, E, train, heldout, free, lam_p, lam_w,
     ssr = float(rtr @ rtr)
     bic = n * math.log(max(ssr, 1e-300) / n) + df * math.log(n)
     preds = {rec.name: res[rec.name] + rec.x for rec in train + heldout}
-    return NeuralFit(placement=placement, model=fm, term=fm.effects[-1],
-                     values={f: float(getattr(fm.params, f)) for f in free},
-                     rmse_train=rmse_tr, rmse_heldout=rmse_h, rmse=rmse, residuals=res,
-                     predictions=preds, n_data=n, df=df, bic=bic, lm_steps=nsteps,
-                     time_s=time.perf_counter() - t0, score=score, kind=kind)
+    return NeuralFit(
+        placement=placement,
+        model=fm,
+        term=fm.effects[-1],
+        values={f: float(getattr(fm.params, f)) for f in free},
+        rmse_train=rmse_tr,
+        rmse_heldout=rmse_h,
+        rmse=rmse,
+        residuals=res,
+        predictions=preds,
+        n_data=n,
+        df=df,
+        bic=bic,
+        lm_steps=nsteps,
+        time_s=time.perf_counter() - t0,
+        score=score,
+        kind=kind,
+    )
 
 
 @dataclasses.dataclass
@@ -271,11 +327,25 @@ class GapFit:
     time_s: float
 
 
-def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FREE,
-            noise: float = 3e-9, lam_rel: float = 1e-3, prior_rel: float = 1.0,
-            width: int | None = None, depth: int = 1, top: int = 2, baseline_steps: int = 10,
-            steps: int = 24, seed: int = 0, init: str = "axis",
-            progress: bool = False) -> GapFit:
+def fit_gap(
+    model: IDM,
+    train,
+    heldout,
+    *,
+    placements=PLACEMENTS,
+    free=JOINT_FREE,
+    noise: float = 3e-9,
+    lam_rel: float = 1e-3,
+    prior_rel: float = 1.0,
+    width: int | None = None,
+    depth: int = 1,
+    top: int = 2,
+    baseline_steps: int = 10,
+    steps: int = 24,
+    seed: int = 0,
+    init: str = "axis",
+    progress: bool = False,
+) -> GapFit:
     """Refit the baseline on `train`, rank the placements, fit the best, validate.
 
     **Arguments:**
@@ -328,8 +398,9 @@ def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FRE
     y0 = jnp.concatenate([jnp.zeros(k)] + [ravel_pytree(t.weights)[0] for t in terms])
     eye = np.eye(N)
     # the score test's directions: the physical parameters and every last layer
-    score_rows = list(range(k)) + [j for i in range(len(terms))
-                                   for j in range(offs[i + 1] - lasts[i], offs[i + 1])]
+    score_rows = list(range(k)) + [
+        j for i in range(len(terms)) for j in range(offs[i + 1] - lasts[i], offs[i + 1])
+    ]
     # every Jacobian (baseline refit, score test, each placement's fit) has the same
     # number of directions (zero rows pad), so one compiled Jacobian serves them all
     n_fit = max(k + max(sizes), len(score_rows))
@@ -357,8 +428,7 @@ def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FRE
     rt = r[:n] * RESIDUAL_SCALE
     b_train = float(np.sqrt(np.mean(rt**2)))
     hb = held(y)
-    b_held = (float(np.sqrt(np.mean(np.concatenate(list(hb.values())) ** 2)))
-              if hb else math.nan)
+    b_held = float(np.sqrt(np.mean(np.concatenate(list(hb.values())) ** 2))) if hb else math.nan
     log(f"baseline: rmse train {b_train:.3g} m, held out {b_held:.3g} m")
     # 2. score test per placement at the refitted baseline
     Js = np.asarray(_jacobian(y, E_score, prob))[:n]
@@ -366,13 +436,13 @@ def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FRE
     rd = r[:n]
     scores, j = {}, k
     for i, pl in enumerate(placements):
-        Jp = Js[:, j:j + lasts[i]]
+        Jp = Js[:, j : j + lasts[i]]
         j += lasts[i]
         Jt = Jp - Q @ (Q.T @ Jp)
         U = _orth(Jt)
         scores[pl] = float(np.sum((U.T @ rd) ** 2) / s2) if U.size else 0.0
     log("score tests: " + ", ".join(f"{p} {v:.3g}" for p, v in scores.items()))
-    order = sorted(placements, key=lambda p: -scores[p])[:max(int(top), 1)]
+    order = sorted(placements, key=lambda p: -scores[p])[: max(int(top), 1)]
     # 3. fit the best placements jointly with the physical parameters
     y_prior = y[:k]
     prob = _problem(sup, train, free, len(terms), lam_w, lam_p, y_prior)
@@ -381,16 +451,39 @@ def fit_gap(model: IDM, train, heldout, *, placements=PLACEMENTS, free=JOINT_FRE
         tp = time.perf_counter()
         i = placements.index(pl)
         yf, rf, Jf, nsteps = _lm(y, E_place(i), prob, steps, log, label=pl)
-        fits[pl] = f = evaluate_fit(prob, hprob, yf, rf, Jf, E_place(i), train, heldout,
-                                    free, lam_p, lam_w, placement=pl, term_index=i,
-                                    nsteps=nsteps, t0=tp, score=scores[pl])
+        fits[pl] = f = evaluate_fit(
+            prob,
+            hprob,
+            yf,
+            rf,
+            Jf,
+            E_place(i),
+            train,
+            heldout,
+            free,
+            lam_p,
+            lam_w,
+            placement=pl,
+            term_index=i,
+            nsteps=nsteps,
+            t0=tp,
+            score=scores[pl],
+        )
         rmse_tr, rmse_h, df = f.rmse_train, f.rmse_heldout, f.df
         log(f"{pl}: rmse train {rmse_tr:.3g} m, held out {rmse_h:.3g} m, df {df:.1f}")
     best = choose(fits.values(), bool(heldout))
-    return GapFit(baseline_rmse_train=b_train, baseline_rmse_heldout=b_held,
-                  baseline_values={f: float(getattr(base_fit.params, f)) for f in free},
-                  scores=scores, fits=fits, best=best, train=train, heldout=heldout,
-                  noise=noise, time_s=time.perf_counter() - t0)
+    return GapFit(
+        baseline_rmse_train=b_train,
+        baseline_rmse_heldout=b_held,
+        baseline_values={f: float(getattr(base_fit.params, f)) for f in free},
+        scores=scores,
+        fits=fits,
+        best=best,
+        train=train,
+        heldout=heldout,
+        noise=noise,
+        time_s=time.perf_counter() - t0,
+    )
 
 
 #: candidates whose held-out RMSE is within this fraction of the lowest count as tied;
@@ -412,8 +505,10 @@ def choose(fits, heldout: bool = True):
     if not ok:
         return min(fits, key=lambda f: f.bic)
     lo = min(f.rmse_heldout for f in ok)
-    return min((f for f in ok if f.rmse_heldout <= (1 + HELDOUT_TIE) * lo),
-               key=lambda f: (f.bic, f.rmse_heldout))
+    return min(
+        (f for f in ok if f.rmse_heldout <= (1 + HELDOUT_TIE) * lo),
+        key=lambda f: (f.bic, f.rmse_heldout),
+    )
 
 
 def _orth(J, rcond=1e-9):

@@ -24,19 +24,24 @@ def split_heldout(recordings, heldout=None):
     contains ``heldout``, else the last stepping recording (with two or more)."""
     step = [r for r in recordings if r.experiment == "stepping"]
     if not step:
-        raise NeuralError("the case holds no stepping recording: the learned term of the "
-                          "stepping model needs one (fixed-body cases: "
-                          "idm_jax.neural.close_gap_rig)")
+        raise NeuralError(
+            "the case holds no stepping recording: the learned term of the "
+            "stepping model needs one (fixed-body cases: "
+            "idm_jax.neural.close_gap_rig)"
+        )
     if heldout is not None:
         names = [heldout] if isinstance(heldout, str) else list(heldout)
         missing = [n for n in names if n not in {r.name for r in step}]
         if missing:
-            raise NeuralError(f"held-out recording(s) {missing} are not stepping recordings "
-                              f"of the case ({[r.name for r in step]})")
+            raise NeuralError(
+                f"held-out recording(s) {missing} are not stepping recordings "
+                f"of the case ({[r.name for r in step]})"
+            )
         held = [r for r in step if r.name in names]
     else:
-        held = [r for r in step if "heldout" in r.name.lower()] or (step[-1:] if len(step) > 1
-                                                                    else [])
+        held = [r for r in step if "heldout" in r.name.lower()] or (
+            step[-1:] if len(step) > 1 else []
+        )
     held_names = {r.name for r in held}
     train = [r for r in step if r.name not in held_names]
     if not train:
@@ -44,10 +49,21 @@ def split_heldout(recordings, heldout=None):
     return train, held
 
 
-def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
-              placements=PLACEMENTS, top: int = 4, steps: int = 24, plot_path=None,
-              symbolic: bool = True, library: bool = True, progress: bool = False,
-              **kw) -> dict:
+def close_gap(
+    case: Case,
+    baseline=None,
+    *,
+    noise=None,
+    heldout=None,
+    placements=PLACEMENTS,
+    top: int = 4,
+    steps: int = 24,
+    plot_path=None,
+    symbolic: bool = True,
+    library: bool = True,
+    progress: bool = False,
+    **kw,
+) -> dict:
     """Fit a learned term where the library cannot explain the data, and describe it.
 
     **Arguments:**
@@ -86,8 +102,18 @@ def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
 
         pred = predict(model, train)
         noise = noise_floor([p - r.x for p, r in zip(pred, train)]) if pred else 3e-9
-    g = fit_gap(model, train, held, placements=placements, free=free, noise=float(noise),
-                top=top, steps=steps, progress=progress, **kw)
+    g = fit_gap(
+        model,
+        train,
+        held,
+        placements=placements,
+        free=free,
+        noise=float(noise),
+        top=top,
+        steps=steps,
+        progress=progress,
+        **kw,
+    )
     recs = train + held
     analyses, sym, lib_scores = {}, {}, {}
 
@@ -97,16 +123,24 @@ def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
 
     if library:
         refit = IDM(model.params.replace(**g.baseline_values), tuple(model.effects))
-        lib_scores, lib_fits = library_scan(refit, train, held, free=free, noise=float(noise),
-                                            placements=tuple(placements),
-                                            log=log if progress else None)
+        lib_scores, lib_fits = library_scan(
+            refit,
+            train,
+            held,
+            free=free,
+            noise=float(noise),
+            placements=tuple(placements),
+            log=log if progress else None,
+        )
         for f in lib_fits:
             sym[scan_key(f)] = f
     if symbolic:
         from ..diagnose import noise_floor
 
-        tried = sorted(g.fits.values(), key=lambda f: (not math.isfinite(f.rmse_heldout),
-                                                       f.rmse_heldout, f.bic))
+        tried = sorted(
+            g.fits.values(),
+            key=lambda f: (not math.isfinite(f.rmse_heldout), f.rmse_heldout, f.bic),
+        )
         for f in tried[:SYMBOLIC_TOP]:
             a = analyses[f.placement] = analyse(f, recs)
             if a["r2"] < SYMBOLIC_R2:
@@ -116,36 +150,69 @@ def close_gap(case: Case, baseline=None, *, noise=None, heldout=None,
                 # noise (read off the MLP fit's own residuals: `noise` may be an estimate
                 # from the unrefitted model's)
                 if j and s.rmse_train <= SYMBOLIC_RHO * noise_floor(  # noqa: F821  (s: j - 1)
-                        [f.residuals[r.name] for r in train]):
+                    [f.residuals[r.name] for r in train]
+                ):
                     break
-                s = refit_symbolic(f, a, train, held, terms=terms, prior=g.baseline_values,
-                                   noise=float(noise), log=log if progress else None)
+                s = refit_symbolic(
+                    f,
+                    a,
+                    train,
+                    held,
+                    terms=terms,
+                    prior=g.baseline_values,
+                    noise=float(noise),
+                    log=log if progress else None,
+                )
                 key = f.placement if j == 0 else f"{f.placement}:{'+'.join(terms)}"
                 sym[key] = s
-                log(f"{key} symbolic: rmse train {s.rmse_train:.3g} m, held out "
-                    f"{s.rmse_heldout:.3g} m, df {s.df:.1f}")
+                log(
+                    f"{key} symbolic: rmse train {s.rmse_train:.3g} m, held out "
+                    f"{s.rmse_heldout:.3g} m, df {s.df:.1f}"
+                )
     best = choose(list(g.fits.values()) + list(sym.values()), bool(held))
-    learned = describe(best, recs, plot_path=plot_path,
-                       analysis=analyses.get(best.placement) if best.kind == "mlp" else None)
-    learned.update({
-        "noise_floor": float(noise),
-        "baseline_rmse_train": g.baseline_rmse_train,
-        "baseline_rmse_heldout": g.baseline_rmse_heldout,
-        "train": [r.name for r in train],
-        "heldout": [r.name for r in held],
-        "scores": {p: float(s) for p, s in g.scores.items()},
-        "candidates": {p: {"rmse_train": f.rmse_train, "rmse_heldout": f.rmse_heldout,
-                           "bic": f.bic, "df": f.df} for p, f in g.fits.items()},
-        "symbolic": {pl: {"expression": f.term.formula(),
-                          "terms": f.term.coefficients(), "rmse_train": f.rmse_train,
-                          "rmse_heldout": f.rmse_heldout, "bic": f.bic, "df": f.df,
-                          "params": f.values}
-                     for pl, f in sym.items()},
-        "library_scores": {f"{p}:{c}": float(v) for (p, c), v in sorted(
-            lib_scores.items(), key=lambda kv: -kv[1])[:8]},
-        "params": best.values,
-        "time_s": time.perf_counter() - t0,
-    })
+    learned = describe(
+        best,
+        recs,
+        plot_path=plot_path,
+        analysis=analyses.get(best.placement) if best.kind == "mlp" else None,
+    )
+    learned.update(
+        {
+            "noise_floor": float(noise),
+            "baseline_rmse_train": g.baseline_rmse_train,
+            "baseline_rmse_heldout": g.baseline_rmse_heldout,
+            "train": [r.name for r in train],
+            "heldout": [r.name for r in held],
+            "scores": {p: float(s) for p, s in g.scores.items()},
+            "candidates": {
+                p: {
+                    "rmse_train": f.rmse_train,
+                    "rmse_heldout": f.rmse_heldout,
+                    "bic": f.bic,
+                    "df": f.df,
+                }
+                for p, f in g.fits.items()
+            },
+            "symbolic": {
+                pl: {
+                    "expression": f.term.formula(),
+                    "terms": f.term.coefficients(),
+                    "rmse_train": f.rmse_train,
+                    "rmse_heldout": f.rmse_heldout,
+                    "bic": f.bic,
+                    "df": f.df,
+                    "params": f.values,
+                }
+                for pl, f in sym.items()
+            },
+            "library_scores": {
+                f"{p}:{c}": float(v)
+                for (p, c), v in sorted(lib_scores.items(), key=lambda kv: -kv[1])[:8]
+            },
+            "params": best.values,
+            "time_s": time.perf_counter() - t0,
+        }
+    )
     for k in ("rmse_heldout", "baseline_rmse_heldout"):
         if not math.isfinite(learned[k]):
             learned[k] = None
@@ -178,8 +245,9 @@ def _json(v):
     return v
 
 
-def close_gap_any(case: Case, baseline=None, *, noise=None, fit_fraction: float = 0.5,
-                  **kw) -> dict:
+def close_gap_any(
+    case: Case, baseline=None, *, noise=None, fit_fraction: float = 0.5, **kw
+) -> dict:
     """:func:`close_gap` for a case with stepping recordings; for a fixed-body-only case,
     :func:`idm_jax.neural.close_gap_rig` on each record (fit on the first
     `fit_fraction` of its duration, validate on the rest). Never raises for a case it
@@ -195,8 +263,12 @@ def close_gap_any(case: Case, baseline=None, *, noise=None, fit_fraction: float 
             res = close_gap_rig(rec, (0.0, fit_fraction * float(t[-1])))
             out["records"][rec.name] = res["learned"]
         first = next(iter(out["records"].values()))
-        out.update({k: first[k] for k in ("dependence", "inputs", "rmse_train",
-                                          "rmse_heldout", "expression")})
+        out.update(
+            {
+                k: first[k]
+                for k in ("dependence", "inputs", "rmse_train", "rmse_heldout", "expression")
+            }
+        )
         return out
     except (NeuralError, ValueError) as exc:
         return {"error": str(exc)}
@@ -209,5 +281,7 @@ def verdict_line(learned: dict) -> str:
     nm = lambda x: "n/a" if x is None else f"{x * 1e9:.3g} nm"  # noqa: E731
     v = learned.get("verdict") or f"a learned term depending on {learned.get('dependence')}"
     b = learned.get("baseline_rmse_heldout")
-    return (f"Learned {v[0].lower() + v[1:]} Held-out RMS error {nm(b)} -> "
-            f"{nm(learned.get('rmse_heldout'))} (noise floor {nm(learned.get('noise_floor'))}).")
+    return (
+        f"Learned {v[0].lower() + v[1:]} Held-out RMS error {nm(b)} -> "
+        f"{nm(learned.get('rmse_heldout'))} (noise floor {nm(learned.get('noise_floor'))})."
+    )

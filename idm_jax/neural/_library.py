@@ -64,9 +64,19 @@ def _zero_term(placement, model, train, span, trajs):
     return make_symbolic_term(placement, {}, center, spread, col_std)
 
 
-def library_scan(model: IDM, train, heldout, *, free, noise: float,
-                 placements=PLACEMENTS, top: int = LIBRARY_TOP, steps: int = 30,
-                 pairs=None, log=None) -> tuple[dict[tuple[str, str], float], list[NeuralFit]]:
+def library_scan(
+    model: IDM,
+    train,
+    heldout,
+    *,
+    free,
+    noise: float,
+    placements=PLACEMENTS,
+    top: int = LIBRARY_TOP,
+    steps: int = 30,
+    pairs=None,
+    log=None,
+) -> tuple[dict[tuple[str, str], float], list[NeuralFit]]:
     """Score every library column at every placement at `model` (the baseline refit
     on `train`), refit the best `top` as one-column symbolic terms jointly with the
     physical parameters `free`, validate each on `heldout` (`pairs`: refit these
@@ -80,13 +90,20 @@ def library_scan(model: IDM, train, heldout, *, free, noise: float,
     trajs = trajectories(model, train)  # the baseline's, shared by the four placements
     terms = [_zero_term(pl, model, train, span, trajs) for pl in placements]
     for pc in pairs or ():
-        known = ({c for c in terms[placements.index(pc[0])].columns if c not in LIBRARY_SKIP}
-                 if pc[0] in placements else set())
+        known = (
+            {c for c in terms[placements.index(pc[0])].columns if c not in LIBRARY_SKIP}
+            if pc[0] in placements
+            else set()
+        )
         if pc[1] not in known:
             raise ValueError(
                 f"library_scan: no column {pc[1]!r} at placement {pc[0]!r} to refit; "
-                + (f"its columns: {', '.join(sorted(known))}" if known else
-                   f"scanned placements: {', '.join(placements)}"))
+                + (
+                    f"its columns: {', '.join(sorted(known))}"
+                    if known
+                    else f"scanned placements: {', '.join(placements)}"
+                )
+            )
     sup = IDM(model.params, tuple(model.effects) + tuple(terms))
     free = tuple(free)
     k = len(free)
@@ -99,8 +116,12 @@ def library_scan(model: IDM, train, heldout, *, free, noise: float,
     s2 = (noise / RESIDUAL_SCALE) ** 2
     y0 = jnp.zeros(N)
     # 1. the score test of every column (one Jacobian along all of them)
-    idx = [(i, j, nm) for i, t in enumerate(terms) for j, nm in enumerate(t.columns)
-           if nm not in LIBRARY_SKIP]
+    idx = [
+        (i, j, nm)
+        for i, t in enumerate(terms)
+        for j, nm in enumerate(t.columns)
+        if nm not in LIBRARY_SKIP
+    ]
     rows = list(range(k)) + [int(offs[i]) + j for i, j, _ in idx]
     E = np.zeros((len(rows), N))
     E[np.arange(len(rows)), rows] = 1.0
@@ -118,6 +139,7 @@ def library_scan(model: IDM, train, heldout, *, free, noise: float,
             continue
         g = float(jt @ r)
         scores[key], coef[key] = g * g / jj / s2, -g / jj
+
     # the best `top` families: a column and its other widths (sign(delta), sign(delta)@w:
     # nearly collinear; the linearised score prefers the wide ones, the data the width
     # of the play) count as one; every width of a family is refitted and the one that
@@ -130,9 +152,10 @@ def library_scan(model: IDM, train, heldout, *, free, noise: float,
     for pc in sorted(scores, key=lambda kk: -scores[kk]):
         if family(pc) not in fams:
             fams.append(family(pc))
-    fams = fams[:max(int(top), 0)]
-    order = [pc for f in fams for pc in sorted(scores, key=lambda kk: -scores[kk])
-             if family(pc) == f]
+    fams = fams[: max(int(top), 0)]
+    order = [
+        pc for f in fams for pc in sorted(scores, key=lambda kk: -scores[kk]) if family(pc) == f
+    ]
     starts = {}
     if pairs is not None:  # refit these (placement, column[, start coefficient]) instead
         order = [tuple(pc[:2]) for pc in pairs]
@@ -152,15 +175,32 @@ def library_scan(model: IDM, train, heldout, *, free, noise: float,
         if (pl, nm) in starts:  # in physical units: the weight is coefficient / scale
             c0 = float(starts[(pl, nm)]) / float(terms[i].scale[list(terms[i].columns).index(nm)])
         ys = y0.at[col].set(c0)
-        yf, rf, Jf, nsteps = _lm(ys, jnp.asarray(Ef), prob, steps, log,
-                                 label=f"library {pl}:{nm}")
-        f = evaluate_fit(prob, hprob, yf, rf, Jf, Ef, train, heldout, free, 0.0, 0.0,
-                         placement=pl, term_index=i, nsteps=nsteps, t0=tp,
-                         score=scores[(pl, nm)], kind="symbolic")
+        yf, rf, Jf, nsteps = _lm(ys, jnp.asarray(Ef), prob, steps, log, label=f"library {pl}:{nm}")
+        f = evaluate_fit(
+            prob,
+            hprob,
+            yf,
+            rf,
+            Jf,
+            Ef,
+            train,
+            heldout,
+            free,
+            0.0,
+            0.0,
+            placement=pl,
+            term_index=i,
+            nsteps=nsteps,
+            t0=tp,
+            score=scores[(pl, nm)],
+            kind="symbolic",
+        )
         fits.append(f)
         if log:
-            log(f"library {pl}:{nm}: {f.term.formula()}, rmse train {f.rmse_train:.3g} m, "
-                f"held out {f.rmse_heldout:.3g} m")
+            log(
+                f"library {pl}:{nm}: {f.term.formula()}, rmse train {f.rmse_train:.3g} m, "
+                f"held out {f.rmse_heldout:.3g} m"
+            )
     if pairs is not None:
         return scores, fits
     best = {}
@@ -177,4 +217,3 @@ def scan_key(fit: NeuralFit) -> str:
     """The report's key of a library-scan refit: ``library:<placement>:<column>``."""
     cols = [c for c in fit.term.coefficients() if c != "1"] or ["1"]
     return f"library:{fit.placement}:{'+'.join(cols)}"
-

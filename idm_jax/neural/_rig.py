@@ -106,8 +106,19 @@ def _prepare(rec):
     return t, V, rate / np.sqrt(rscale**2 + rate**2), slow, T
 
 
-def fit_rig(rec, fit_window, *, validate_window=None, learned: bool = False, width: int = 16,
-            lam_rel=1e-3, noise=None, start=None, seed=0, max_nfev=40):
+def fit_rig(
+    rec,
+    fit_window,
+    *,
+    validate_window=None,
+    learned: bool = False,
+    width: int = 16,
+    lam_rel=1e-3,
+    noise=None,
+    start=None,
+    seed=0,
+    max_nfev=40,
+):
     """Fit the rig model (with the learned stroke if `learned`) on `fit_window`
     (t0, t1) [s] of `rec`; the rest of the record is the validation window."""
     t, V, rate, slow, T = _prepare(rec)
@@ -117,20 +128,37 @@ def fit_rig(rec, fit_window, *, validate_window=None, learned: bool = False, wid
     # physical parameters: x0 [um], log d33, alpha, beta*Vs, gamma*Vs
     d33_0 = float(np.polyfit(V[fit_m], x[fit_m], 1)[0]) or 1e-7
     sgn = 1.0 if d33_0 > 0 else -1.0
-    p0 = np.array([float(np.mean(x[fit_m])) * 1e6 - d33_0 * np.mean(V[fit_m]) * 1e6,
-                   math.log(abs(d33_0)), 0.3, 1.0, 0.0]) if start is None else start
+    p0 = (
+        np.array(
+            [
+                float(np.mean(x[fit_m])) * 1e6 - d33_0 * np.mean(V[fit_m]) * 1e6,
+                math.log(abs(d33_0)),
+                0.3,
+                1.0,
+                0.0,
+            ]
+        )
+        if start is None
+        else start
+    )
     term = None
     if learned:
         mlp = eqx.nn.MLP(4, "scalar", width, 1, activation=jnp.tanh, key=jax.random.PRNGKey(seed))
-        mlp = eqx.tree_at(lambda m: (m.layers[-1].weight, m.layers[-1].bias), mlp,
-                          (jnp.zeros_like(mlp.layers[-1].weight),
-                           jnp.zeros_like(mlp.layers[-1].bias)))
+        mlp = eqx.tree_at(
+            lambda m: (m.layers[-1].weight, m.layers[-1].bias),
+            mlp,
+            (jnp.zeros_like(mlp.layers[-1].weight), jnp.zeros_like(mlp.layers[-1].bias)),
+        )
         w, s = eqx.partition(mlp, eqx.is_array)
         # h is normalised by the stroke scale (its spread is not known before the fit)
         hs = 0.15 * abs(d33_0) * Vs
         center = (float(np.mean(V)), 0.0, 0.0, float(np.mean(slow)))
-        spread = (float(np.std(V)) or 1.0, float(np.std(rate)) or 1.0, hs,
-                  float(np.std(slow)) or 1.0)
+        spread = (
+            float(np.std(V)) or 1.0,
+            float(np.std(rate)) or 1.0,
+            hs,
+            float(np.std(slow)) or 1.0,
+        )
         term = RigTerm(weights=w, structure=s, center=center, spread=spread)
         w0, unravel = ravel_pytree(term.weights)
     else:
@@ -164,9 +192,14 @@ def fit_rig(rec, fit_window, *, validate_window=None, learned: bool = False, wid
     fr = jax.jit(resid)
     fj = jax.jit(jax.jacfwd(resid))
     q0 = np.concatenate([p0, np.asarray(w0)])
-    sol = least_squares(lambda q: np.asarray(fr(jnp.asarray(q))), q0,
-                        jac=lambda q: np.asarray(fj(jnp.asarray(q))), method="trf",
-                        x_scale="jac", max_nfev=max_nfev)
+    sol = least_squares(
+        lambda q: np.asarray(fr(jnp.asarray(q))),
+        q0,
+        jac=lambda q: np.asarray(fj(jnp.asarray(q))),
+        method="trf",
+        x_scale="jac",
+        max_nfev=max_nfev,
+    )
     q = jnp.asarray(sol.x)
     xh, h = predict(q)
     xh = np.asarray(xh)
@@ -176,12 +209,22 @@ def fit_rig(rec, fit_window, *, validate_window=None, learned: bool = False, wid
     else:
         val_m = (t >= validate_window[0]) & (t < validate_window[1])
     p = physical(q)
-    phys = {"x0": float(q[0]) * 1e-6, "d33": float(p[0]), "alpha": float(p[1]),
-            "beta": float(p[2]), "gamma": float(p[3])}
+    phys = {
+        "x0": float(q[0]) * 1e-6,
+        "d33": float(p[0]),
+        "alpha": float(p[1]),
+        "beta": float(p[2]),
+        "gamma": float(p[3]),
+    }
     tm = None if term is None else eqx.tree_at(lambda m: m.weights, term, unravel(q[k:]))
-    out = RigFit(phys=phys, rmse_fit=float(np.sqrt(np.mean(e[fit_m] ** 2))),
-                 rmse_validate=float(np.sqrt(np.mean(e[val_m] ** 2))) if val_m.any()
-                 else math.nan, n_params=int(q.size), term=tm, prediction=xh)
+    out = RigFit(
+        phys=phys,
+        rmse_fit=float(np.sqrt(np.mean(e[fit_m] ** 2))),
+        rmse_validate=float(np.sqrt(np.mean(e[val_m] ** 2))) if val_m.any() else math.nan,
+        n_params=int(q.size),
+        term=tm,
+        prediction=xh,
+    )
     return out, (t, V, rate, slow, np.asarray(h), x)
 
 
@@ -199,27 +242,49 @@ def describe_rig(fit: RigFit, data) -> dict:
     even = 0.5 * (S + Sr)  # the part a point-symmetric loop cannot have
     asym = float(np.var(even) / max(np.var(S), 1e-300))
     Vn = (V - Vc) / (np.std(V) or 1.0)
-    cols = {"1": np.ones_like(V), "V": Vn, "V^2": Vn**2, "V^3": Vn**3, "h": h,
-            "dV/dt": rate, "sign(dV/dt)": np.tanh(rate / 0.05), "V_slow": slow - sc,
-            "|V|*sign(dV/dt)": np.abs(Vn) * np.tanh(rate / 0.05)}
+    cols = {
+        "1": np.ones_like(V),
+        "V": Vn,
+        "V^2": Vn**2,
+        "V^3": Vn**3,
+        "h": h,
+        "dV/dt": rate,
+        "sign(dV/dt)": np.tanh(rate / 0.05),
+        "V_slow": slow - sc,
+        "|V|*sign(dV/dt)": np.abs(Vn) * np.tanh(rate / 0.05),
+    }
     coefs, r2 = stlsq(cols, S)
-    kinds = {"V": "voltage", "V^2": "asymmetry", "V^3": "voltage", "h": "hysteresis",
-             "dV/dt": "rate_dependence", "sign(dV/dt)": "hysteresis_shape",
-             "|V|*sign(dV/dt)": "hysteresis_shape", "V_slow": "creep"}
+    kinds = {
+        "V": "voltage",
+        "V^2": "asymmetry",
+        "V^3": "voltage",
+        "h": "hysteresis",
+        "dV/dt": "rate_dependence",
+        "sign(dV/dt)": "hysteresis_shape",
+        "|V|*sign(dV/dt)": "hysteresis_shape",
+        "V_slow": "creep",
+    }
     contrib = {}
     for n, c in coefs.items():
         if n != "1":
             contrib[kinds[n]] = contrib.get(kinds[n], 0.0) + float(np.var(c * cols[n]))
     top = max(sens, key=sens.get)
-    return {"placement": "stroke", "inputs": {n: round(v, 4) for n, v in sens.items()},
-            "amplitude": float(np.sqrt(np.mean(S**2))), "peak": float(np.max(np.abs(S))),
-            "units": "m", "asymmetry_share": asym, "main_argument": top,
-            "dependence": max(contrib, key=contrib.get) if contrib and r2 > 0.5
-            else RIG_KIND[top],
-            "expression": " + ".join(f"{c:.3g}*{n}" for n, c in coefs.items()) + "  [m]"
-            + " (V normalised: (V - Vc)/std V)",
-            "symbolic_r2": float(r2), "rmse_train": fit.rmse_fit,
-            "rmse_heldout": fit.rmse_validate}
+    return {
+        "placement": "stroke",
+        "inputs": {n: round(v, 4) for n, v in sens.items()},
+        "amplitude": float(np.sqrt(np.mean(S**2))),
+        "peak": float(np.max(np.abs(S))),
+        "units": "m",
+        "asymmetry_share": asym,
+        "main_argument": top,
+        "dependence": max(contrib, key=contrib.get) if contrib and r2 > 0.5 else RIG_KIND[top],
+        "expression": " + ".join(f"{c:.3g}*{n}" for n, c in coefs.items())
+        + "  [m]"
+        + " (V normalised: (V - Vc)/std V)",
+        "symbolic_r2": float(r2),
+        "rmse_train": fit.rmse_fit,
+        "rmse_heldout": fit.rmse_validate,
+    }
 
 
 def close_gap_rig(rec, fit_window, *, validate_window=None, noise=None, **kw) -> dict:
@@ -231,13 +296,32 @@ def close_gap_rig(rec, fit_window, *, validate_window=None, noise=None, **kw) ->
     fit_m = (data[0] >= fit_window[0]) & (data[0] < fit_window[1])
     if noise is None:
         noise = noise_floor([(base.prediction - data[-1])[fit_m]])
-    start = np.array([base.phys["x0"] * 1e6, math.log(abs(base.phys["d33"])),
-                      base.phys["alpha"], base.phys["beta"] * float(np.ptp(data[1])),
-                      base.phys["gamma"] * float(np.ptp(data[1]))])
-    nn, data = fit_rig(rec, fit_window, validate_window=validate_window, learned=True,
-                       noise=noise, start=start, **kw)
+    start = np.array(
+        [
+            base.phys["x0"] * 1e6,
+            math.log(abs(base.phys["d33"])),
+            base.phys["alpha"],
+            base.phys["beta"] * float(np.ptp(data[1])),
+            base.phys["gamma"] * float(np.ptp(data[1])),
+        ]
+    )
+    nn, data = fit_rig(
+        rec,
+        fit_window,
+        validate_window=validate_window,
+        learned=True,
+        noise=noise,
+        start=start,
+        **kw,
+    )
     learned = describe_rig(nn, data)
-    learned.update({"baseline_rmse_train": base.rmse_fit,
-                    "baseline_rmse_heldout": base.rmse_validate, "noise_floor": float(noise),
-                    "baseline_params": base.phys, "params": nn.phys})
+    learned.update(
+        {
+            "baseline_rmse_train": base.rmse_fit,
+            "baseline_rmse_heldout": base.rmse_validate,
+            "noise_floor": float(noise),
+            "baseline_params": base.phys,
+            "params": nn.phys,
+        }
+    )
     return {"learned": learned, "baseline": base, "fit": nn, "data": data}

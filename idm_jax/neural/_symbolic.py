@@ -74,8 +74,9 @@ def library_columns(names, u, center, spread, f_extra=None, xp=np) -> dict:
     if vel:
         v = u[vel]
         sv = xp.maximum(sp[vel], 1e-12)
-        cols.update({"v": v, "v|v|": v * xp.abs(v), "sign(v)": xp.tanh(v / (0.05 * sv)),
-                     "|v|": xp.abs(v)})
+        cols.update(
+            {"v": v, "v|v|": v * xp.abs(v), "sign(v)": xp.tanh(v / (0.05 * sv)), "|v|": xp.abs(v)}
+        )
     for n in ("x1", "x"):
         if n in u:
             cols[n] = u[n]
@@ -124,8 +125,14 @@ def _mixin(cls):
         freq: jnp.ndarray
 
         def value(self, u_raw):
-            cols = library_columns(self.input_names, u_raw, self.center, self.spread,
-                                   self.freq if "sin" in self.structure else None, jnp)
+            cols = library_columns(
+                self.input_names,
+                u_raw,
+                self.center,
+                self.spread,
+                self.freq if "sin" in self.structure else None,
+                jnp,
+            )
             phi = jnp.stack([cols[n] for n in self.structure])
             return jnp.dot(self.weights * self.scale, phi)
 
@@ -142,7 +149,7 @@ def _mixin(cls):
             c = np.asarray(self.weights) * np.asarray(self.scale)
             return {n: float(v) for n, v in zip(self.structure, c) if v != 0.0}
 
-    Symbolic.__name__ = Symbolic.__qualname__ = "Symbolic" + cls.__name__[len("Neural"):]
+    Symbolic.__name__ = Symbolic.__qualname__ = "Symbolic" + cls.__name__[len("Neural") :]
     return Symbolic
 
 
@@ -156,20 +163,32 @@ def make_symbolic_term(placement, coefs, center, spread, col_std, f_extra=None):
     `col_std` (name -> spread of the column along the data) sets each column's scale so
     that its weight is O(1) at the placement's output scale."""
     cls = SYMBOLIC_CLASSES[placement]
-    names = tuple(library_columns(cls.input_names, np.zeros((len(cls.input_names), 1)),
-                                  np.zeros(len(cls.input_names)),
-                                  np.ones(len(cls.input_names)), f_extra))
+    names = tuple(
+        library_columns(
+            cls.input_names,
+            np.zeros((len(cls.input_names), 1)),
+            np.zeros(len(cls.input_names)),
+            np.ones(len(cls.input_names)),
+            f_extra,
+        )
+    )
     unknown = [n for n in coefs if n not in names]
     if unknown:
         raise ValueError(f"{placement}: unknown library column(s) {unknown} (use {names})")
     out = OUT_SCALE[placement]
-    scale = np.array([out / max(float(col_std.get(n, 1.0)), 1e-300) if n != "1" else out
-                      for n in names])
+    scale = np.array(
+        [out / max(float(col_std.get(n, 1.0)), 1e-300) if n != "1" else out for n in names]
+    )
     w = np.array([coefs.get(n, 0.0) for n in names]) / scale
-    return cls(weights=jnp.asarray(w, dtype=float), structure=names,
-               center=jnp.asarray(center, dtype=float), spread=jnp.asarray(spread, dtype=float),
-               out_scale=1.0, scale=jnp.asarray(scale, dtype=float),
-               freq=jnp.asarray(0.0 if f_extra is None else float(f_extra)))
+    return cls(
+        weights=jnp.asarray(w, dtype=float),
+        structure=names,
+        center=jnp.asarray(center, dtype=float),
+        spread=jnp.asarray(spread, dtype=float),
+        out_scale=1.0,
+        scale=jnp.asarray(scale, dtype=float),
+        freq=jnp.asarray(0.0 if f_extra is None else float(f_extra)),
+    )
 
 
 def formula_variants(analysis: dict) -> list[dict[str, float]]:
@@ -204,10 +223,20 @@ def formula_variants(analysis: dict) -> list[dict[str, float]]:
     return out
 
 
-def refit_symbolic(fit: NeuralFit, analysis: dict, train, heldout, *, prior: dict,
-                   noise: float, terms: dict | None = None, start: dict | None = None,
-                   prior_rel: float = math.inf, steps: int = 30,
-                   log=None) -> NeuralFit | None:
+def refit_symbolic(
+    fit: NeuralFit,
+    analysis: dict,
+    train,
+    heldout,
+    *,
+    prior: dict,
+    noise: float,
+    terms: dict | None = None,
+    start: dict | None = None,
+    prior_rel: float = math.inf,
+    steps: int = 30,
+    log=None,
+) -> NeuralFit | None:
     """Refit the symbolic formula of `fit`'s learned term as a term of the vector field,
     jointly with the physical parameters `fit.values` (from there). No prior by default
     (`prior_rel` = inf): the MLP needed one to keep it from trading a Coulomb level
@@ -228,18 +257,31 @@ def refit_symbolic(fit: NeuralFit, analysis: dict, train, heldout, *, prior: dic
     coefs = dict(analysis["terms"] if terms is None else terms)
     if not any(n != "1" for n in coefs):
         return None
-    term = make_symbolic_term(fit.placement, coefs, analysis["center"], fit.term.spread,
-                              analysis["col_std"], analysis["f_extra"])
+    term = make_symbolic_term(
+        fit.placement,
+        coefs,
+        analysis["center"],
+        fit.term.spread,
+        analysis["col_std"],
+        analysis["f_extra"],
+    )
     params = fit.model.params
     if start:
-        params = eqx.tree_at(lambda p: tuple(getattr(p, f) for f in start), params,
-                             tuple(jnp.asarray(float(v)) for v in start.values()))
+        params = eqx.tree_at(
+            lambda p: tuple(getattr(p, f) for f in start),
+            params,
+            tuple(jnp.asarray(float(v)) for v in start.values()),
+        )
     base = IDM(params, tuple(fit.model.effects[:-1]) + (term,))
     free = tuple(fit.values)
     k = len(free)
     v0 = [float(getattr(base.params, f)) for f in free]
-    y_prior = np.array([(prior[f] - v) / max(abs(v), 0.05) if f in SIGNED
-                        else math.log(prior[f] / v) for f, v in zip(free, v0)])
+    y_prior = np.array(
+        [
+            (prior[f] - v) / max(abs(v), 0.05) if f in SIGNED else math.log(prior[f] / v)
+            for f, v in zip(free, v0)
+        ]
+    )
     n = sum(len(r) for r in train)
     s2 = (noise / RESIDUAL_SCALE) ** 2
     lam_p = n * s2 / prior_rel**2 if math.isfinite(prior_rel) else 0.0
@@ -254,7 +296,22 @@ def refit_symbolic(fit: NeuralFit, analysis: dict, train, heldout, *, prior: dic
         E[r, i] = 1.0
     E = jnp.asarray(E)
     yf, rf, Jf, nsteps = _lm(y0, E, prob, steps, log, label=f"{fit.placement} symbolic")
-    return evaluate_fit(prob, hprob, yf, rf, Jf, E, train, heldout, free, lam_p, 0.0,
-                        placement=fit.placement, term_index=None, nsteps=nsteps, t0=t0,
-                        score=fit.score, kind="symbolic")
-
+    return evaluate_fit(
+        prob,
+        hprob,
+        yf,
+        rf,
+        Jf,
+        E,
+        train,
+        heldout,
+        free,
+        lam_p,
+        0.0,
+        placement=fit.placement,
+        term_index=None,
+        nsteps=nsteps,
+        t0=t0,
+        score=fit.score,
+        kind="symbolic",
+    )

@@ -50,17 +50,38 @@ WEIGHT_INPUTS = ("t", "delta", "V", "dVdt")
 STROKE_INPUTS = ("t", "V", "dVdt", "h")
 MEASUREMENT_INPUTS = ("t", "x", "v", "h")
 #: inputs of each placement
-INPUTS = {"main_force": MAIN_INPUTS, "weight_force": WEIGHT_INPUTS,
-          "stroke": STROKE_INPUTS, "measurement": MEASUREMENT_INPUTS}
+INPUTS = {
+    "main_force": MAIN_INPUTS,
+    "weight_force": WEIGHT_INPUTS,
+    "stroke": STROKE_INPUTS,
+    "measurement": MEASUREMENT_INPUTS,
+}
 #: every input any force placement can take (the union; the order of the columns)
 FORCE_INPUTS = ("t", "x1", "v1", "delta", "V", "dVdt", "h")
 #: physical unit of each input (for the description)
-INPUT_UNITS = {"t": "s", "x1": "m", "v1": "m/s", "delta": "m", "V": "V", "dVdt": "V/s",
-               "h": "m", "x": "m", "v": "m/s"}
+INPUT_UNITS = {
+    "t": "s",
+    "x1": "m",
+    "v1": "m/s",
+    "delta": "m",
+    "V": "V",
+    "dVdt": "V/s",
+    "h": "m",
+    "x": "m",
+    "v": "m/s",
+}
 #: what kind of physics a dependence on each input means
-INPUT_KIND = {"t": "time", "x1": "position", "delta": "position", "x": "position",
-              "v1": "velocity", "v": "velocity", "V": "voltage", "dVdt": "voltage_rate",
-              "h": "hysteresis"}
+INPUT_KIND = {
+    "t": "time",
+    "x1": "position",
+    "delta": "position",
+    "x": "position",
+    "v1": "velocity",
+    "v": "velocity",
+    "V": "voltage",
+    "dVdt": "voltage_rate",
+    "h": "hysteresis",
+}
 #: output scale per placement (N for forces, m for the stroke and the sensor)
 OUT_SCALE = {"main_force": 0.2, "weight_force": 0.2, "stroke": 1e-8, "measurement": 1e-8}
 OUT_UNITS = {"main_force": "N", "weight_force": "N", "stroke": "m", "measurement": "m"}
@@ -76,8 +97,16 @@ def bounded_rate(dV, dt, ref=DVDT_REF):
 def input_columns(names, *, t, x1, v1, x2, h, V, rate, d33, x=None, xp=jnp):
     """The named inputs (stacked on axis 0) from the states; works on scalars (one
     instant, ``xp=jnp``) and on arrays along a trajectory (``xp=np``)."""
-    cols = {"t": t, "x1": x1, "v1": v1, "h": h, "V": V, "dVdt": rate,
-            "x": x1 if x is None else x, "v": v1}
+    cols = {
+        "t": t,
+        "x1": x1,
+        "v1": v1,
+        "h": h,
+        "V": V,
+        "dVdt": rate,
+        "x": x1 if x is None else x,
+        "v": v1,
+    }
     if "delta" in names:
         cols["delta"] = d33 * V - h - (x1 - x2)
     return xp.stack([cols[n] for n in names])
@@ -86,8 +115,17 @@ def input_columns(names, *, t, x1, v1, x2, h, V, rate, d33, x=None, xp=jnp):
 def raw_inputs(placement, t, y, V, dV, dt, params):
     """The physical input vector (before normalisation) of a force/stroke term at one
     instant."""
-    return input_columns(INPUTS[placement], t=t, x1=y[0], v1=y[1], x2=y[2], h=y[4], V=V,
-                         rate=bounded_rate(dV, dt), d33=params.d33)
+    return input_columns(
+        INPUTS[placement],
+        t=t,
+        x1=y[0],
+        v1=y[1],
+        x2=y[2],
+        h=y[4],
+        V=V,
+        rate=bounded_rate(dV, dt),
+        d33=params.d33,
+    )
 
 
 class AbstractNeuralTerm(AbstractEffect):
@@ -175,8 +213,9 @@ class NeuralMeasurement(AbstractNeuralTerm):
         return x + self.value(u)
 
 
-TERM_CLASSES = {c.placement: c for c in (NeuralMainForce, NeuralWeightForce, NeuralStroke,
-                                          NeuralMeasurement)}
+TERM_CLASSES = {
+    c.placement: c for c in (NeuralMainForce, NeuralWeightForce, NeuralStroke, NeuralMeasurement)
+}
 
 
 #: axis-aligned start: each input gets this many hidden units, tanh(+-(u_i - b)) at
@@ -186,9 +225,17 @@ AXIS_OFFSETS = (-1.0, 0.0, 1.0)
 CROSS_SCALE = 0.05
 
 
-def make_term(placement: str, center, spread, *, width: int | None = None, depth: int = 1,
-              out_scale: float | None = None, seed: int = 0,
-              init: str = "axis") -> AbstractNeuralTerm:
+def make_term(
+    placement: str,
+    center,
+    spread,
+    *,
+    width: int | None = None,
+    depth: int = 1,
+    out_scale: float | None = None,
+    seed: int = 0,
+    init: str = "axis",
+) -> AbstractNeuralTerm:
     """A term at `placement` whose last layer is zero (it starts as no correction).
 
     `center`, `spread`: the inputs' normalisation (see :func:`input_stats`).
@@ -226,16 +273,26 @@ def make_term(placement: str, center, spread, *, width: int | None = None, depth
             W[j, i] = 1.0
             b[j] = -o
         first = mlp.layers[0]
-        mlp = eqx.tree_at(lambda m: (m.layers[0].weight, m.layers[0].bias), mlp,
-                          (jnp.asarray(W, dtype=first.weight.dtype),
-                           jnp.asarray(b, dtype=first.bias.dtype)))
+        mlp = eqx.tree_at(
+            lambda m: (m.layers[0].weight, m.layers[0].bias),
+            mlp,
+            (jnp.asarray(W, dtype=first.weight.dtype), jnp.asarray(b, dtype=first.bias.dtype)),
+        )
     last = mlp.layers[-1]
-    mlp = eqx.tree_at(lambda m: (m.layers[-1].weight, m.layers[-1].bias), mlp,
-                      (jnp.zeros_like(last.weight), jnp.zeros_like(last.bias)))
+    mlp = eqx.tree_at(
+        lambda m: (m.layers[-1].weight, m.layers[-1].bias),
+        mlp,
+        (jnp.zeros_like(last.weight), jnp.zeros_like(last.bias)),
+    )
     scale = OUT_SCALE[placement] if out_scale is None else float(out_scale)
     weights, structure = eqx.partition(mlp, eqx.is_array)
-    return cls(weights=weights, structure=structure, center=jnp.asarray(center, dtype=float),
-               spread=jnp.asarray(spread, dtype=float), out_scale=scale)
+    return cls(
+        weights=weights,
+        structure=structure,
+        center=jnp.asarray(center, dtype=float),
+        spread=jnp.asarray(spread, dtype=float),
+        out_scale=scale,
+    )
 
 
 def input_stats(placement: str, trajectories, t_span: float):
@@ -251,10 +308,21 @@ def input_stats(placement: str, trajectories, t_span: float):
         V = np.asarray(tr.V)
         dV = np.gradient(V, t)
         x = np.asarray(tr.x)
-        cols.append(input_columns(names, t=t, x1=np.asarray(tr.x1), v1=np.asarray(tr.v1),
-                                  x2=np.asarray(tr.x2), h=np.asarray(tr.h), V=V,
-                                  rate=dV / np.sqrt(DVDT_REF**2 + dV**2), d33=float(p.d33),
-                                  x=x, xp=np))
+        cols.append(
+            input_columns(
+                names,
+                t=t,
+                x1=np.asarray(tr.x1),
+                v1=np.asarray(tr.v1),
+                x2=np.asarray(tr.x2),
+                h=np.asarray(tr.h),
+                V=V,
+                rate=dV / np.sqrt(DVDT_REF**2 + dV**2),
+                d33=float(p.d33),
+                x=x,
+                xp=np,
+            )
+        )
     U = np.concatenate(cols, axis=1)
     center, spread = [], []
     for n, c in zip(names, U):
