@@ -65,7 +65,10 @@ def test_fsal_value_is_refreshed_after_a_jump():
 
 
 def test_idm_solution_matches_diffrax_tsit5_and_vmaps():
-    m, w = I.IDM(I.IDMParams(alpha=0.1)), I.waveforms.ellipse("forward", 100.0)
+    m, w = (
+        I.IDM(I.IDMParams(alpha=0.1, beta=0.06, gamma=-0.06)),
+        I.waveforms.ellipse("forward", 100.0),
+    )
     fast = I.SolverConfig(solver=UnrolledTsit5())
     a = I.simulate(m, w, 2, n_per_cycle=40, config=fast)
     b = I.simulate(m, w, 2, n_per_cycle=40)  # the default: diffrax.Tsit5
@@ -73,11 +76,15 @@ def test_idm_solution_matches_diffrax_tsit5_and_vmaps():
     assert np.max(np.abs(np.asarray(a.x1 - b.x1))) < 5e-11
     assert abs(int(a.num_steps) - int(b.num_steps)) < 0.02 * int(b.num_steps)
     # vmapped over two parameter sets = each alone (the FSAL refresh is per lane)
-    ps = I.stack([I.IDM(I.IDMParams(alpha=0.1, sigma0=s)) for s in (0.8e6, 1.2e6)])
+    ps = I.stack(
+        [I.IDM(I.IDMParams(alpha=0.1, beta=0.06, gamma=-0.06, sigma0=s)) for s in (0.8e6, 1.2e6)]
+    )
     ws = I.stack([w, w])
     batch = I.simulate_batch(ps, ws, 2, config=fast)
     for i, s in enumerate((0.8e6, 1.2e6)):
-        one = I.simulate_final(I.IDM(I.IDMParams(alpha=0.1, sigma0=s)), w, 2, config=fast)
+        one = I.simulate_final(
+            I.IDM(I.IDMParams(alpha=0.1, beta=0.06, gamma=-0.06, sigma0=s)), w, 2, config=fast
+        )
         assert float(jnp.abs(batch.x1[i, -1] - one.x1[-1])) < 1e-11
 
 
@@ -110,7 +117,10 @@ def test_unrolled_dormand_prince_pairs_take_diffraxs_steps(unrolled, rolled):
 
 
 def test_unrolled_dopri5_on_the_idm_matches_diffrax():
-    m, w = I.IDM(I.IDMParams(alpha=0.1)), I.waveforms.ellipse("forward", 100.0)
+    m, w = (
+        I.IDM(I.IDMParams(alpha=0.1, beta=0.06, gamma=-0.06)),
+        I.waveforms.ellipse("forward", 100.0),
+    )
     kw = dict(rtol=1e-6, atol=1e-6, pcoeff=0.4, icoeff=0.3)
     a = I.simulate_final(m, w, 2, config=I.SolverConfig(solver=I.UnrolledDopri5(), **kw))
     b = I.simulate_final(m, w, 2, config=I.SolverConfig(solver=diffrax.Dopri5(), **kw))

@@ -45,7 +45,9 @@ CASES = [("quadratic_drag", 2), ("d33_drift", 1), ("mount_backlash", 1)]
 def _close_gap_blind(tmp_path, effect, seed, **kw):
     truth = make_unmodelled_case(tmp_path / effect, effect, seed=seed)
     L = neural.report_section(
-        neural.close_gap(io.read_case(tmp_path / effect), IDM(IDMParams(alpha=0.3)), **kw)
+        neural.close_gap(
+            io.read_case(tmp_path / effect), IDM(IDMParams(alpha=0.3, beta=0.06, gamma=-0.06)), **kw
+        )
     )
     assert L["dependence"] == truth["dependence"], L
     assert L["heldout"] == [truth["heldout"]]
