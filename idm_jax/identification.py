@@ -490,21 +490,9 @@ def identify(
         current = current.replace(**top.values)
     # stage 3: everything, every recording, full length
     t3 = time.perf_counter()
-    final = fit_batch(
-        current,
-        [recordings],
-        list(free),
-        drive=chosen,
-        max_steps=max_steps,
-        config=IDENTIFY_CONFIG,
-        progress=progress,
-        label="identify joint",
-        solver=joint_solver,
-        chi2_tol=CHI2_TOL,
-        stretch=_stretch(free, current, stage_fits),
-    )[0]
-    if final.status in (SOLVER_FAILED, ODE_FAILED):  # Gauss-Newton left the region
-        final = fit_batch(
+
+    def joint(solver_, label, stretch=None):
+        return fit_batch(
             current,
             [recordings],
             list(free),
@@ -512,10 +500,15 @@ def identify(
             max_steps=max_steps,
             config=IDENTIFY_CONFIG,
             progress=progress,
-            label="identify joint (Levenberg-Marquardt)",
-            solver=solver,
+            label=label,
+            solver=solver_,
             chi2_tol=CHI2_TOL,
+            stretch=stretch,
         )[0]
+
+    final = joint(joint_solver, "identify joint", _stretch(free, current, stage_fits))
+    if final.status in (SOLVER_FAILED, ODE_FAILED):  # Gauss-Newton left the region
+        final = joint(solver, "identify joint (Levenberg-Marquardt)")
     stages.append(
         Stage(
             name="joint",
@@ -540,7 +533,7 @@ def identify(
     )
 
 
-def _period_blocks(final: FitResult, recordings) -> list[np.ndarray]:
+def _period_blocks(recordings) -> list[np.ndarray]:
     """Sample indices of every drive period of every recording (in the stacked order)."""
     blocks, i = [], 0
     for rec in recordings:
@@ -555,7 +548,7 @@ def _period_blocks(final: FitResult, recordings) -> list[np.ndarray]:
 def _robust(final: FitResult, recordings) -> FitResult:
     """`final` with standard errors that hold for coloured noise: the larger of the
     white-noise ones and the period-block sandwich (:func:`idm_jax.fit._stats.robust_stderr`)."""
-    blocks = _period_blocks(final, recordings)
+    blocks = _period_blocks(recordings)
     if len(blocks) <= 2 * len(final.names) or not np.all(np.isfinite(final.jacobian)):
         return final
     r = np.concatenate([final.residuals[rec.name] for rec in recordings])

@@ -6,6 +6,8 @@ import dataclasses
 import time
 from typing import Any
 
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -367,9 +369,6 @@ def fit_batch(
 
 
 def _structure(tree):
-    import equinox as eqx
-    import jax
-
     arrays, static = eqx.partition(tree, eqx.is_array)
     return jax.tree.structure(arrays), static
 
