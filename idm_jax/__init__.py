@@ -60,6 +60,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
         "AdaptiveError",
         "AdaptiveResult",
         "adaptive_identify",
+        "filtered_identify",
         "projection_law",
         "recover_h",
     ),
@@ -214,6 +215,7 @@ if TYPE_CHECKING:  # what static tools (mypy, mkdocstrings) see
         AdaptiveError as AdaptiveError,
         AdaptiveResult as AdaptiveResult,
         adaptive_identify as adaptive_identify,
+        filtered_identify as filtered_identify,
         projection_law as projection_law,
         recover_h as recover_h,
     )

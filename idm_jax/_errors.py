@@ -19,4 +19,8 @@ class IDMError(Exception):
     """
 
 
-__all__ = ["IDMError"]
+class AdaptiveError(IDMError, ValueError):
+    """Bad input to the adaptive identification (:mod:`idm_jax.adaptive`)."""
+
+
+__all__ = ["AdaptiveError", "IDMError"]

@@ -53,6 +53,10 @@ The scaled truth then has a norm of order 1 (the scales make every term of eq. 7
 comparable), inside $M_\theta = 3$: the projection bounds the estimate without
 excluding the answer (:class:`AdaptiveResult` records whether it ever acted).
 
+**The filtered law** (:func:`filtered_identify`, :mod:`idm_jax._adaptive_filtered`) runs
+the same law on both sides of the Bouc-Wen law passed through one stable filter, so
+that no derivative of $x_p$ is taken: on noisy records it is the one to use.
+
 **Regressor.** `regressor="midpoint"` (default) evaluates the h-terms of $\phi$ at
 $(h(k-1) + h(k))/2$, the measured values on either side of the step: the discrete
 model is then second-order accurate in the voltage step, and the estimates are not
@@ -69,73 +73,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._errors import IDMError
+from ._errors import AdaptiveError
 from ._params import IDMParams
+from ._savgol import default_window, savgol
 from .io import Recording
 
 #: Peak of the first (alpha) regressor component; fixes the length scale h_s.
 PHI_MAX = 2.0
-
-
-class AdaptiveError(IDMError, ValueError):
-    """Bad input to the adaptive identification."""
-
-
-# ---------------------------------------------------------------------------------------
-# Savitzky-Golay derivatives
-
-
-def savgol_coefficients(window: int, polyorder: int, deriv: int, dt: float) -> np.ndarray:
-    """Convolution weights of the Savitzky-Golay `deriv`-th derivative at the centre."""
-    if window % 2 != 1 or window < polyorder + 1:
-        raise AdaptiveError(
-            f"Savitzky-Golay window = {window} must be odd and >= polyorder + 1 = {polyorder + 1}"
-        )
-    half = window // 2
-    k = np.arange(-half, half + 1, dtype=float)
-    A = np.vander(k, polyorder + 1, increasing=True)  # columns k^0 .. k^p
-    pinv = np.linalg.pinv(A)  # (p+1, window): polynomial coefficients from samples
-    return pinv[deriv] * math_factorial(deriv) / dt**deriv
-
-
-def math_factorial(n: int) -> int:
-    out = 1
-    for i in range(2, n + 1):
-        out *= i
-    return out
-
-
-def savgol(x, window: int, polyorder: int = 4, deriv: int = 0, dt: float = 1.0) -> np.ndarray:
-    """Savitzky-Golay smoothing / derivative of uniformly sampled `x`.
-
-    Interior points use the centred window; the first and last `window // 2` points
-    use the polynomial fitted to the first / last full window, evaluated there (as
-    scipy's ``mode="interp"``).
-    """
-    x = np.asarray(x, dtype=float)
-    n = x.size
-    if n < window:
-        raise AdaptiveError(f"{n} samples are fewer than the Savitzky-Golay window {window}")
-    c = savgol_coefficients(window, polyorder, deriv, dt)
-    out = np.convolve(x, c[::-1], mode="same")
-    half = window // 2
-    k = np.arange(-half, half + 1, dtype=float)
-    A = np.vander(k, polyorder + 1, increasing=True)
-    if half:
-        for seg, pos, sl in (
-            (x[:window], k[:half], slice(0, half)),
-            (x[-window:], k[-half:], slice(n - half, n)),
-        ):
-            coef = np.linalg.lstsq(A, seg, rcond=None)[0]
-            out[sl] = np.polynomial.Polynomial(coef).deriv(deriv)(pos) / dt**deriv
-    return out
-
-
-def default_window(dt: float, span: float, polyorder: int = 4) -> int:
-    """The odd window closest to `span` seconds (at least polyorder + 2, odd)."""
-    w = int(round(span / dt))
-    w = max(w, polyorder + 2)
-    return w + 1 if w % 2 == 0 else w
 
 
 def recover_h(
@@ -209,9 +153,11 @@ class AdaptiveResult:
     projected: bool = False  # whether the projection onto |theta~| <= M_theta ever acted
 
     def time_to_converge(self, target=None, tol: float = 0.01) -> float:
-        """First time [s] after which every parameter stays within `tol` (relative to
-        max(|target|, 1e-2 * max|target|)) of `target` (default: the final estimate).
-        inf when it never settles."""
+        """First time [s] after which every parameter stays within `tol` of `target`
+        (default: the final estimate), relative to max(|target_i|, 1e-2 of the largest
+        scaled target times the parameter's scale: the law's own units, so that a
+        parameter near zero is not held to a relative tolerance). inf when it never
+        settles."""
         target = np.asarray(
             [self.values[n] for n in ("alpha", "beta", "gamma")]
             if target is None
@@ -220,7 +166,8 @@ class AdaptiveResult:
             else target,
             dtype=float,
         )
-        floor = 1e-2 * np.max(np.abs(target))
+        scale = np.abs(np.asarray(self.theta_scale, dtype=float))
+        floor = 1e-2 * np.max(np.abs(target) / scale) * scale
         ok = np.all(np.abs(self.theta - target) <= tol * np.maximum(np.abs(target), floor), axis=1)
         if not ok[-1]:
             return float("inf")
@@ -387,10 +334,114 @@ def adaptive_identify(
     )
 
 
+def filtered_identify(
+    rec: Recording,
+    params: IDMParams | None = None,
+    *,
+    bandwidth: float | None = None,
+    theta0=None,
+    gamma0=None,
+    beta0=None,
+    M_theta=None,
+    passes: int = 1,
+    phi_max: float = PHI_MAX,
+) -> AdaptiveResult:
+    r"""Identify alpha, beta, gamma with the projection law on the *filtered* model
+    (:mod:`idm_jax._adaptive_filtered`): both sides of the Bouc-Wen law through the
+    filter $\lambda^4/(s+\lambda)^4$, so no derivative of the measured $x_p$ is taken.
+
+    **Arguments:** `rec` a fixed-body recording (its `V` column is the command as the
+    DA converter holds it, its `x` the PE end from rest at 0); `params` the rig's
+    constants (d33, k_p, m_p, c_p; Table 1's gamma0, beta0, M_theta unless given);
+    `bandwidth` the filter's corner [rad/s] (default the PE mode's
+    $\sqrt{k_p/m_p}$); `theta0` the physical start (default 0); `passes` runs over the
+    record (the estimate carries over, the model state and the filters restart at rest).
+
+    **Returns:** an :class:`AdaptiveResult` (`h` the model's state along the last pass,
+    `error` the a-priori error of the filtered model times the sample interval [m]).
+    """
+    from . import _adaptive_filtered as F
+
+    if not isinstance(rec, Recording):
+        raise AdaptiveError(f"expected an idm_jax.io.Recording, got {type(rec).__name__}")
+    if rec.experiment != "fixed_body":
+        raise AdaptiveError(
+            f"{rec.name}: the filtered law needs a fixed_body recording (x = x_p), "
+            f"got a {rec.experiment!r} one"
+        )
+    if not (isinstance(passes, (int, np.integer)) and passes >= 1):
+        raise AdaptiveError(f"passes must be a positive integer, got {passes!r}")
+    p = IDMParams() if params is None else params
+    t = np.asarray(rec.t - rec.t[0], dtype=float)
+    dt = float(np.median(np.diff(t)))
+    if np.max(np.abs(np.diff(t) - dt)) > 1e-6 * dt + 1e-15:
+        raise AdaptiveError(f"{rec.name}: the filters need uniform sampling; resample first")
+    d33, k_p, m_p, c_p = (float(getattr(p, n)) for n in ("d33", "k_p", "m_p", "c_p"))
+    lam = float(np.sqrt(k_p / m_p) if bandwidth is None else bandwidth)
+    if not (np.isfinite(lam) and lam > 0):
+        raise AdaptiveError(f"bandwidth must be a positive number [rad/s], got {bandwidth!r}")
+    V = np.asarray(rec.V, dtype=float)
+    x = np.asarray(rec.x, dtype=float)
+    z = F.filtered_target(V, x, d33, m_p, c_p, k_p, lam, dt)
+    dV = np.diff(V, prepend=0.0)
+    # scales from the data: regressors with h replaced by its bound d33 V, balanced
+    hb = d33 * V
+    proxy = np.stack([d33 * dV, -np.abs(dV) * hb, -dV * np.abs(hb)], axis=1)
+    phi = F.impulse_response_samples(proxy, lam, dt)
+    rms = np.sqrt(np.mean(phi**2, axis=0))
+    z_scale = float(np.max(np.abs(z)))
+    if not (np.all(rms > 0) and z_scale > 0):
+        raise AdaptiveError("the voltage or x_p is constant: nothing excites the hysteresis")
+    scale = z_scale / rms
+    scale *= float(phi_max) / np.max(np.linalg.norm(phi * scale / z_scale, axis=1))
+    Phi, _, _ = F.discretise(lam, dt)
+    _, B = F._chain(lam)
+    g0 = float(p.gamma0 if gamma0 is None else gamma0)
+    b0 = float(p.beta0 if beta0 is None else beta0)
+    M = float(p.M_theta if M_theta is None else M_theta)
+    th = jnp.asarray(np.zeros(3) if theta0 is None else np.asarray(theta0, float) / scale)
+    thetas, errs = [], []
+    for _ in range(int(passes)):
+        T, E, H = F.filtered_law(
+            jnp.asarray(z),
+            jnp.asarray(dV),
+            th,
+            jnp.asarray(scale),
+            z_scale,
+            d33,
+            jnp.asarray(Phi),
+            jnp.asarray(B),
+            g0,
+            b0,
+            M,
+        )
+        th = T[-1]
+        thetas.append(np.asarray(T))
+        errs.append(np.asarray(E))
+    T = np.concatenate(thetas)
+    span = t[-1] + dt
+    tt = np.concatenate([t + k * span for k in range(int(passes))])
+    phys = T * scale[None, :]
+    return AdaptiveResult(
+        t=tt,
+        theta=phys,
+        theta_scaled=T,
+        error=np.concatenate(errs) * z_scale * dt,
+        h=np.asarray(H),
+        V=V,
+        values=dict(zip(("alpha", "beta", "gamma"), map(float, phys[-1]))),
+        theta_scale=scale,
+        h_scale=z_scale * dt,
+        M_theta=M,
+        projected=bool(np.any(np.linalg.norm(T, axis=1) >= M * (1 - 1e-12))),
+    )
+
+
 __all__ = [
     "AdaptiveError",
     "AdaptiveResult",
     "adaptive_identify",
+    "filtered_identify",
     "projection_law",
     "recover_h",
     "savgol",

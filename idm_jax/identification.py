@@ -339,21 +339,9 @@ def _stage(
     return top, st
 
 
-def _period(rec: Recording) -> float:
-    """The drive's period [s]: the `drive` object's, else from the autocorrelation of V."""
-    if rec.drive:
-        return float(rec.drive.get("T", 3e-3))
-    V = rec.V - np.mean(rec.V)
-    ac = np.correlate(V, V, mode="full")[V.size - 1 :]
-    lo = max(int(2e-4 / rec.dt), 2)
-    if V.size // 2 <= lo:
-        return float(rec.t[-1] - rec.t[0])
-    return float((lo + int(np.argmax(ac[lo : V.size // 2]))) * rec.dt)
-
-
 def _shorten(rec: Recording, cycles: int) -> Recording:
     """The first `cycles` periods of a recording (for the screens)."""
-    n = int(np.searchsorted(rec.t - rec.t[0], cycles * _period(rec) * (1 + 1e-9), side="right"))
+    n = int(np.searchsorted(rec.t - rec.t[0], cycles * rec.period() * (1 + 1e-9), side="right"))
     if n >= len(rec) - 1:
         return rec
     drv = dict(rec.drive, cycles=cycles) if rec.drive else None
@@ -538,7 +526,7 @@ def _period_blocks(recordings) -> list[np.ndarray]:
     blocks, i = [], 0
     for rec in recordings:
         n = len(rec)
-        per = max(int(round(_period(rec) / rec.dt)), 8)
+        per = max(int(round(rec.period() / rec.dt)), 8)
         edges = list(range(0, n, per))
         blocks += [np.arange(i + a, i + min(a + per, n)) for a in edges if n - a >= per // 2]
         i += n

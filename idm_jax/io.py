@@ -124,6 +124,19 @@ class Recording:
             return waveforms.held(self.t, self.V)
         return waveforms.sampled(self.t, self.V)
 
+    def period(self) -> float:
+        """The drive's period T [s]: the `drive` object's (3 ms, Table 1, if it gives
+        none), else the lag of the first maximum of V's autocorrelation past 0.2 ms."""
+        if self.drive:
+            return float(self.drive.get("T", 3e-3))
+        V = self.V - np.mean(self.V)
+        n = V.size
+        ac = np.correlate(V, V, mode="full")[n - 1 :]
+        lo = max(int(2e-4 / self.dt), 2)
+        if n // 2 + 1 <= lo:
+            return float(self.t[-1] - self.t[0])
+        return float((lo + int(np.argmax(ac[lo : n // 2 + 1]))) * self.dt)
+
     def cycles(self, source: str = "auto") -> int:
         """Number of periods of the analytic drive (1 for a drive from the V column)."""
         if self.drive and source in ("auto", "drive"):

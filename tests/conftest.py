@@ -3,6 +3,10 @@ import sys
 from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The CLI, called in-process, would switch JAX's persistent compilation cache on for the
+# whole test session (idm_jax.cli._enable_compile_cache); the tests of that cache run in
+# subprocesses with their own setting.
+os.environ.setdefault("IDM_JAX_CACHE_DIR", "off")
 sys.path.insert(0, str(Path(__file__).parent))
 
 import jax  # noqa: E402

@@ -58,8 +58,30 @@ def command(shape, direction, V_max, cycles, fs, T=3e-3, t_r=5e-4):
     t = np.arange(n) / fs
     V = period_voltage(np.mod(t, T), shape, direction, V_max, T, t_r)
     V[-1] = period_voltage(np.array([0.0]), shape, direction, V_max, T, t_r)[0]
+    return t, quantise(V)
+
+
+def quantise(V):
+    """What the 12-bit DA converter outputs for the command `V` [V]."""
     lsb = 2 * V_RANGE / 2**DA_BITS
-    return t, np.clip(np.round(V / lsb) * lsb, -V_RANGE, V_RANGE - lsb)
+    return np.clip(np.round(np.asarray(V, dtype=float) / lsb) * lsb, -V_RANGE, V_RANGE - lsb)
+
+
+def play(voltage, cycles, fs, P, experiment="stepping", T=3e-3):
+    """The clean response to any drive `voltage` (times [s] -> volts) as the DA
+    converter plays it: sampled at `fs`, 12 bits, held. Returns ``(t, V, x)``."""
+    n = int(math.floor(cycles * T * fs + 1e-9)) + 1
+    t = np.arange(n) / fs
+    V = quantise(voltage(t))
+    return t, V, respond(t, V, experiment, P)
+
+
+def step_per_cycle(t, x, T=3e-3, skip=None):
+    """Mean advance of x per period over the cycles after `skip` (default: the last half)."""
+    cycles = int(round(t[-1] / T))
+    skip = cycles - max(1, cycles // 2) if skip is None else skip
+    xk = np.interp(np.arange(cycles + 1) * T, t, x)
+    return float((xk[cycles] - xk[skip]) / (cycles - skip))
 
 
 def _bouc_wen_jump(h, V0, V1, P, substeps=8):

@@ -89,3 +89,38 @@ def test_bad_adaptive_input_is_refused():
         A.adaptive_identify((np.arange(5.0), np.arange(5.0), np.arange(5.0)), P, regressor="rk4")
     with pytest.raises(A.AdaptiveError, match="odd"):
         A.savgol(np.arange(10.0), 4, 2)
+
+
+@pytest.fixture(scope="module")
+def independent_fixed(tmp_path_factory):
+    # fixed-body records that idm_jax did not make (tests/independent.py: scipy, 12-bit
+    # held command, white + 1/f noise of 4.2 nm in all, c_p and d33 off the defaults)
+    from independent import make
+
+    folder = tmp_path_factory.mktemp("fixed")
+    plan = [("fixed_triangle_60V.csv", "triangle", "forward", 60.0, 5, "fixed_body")]
+    truth = make(folder, seed=101, plan=plan)
+    return truth, I.io.read_case(folder).recordings[0]
+
+
+def test_filtered_law_identifies_the_loop_from_noisy_x_p_without_derivatives(independent_fixed):
+    truth, rec = independent_fixed
+    dev = truth["device"]
+    p = I.IDMParams(d33=dev["d33"])  # c_p left at its default: 20 % off the device's
+    res = A.filtered_identify(rec, p, passes=20)  # 100 cycles
+    for n in ("alpha", "beta", "gamma"):
+        assert res.values[n] == pytest.approx(dev[n], rel=0.05), (n, res.values[n], dev[n])
+    assert not res.projected
+    # the Savitzky-Golay law on the same record misses the weakly excited gamma
+    sg = A.adaptive_identify(rec, p, passes=20, use_drive=False)
+    assert abs(sg.values["gamma"] / dev["gamma"] - 1) > 0.05
+
+
+def test_filtered_law_rejects_a_stepping_record_and_a_bad_bandwidth(independent_fixed):
+    _, rec = independent_fixed
+    import dataclasses
+
+    with pytest.raises(A.AdaptiveError, match="fixed_body"):
+        A.filtered_identify(dataclasses.replace(rec, experiment="stepping"))
+    with pytest.raises(A.AdaptiveError, match="bandwidth"):
+        A.filtered_identify(rec, bandwidth=-1.0)

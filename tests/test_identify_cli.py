@@ -77,7 +77,8 @@ def test_identify_refuses_to_overwrite_an_input_or_an_existing_report(case, repo
     assert "exists" in capsys.readouterr().err
 
 
-def test_adaptive_method_reports_the_same_keys(case, tmp_path):
+@pytest.mark.parametrize("method", ["adaptive", "adaptive-filtered"])
+def test_adaptive_method_reports_the_same_keys(case, tmp_path, method):
     rc = main(
         [
             "identify",
@@ -85,13 +86,13 @@ def test_adaptive_method_reports_the_same_keys(case, tmp_path):
             "--report",
             str(tmp_path / "a.json"),
             "--method",
-            "adaptive",
+            method,
             "--quiet",
         ]
     )
     assert rc == 0
     rep = json.loads((tmp_path / "a.json").read_text())
-    assert rep["method"] == "adaptive" and set(rep["params"]) == {"alpha", "beta", "gamma"}
+    assert rep["method"] == method and set(rep["params"]) == {"alpha", "beta", "gamma"}
     assert np.isfinite(rep["rmse"]["fixed_100V.csv"])
 
 

@@ -46,10 +46,12 @@ def add_parser(sub):
     )
     p.add_argument(
         "--method",
-        choices=["least-squares", "adaptive"],
+        choices=["least-squares", "adaptive", "adaptive-filtered"],
         default="least-squares",
-        help="staged multi-start least squares (default) or the paper's adaptive "
-        "projection law (fixed_body recordings, alpha/beta/gamma only)",
+        help="staged multi-start least squares (default), the paper's adaptive "
+        "projection law on h from eq. 6 (adaptive), or the same law on the filtered "
+        "model that takes no derivative of x_p (adaptive-filtered); the adaptive "
+        "methods use the fixed_body recordings and fit alpha/beta/gamma only",
     )
     p.add_argument(
         "--free",
@@ -149,7 +151,7 @@ def _check(args, case):
     else:
         free = list(default_free(case.recordings, known))
     free = [n for n in free if n not in fixed]
-    if args.method == "adaptive":
+    if args.method != "least-squares":
         free = [n for n in free if n in ADAPTIVE]
     clash = sorted(set(free) & set(known))
     if clash:
@@ -181,7 +183,7 @@ def run_identify(args):
     params = IDMParams(**{**known, **{k: v for k, v in starts.items() if k in fixed}})
     extra = {k: v for k, v in starts.items() if k in free}
     t0 = time.perf_counter()
-    if args.method == "adaptive":
+    if args.method != "least-squares":
         report, predictions = _adaptive(case, params, free, args)
     else:
         report, predictions = _least_squares(case, params, free, extra, args)
@@ -277,14 +279,16 @@ def _adaptive(case, params, free, args):
     import numpy as np
 
     from .. import simulate_fixed_body
-    from ..adaptive import AdaptiveError, adaptive_identify
+    from ..adaptive import AdaptiveError, adaptive_identify, filtered_identify
     from ..fit import noise_floor
     from . import CLIError, CLIFailure
 
+    filtered = args.method == "adaptive-filtered"
+    passes = 20 if filtered else 3
     fixed = case.by_experiment("fixed_body")
     if not fixed:
         raise CLIError(
-            "--method adaptive needs fixed_body recordings (eq. 6); this case has "
+            f"--method {args.method} needs fixed_body recordings (eq. 6); this case has "
             "none: use --method least-squares"
         )
     warnings = []
@@ -296,7 +300,10 @@ def _adaptive(case, params, free, args):
     estimates = []
     for rec in fixed:
         try:
-            res = adaptive_identify(rec, params, passes=3)
+            if filtered:
+                res = filtered_identify(rec, params, passes=passes)
+            else:
+                res = adaptive_identify(rec, params, passes=passes)
         except AdaptiveError as exc:
             raise CLIFailure(f"{rec.name}: {exc}") from None
         n = res.theta.shape[0]
@@ -311,7 +318,7 @@ def _adaptive(case, params, free, args):
     spread = np.sqrt(np.mean([e[1] ** 2 for e in estimates], axis=0))
     warnings.append(
         "adaptive 'stderr' is the spread of the tracked estimate over the last "
-        "20 % of the (3x repeated) record, not a statistical standard error"
+        f"20 % of the ({passes}x repeated) record, not a statistical standard error"
     )
     fitted = params.replace(**dict(zip(ADAPTIVE, map(float, vals))))
     rmse, preds, noise = {}, {}, {}
@@ -333,7 +340,7 @@ def _adaptive(case, params, free, args):
         "starts": 1,
         "determined": [],
         "warnings": warnings,
-        "method": "adaptive",
+        "method": args.method,
         "rmse_total": float(np.sqrt(np.mean(allres**2))),
         "fixed": {k: float(v) for k, v in case.parameters.items()},
     }

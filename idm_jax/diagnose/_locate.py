@@ -40,27 +40,10 @@ MOTION_LABELS = ("stick", "slip")
 from ..fit._stats import noise_floor  # noqa: E402  (one noise estimator for the package)
 
 
-def _period(rec: Recording) -> float:
-    if rec.drive and "T" in rec.drive:
-        return float(rec.drive["T"])
-    if rec.drive:
-        return 3e-3
-    # No drive object: the period from the autocorrelation of V.
-    V = rec.V - np.mean(rec.V)
-    n = V.size
-    ac = np.correlate(V, V, mode="full")[n - 1 :]
-    dt = rec.dt
-    lo = max(int(2e-4 / dt), 2)
-    if n <= lo + 2:
-        return float(rec.t[-1] - rec.t[0])
-    k = lo + int(np.argmax(ac[lo : n // 2 + 1])) if n // 2 + 1 > lo else n - 1
-    return float(k * dt)
-
-
 def drive_labels(rec: Recording) -> np.ndarray:
     """Drive-phase label of every sample (see the module docstring)."""
     t = rec.t - rec.t[0]
-    T = _period(rec)
+    T = rec.period()
     if rec.drive:
         w = rec.waveform()
         V = np.asarray(w.voltage(t))
@@ -156,7 +139,7 @@ def locate(
         r = res[rec.name]
         e = r**2
         t = rec.t - rec.t[0]
-        T = _period(rec)
+        T = rec.period()
         phi = np.mod(t, T) if T > 0 else t
         by_rec[rec.name] = float(e.sum() / total)
         for labels, out in (

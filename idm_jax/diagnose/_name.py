@@ -29,8 +29,10 @@ import numpy as np
 from scipy import stats
 
 from .. import effects as E
-from .._model import IDM, FixedBody
-from .._simulate import SimulationError, simulate, simulate_fixed_body
+from .._model import IDM
+from .._simulate import SimulationError
+from ..fit._problem import predict as predict
+from ..fit._stats import bic as bic, loo_ssr as loo_ssr
 
 #: parameters of the paper's model fitted in every diagnosis (unless the case knows them)
 BASELINE_FREE = ("d33", "alpha", "beta", "gamma", "mu_s", "mu_k", "sigma0")
@@ -39,23 +41,6 @@ BASELINE_FREE = ("d33", "alpha", "beta", "gamma", "mu_s", "mu_k", "sigma0")
 def fit_fields(cls) -> tuple[str, ...]:
     """The effect fields freed in a refit (`fit_fields` ClassVar, else its probes)."""
     return tuple(cls.fit_fields or cls.probe)
-
-
-def predict(model: IDM, recordings) -> list[np.ndarray] | None:
-    """The model's sensor reading at every recording's samples (None if a solve fails)."""
-    out = []
-    for rec in recordings:
-        ts = rec.t - rec.t[0]
-        w, cyc = rec.waveform(), rec.cycles()
-        try:
-            if rec.experiment == "fixed_body":
-                tr = simulate_fixed_body(FixedBody(model.params, model.effects), w, cyc, ts=ts)
-            else:
-                tr = simulate(model, w, cyc, ts=ts)
-        except SimulationError:
-            return None
-        out.append(np.asarray(tr.x))
-    return out
 
 
 def _super_model(model: IDM, candidates) -> IDM:
@@ -221,29 +206,3 @@ def scan_start(model: IDM, candidates, name: str, step: dict, recordings):
     kw = {f: float(getattr(gn, f)) for f in step}
     kw.update(best)
     return cls(**kw)
-
-
-def bic(ssr: float, n: int, k: int) -> float:
-    """Bayesian information criterion of a Gaussian least-squares fit."""
-    return n * math.log(max(ssr, 1e-300) / n) + k * math.log(n)
-
-
-def loo_ssr(fitres, recordings) -> float:
-    r"""Held-out error: the sum over recordings of the squared residual of each one when
-    the fit is done without it, by one Gauss-Newton step from the optimum:
-    $\delta_{-i} = (J^TJ - J_i^TJ_i)^{+} J_i^T r_i$, held-out residual $r_i + J_i\delta_{-i}$."""
-    J = np.asarray(fitres.jacobian)
-    nrm = np.linalg.norm(J, axis=0)
-    nrm = np.where(nrm > 0, nrm, 1.0)
-    Jn = J / nrm
-    A = Jn.T @ Jn
-    total, i = 0.0, 0
-    for rec in recordings:
-        m = len(rec)
-        Ji, ri = Jn[i : i + m], np.asarray(fitres.residuals[rec.name])
-        Ai = A - Ji.T @ Ji
-        d = np.linalg.pinv(Ai, rcond=1e-10) @ (Ji.T @ ri)
-        e = ri + Ji @ d
-        total += float(e @ e)
-        i += m
-    return total

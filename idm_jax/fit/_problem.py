@@ -26,7 +26,15 @@ import numpy as np
 
 from .._fold import with_folds
 from .._model import IDM, FixedBody
-from .._simulate import SolverConfig, _simulate_fixed_jit, _simulate_jit, step_budget
+from .._simulate import (
+    SimulationError,
+    SolverConfig,
+    _simulate_fixed_jit,
+    _simulate_jit,
+    simulate,
+    simulate_fixed_body,
+    step_budget,
+)
 from ..io import DRIVE_SOURCES, EXPERIMENTS, Recording
 from ._specs import FitError, Spec, as_idm, from_idm, make_specs
 
@@ -290,3 +298,20 @@ def residual_function(model, recordings, free, *, config=None, drive="auto"):
         names=tuple(s.name for s in specs), problem=problem, specs=specs, template=model
     )
     return residual, y0, info
+
+
+def predict(model: IDM, recordings) -> list[np.ndarray] | None:
+    """The model's sensor reading at every recording's samples (None if a solve fails)."""
+    out = []
+    for rec in recordings:
+        ts = rec.t - rec.t[0]
+        w, cyc = rec.waveform(), rec.cycles()
+        try:
+            if rec.experiment == "fixed_body":
+                tr = simulate_fixed_body(FixedBody(model.params, model.effects), w, cyc, ts=ts)
+            else:
+                tr = simulate(model, w, cyc, ts=ts)
+        except SimulationError:
+            return None
+        out.append(np.asarray(tr.x))
+    return out

@@ -222,3 +222,24 @@ def noise_floor(residuals) -> float:
     if not np.isfinite(b):
         return a
     return float(min(a, b) / NOISE_MIN_BIAS)
+
+
+def loo_ssr(fitres, recordings) -> float:
+    r"""Held-out error: the sum over recordings of the squared residual of each one when
+    the fit is done without it, by one Gauss-Newton step from the optimum:
+    $\delta_{-i} = (J^TJ - J_i^TJ_i)^{+} J_i^T r_i$, held-out residual $r_i + J_i\delta_{-i}$."""
+    J = np.asarray(fitres.jacobian)
+    nrm = np.linalg.norm(J, axis=0)
+    nrm = np.where(nrm > 0, nrm, 1.0)
+    Jn = J / nrm
+    A = Jn.T @ Jn
+    total, i = 0.0, 0
+    for rec in recordings:
+        m = len(rec)
+        Ji, ri = Jn[i : i + m], np.asarray(fitres.residuals[rec.name])
+        Ai = A - Ji.T @ Ji
+        d = np.linalg.pinv(Ai, rcond=1e-10) @ (Ji.T @ ri)
+        e = ri + Ji @ d
+        total += float(e @ e)
+        i += m
+    return total

@@ -205,11 +205,8 @@ def _hint(placement, dependence, coefs, sens):
 
 
 def drive_frequency(rec):
-    if rec.drive and "T" in rec.drive:
-        return 1.0 / float(rec.drive["T"])
-    from ..diagnose._locate import _period
-
-    return 1.0 / _period(rec)
+    """The drive's fundamental [Hz]."""
+    return 1.0 / rec.period()
 
 
 def analyse(fit, recordings) -> dict:

@@ -47,6 +47,7 @@ from .._fold import with_folds
 from .._model import IDM
 from .._simulate import SolverConfig, _simulate_jit, simulate, step_budget
 from ..fit import FIT_SOLVER, RESIDUAL_SCALE
+from ..fit._stats import bic
 from ..io import Recording
 from ._term import PLACEMENTS, AbstractNeuralTerm, input_stats, make_term
 
@@ -289,7 +290,7 @@ def evaluate_fit(
     A = Jd.T @ Jd
     df = float(np.trace(np.linalg.pinv(A + np.diag(pen)) @ A))
     ssr = float(rtr @ rtr)
-    bic = n * math.log(max(ssr, 1e-300) / n) + df * math.log(n)
+    b = bic(ssr, n, df)  # df: the effective degrees of freedom
     preds = {rec.name: res[rec.name] + rec.x for rec in train + heldout}
     return NeuralFit(
         placement=placement,
@@ -303,7 +304,7 @@ def evaluate_fit(
         predictions=preds,
         n_data=n,
         df=df,
-        bic=bic,
+        bic=b,
         lm_steps=nsteps,
         time_s=time.perf_counter() - t0,
         score=score,

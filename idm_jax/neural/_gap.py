@@ -11,6 +11,8 @@ import numpy as np
 
 from .._model import IDM
 from .._params import IDMParams
+from ..fit._problem import predict
+from ..fit._stats import noise_floor
 from ..io import Case
 from ._describe import analyse, describe
 from ._fit import JOINT_FREE, NeuralError, choose, fit_gap
@@ -98,8 +100,6 @@ def close_gap(
     train, held = split_heldout(case.recordings, heldout)
     free = tuple(f for f in JOINT_FREE if f not in case.parameters)
     if noise is None:
-        from ..diagnose import noise_floor, predict
-
         pred = predict(model, train)
         noise = noise_floor([p - r.x for p, r in zip(pred, train)]) if pred else 3e-9
     g = fit_gap(
@@ -135,8 +135,6 @@ def close_gap(
         for f in lib_fits:
             sym[scan_key(f)] = f
     if symbolic:
-        from ..diagnose import noise_floor
-
         tried = sorted(
             g.fits.values(),
             key=lambda f: (not math.isfinite(f.rmse_heldout), f.rmse_heldout, f.bic),

@@ -49,10 +49,9 @@ def _lowpass(t, V, tau):
 
 
 def _period(t, V):
-    from ..diagnose._locate import _period as period
     from ..io import Recording
 
-    return period(Recording(t=t, V=V, x=np.zeros_like(V)))
+    return Recording(t=t, V=V, x=np.zeros_like(V)).period()
 
 
 class RigTerm(eqx.Module):
@@ -290,7 +289,7 @@ def describe_rig(fit: RigFit, data) -> dict:
 def close_gap_rig(rec, fit_window, *, validate_window=None, noise=None, **kw) -> dict:
     """Bouc-Wen rig fit, then with the learned stroke; both validated on the rest of the
     record (or on `validate_window`)."""
-    from ..diagnose import noise_floor
+    from ..fit._stats import noise_floor
 
     base, data = fit_rig(rec, fit_window, validate_window=validate_window, learned=False)
     fit_m = (data[0] >= fit_window[0]) & (data[0] < fit_window[1])
