@@ -4,8 +4,9 @@ The cases are SHORT (three recordings of 2-3 cycles at 25 kHz: forward and backw
 stepping, fixed body) but go through exactly the code path and decision rule of
 ``idm diagnose``: the tool reads only the case folder, never the truth. Noise 2-3 nm
 and 10 nm quantisation, as the rig's sensor. The concealed-effect cases and the
-out-of-library drag are marked slow; all but three of the effects (DEFAULT_EFFECTS) are
-also `long` (IDM_LONG_TESTS=1); scripts/detection_table.py makes the full-size table.
+out-of-library drag are marked slow; the effects beyond the external force
+(DEFAULT_EFFECTS) are also `long` (IDM_LONG_TESTS=1); scripts/detection_table.py makes
+the full-size table.
 """
 
 import json
@@ -109,9 +110,9 @@ def test_located_shares_sum_to_one_per_view(blind):
 
 
 @pytest.mark.slow
-@pytest.mark.long  # (72 s) in CI the same claim is checked on the backlash and the drift
-# (tests/test_unmodelled_blind.py::test_library_diagnosis_calls_the_residual_unmodelled);
-# the drag's learned term is test_learned_term_names_* there
+# CI's check that physics outside the library is called unmodelled, not misnamed (the
+# backlash and the drift: tests/test_unmodelled_blind.py, long); the drag's learned term
+# is test_learned_term_names_* there
 def test_out_of_library_drag_is_unmodelled_not_misnamed(blind):
     truth, d, _ = blind("out_of_library", ["quadratic_drag"], SEEDS["out_of_library"])
     rep = d.report()
@@ -119,11 +120,10 @@ def test_out_of_library_drag_is_unmodelled_not_misnamed(blind):
     assert rep["detected"] == []
 
 
-#: the concealed-effect cases run by default (PE creep; the external force is in the
-#: fast tests above): each takes 0.5-2.5 min on a 2-core machine, so the others (the
-#: sensor lag among them, to keep the whole suite under ~18 min) are `long`
-#: (IDM_LONG_TESTS=1).
-DEFAULT_EFFECTS = ("piezo_creep",)
+#: the concealed-effect cases run by default: none beyond the external force of the fast
+#: tests above (each takes 1.5-4 min on a 2-core machine; the suite must stay well under
+#: CI's 30 min), the rest are `long` (IDM_LONG_TESTS=1)
+DEFAULT_EFFECTS: tuple[str, ...] = ()
 #: normal_force_modulation (seed 405, kappa = -0.0704) used to stop in a local minimum
 #: (kappa -0.033, 6.7x the noise); the restart of a refit that stops above the noise
 #: (diagnose/_core.py) finds kappa = -0.0706, 3.8 nm = the noise floor (measured

@@ -74,6 +74,7 @@ def test_x1_after_10_cycles_matches_dop853_reference_within_1nm_more_cases(shape
 
 
 @pytest.mark.slow
+@pytest.mark.long  # ~95 s of scipy's implicit Radau; the DOP853 reference runs in CI
 @pytest.mark.parametrize("shape,direction,hyst", [("ellipse", "forward", "on")])
 def test_x1_after_10_cycles_matches_radau_reference_within_1nm(shape, direction, hyst):
     _check(shape, direction, hyst, "Radau")

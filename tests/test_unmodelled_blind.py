@@ -5,17 +5,16 @@ not). The learned term's description must name the right kind of dependence and 
 learned model must reach 1.5x the noise floor on the held-out recording (which it never
 saw); through the diagnosis, the verdict must also be ``unmodelled: true``.
 
-- ``test_learned_term_names_*`` (slow, CI: the drift and the drag): :func:`idm_jax.neural.close_gap`
+- ``test_learned_term_names_*`` (slow, CI: the drag): :func:`idm_jax.neural.close_gap`
   alone (the code path and decision rule the diagnosis calls when it finds
   ``unmodelled: true``) on the short case, from the default start, with the placement
   the score test ranks first, its refitted formula and the physics-library scan.
 - ``test_learned_term_all_placements_*`` (long, ``IDM_LONG_TESTS=1``): close_gap's
   default (all four placements) at three drawn strengths per effect and two more drag
   strengths, ~2.5-4 min each.
-- ``test_library_diagnosis_calls_*`` (slow, CI: the backlash and the drift; the drag
-  is issue 5's ``test_out_of_library_drag_is_unmodelled_not_misnamed``): the library
-  diagnosis alone (``learn=False``, one round) must end ``unmodelled: true`` with no
-  effect named.
+- ``test_library_diagnosis_calls_*`` (long: the backlash and the drift): the library
+  diagnosis (one round; the backlash goes on to the learned term) must end
+  ``unmodelled: true`` with no effect named.
 - ``test_out_of_library_effect_*`` (long): the whole diagnosis
   (``diagnose(case, learn=True)``: library first, then the learned term), many minutes.
 """
@@ -61,12 +60,12 @@ def _close_gap_blind(tmp_path, effect, seed, **kw):
 @pytest.mark.parametrize(
     "effect,seed",
     [
-        # CI runs two cases (the suite must stay well under 20 min on 2 cores); the backlash
-        # runs with IDM_LONG_TESTS=1 and, at three strengths, in the long test below. Drag
+        # CI runs the drag (the suite must stay well under 30 min on 2 cores); the backlash
+        # and the drift run with IDM_LONG_TESTS=1, at three strengths in the long test. Drag
         # seed 1 is the drag seed whose score test ranks the main-body force in the first
         # two (seeds 2-4 rank it third: they need close_gap's default top=4, long tests)
         pytest.param("mount_backlash", 1, marks=pytest.mark.long),
-        ("d33_drift", 1),
+        pytest.param("d33_drift", 1, marks=pytest.mark.long),
         ("quadratic_drag", 1),
     ],
 )
@@ -126,6 +125,7 @@ def test_learned_term_all_placements_three_strengths(tmp_path, effect, seed):
 
 
 @pytest.mark.slow
+@pytest.mark.long  # 10-20 min each on 2 cores: the learned term's claims run in CI above
 @pytest.mark.parametrize("effect,seed", [("mount_backlash", 1), ("d33_drift", 1)])
 def test_library_diagnosis_calls_the_residual_unmodelled(tmp_path, effect, seed):
     # the weak backlash (b = 4.3 nm, 1.55x the floor) is the hard one: the weight's
