@@ -29,6 +29,7 @@ def recs():
     ]
 
 
+@pytest.mark.long  # the opt-in Dogleg solver (~35 s): IDM_LONG_TESTS=1
 def test_dogleg_reaches_the_levenberg_marquardt_optimum_in_fewer_steps(recs):
     dogleg = optx.Dogleg(rtol=1e-8, atol=1e-4)
     for r in recs:

@@ -9,9 +9,10 @@ import pytest
 NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
 
 
-#: notebooks of many minutes (an MLP trained on a diagnosis case) run only with
-#: IDM_LONG_TESTS=1; the library calls they make are tested in tests/test_neural.py
-LONG = {"05_unmodelled_physics.ipynb"}
+#: the notebooks that run whole diagnoses (04: the library, 05: an MLP trained on a case)
+#: run only with IDM_LONG_TESTS=1; the calls they make are tested in
+#: tests/test_diagnose_blind.py and tests/test_neural.py
+LONG = {"04_missing_physics.ipynb", "05_unmodelled_physics.ipynb"}
 
 
 @pytest.mark.parametrize(

@@ -5,7 +5,7 @@ not). The learned term's description must name the right kind of dependence and 
 learned model must reach 1.5x the noise floor on the held-out recording (which it never
 saw); through the diagnosis, the verdict must also be ``unmodelled: true``.
 
-- ``test_learned_term_names_*`` (slow, CI: the drag): :func:`idm_jax.neural.close_gap`
+- ``test_learned_term_names_*`` (long): :func:`idm_jax.neural.close_gap`
   alone (the code path and decision rule the diagnosis calls when it finds
   ``unmodelled: true``) on the short case, from the default start, with the placement
   the score test ranks first, its refitted formula and the physics-library scan.
@@ -60,13 +60,13 @@ def _close_gap_blind(tmp_path, effect, seed, **kw):
 @pytest.mark.parametrize(
     "effect,seed",
     [
-        # CI runs the drag (the suite must stay well under 30 min on 2 cores); the backlash
-        # and the drift run with IDM_LONG_TESTS=1, at three strengths in the long test. Drag
+        # 4-8 min each on 2 cores: IDM_LONG_TESTS=1 (CI checks the drag's refitted formula
+        # in tests/test_symbolic.py and its verdict in tests/test_diagnose_blind.py). Drag
         # seed 1 is the drag seed whose score test ranks the main-body force in the first
         # two (seeds 2-4 rank it third: they need close_gap's default top=4, long tests)
         pytest.param("mount_backlash", 1, marks=pytest.mark.long),
         pytest.param("d33_drift", 1, marks=pytest.mark.long),
-        ("quadratic_drag", 1),
+        pytest.param("quadratic_drag", 1, marks=pytest.mark.long),
     ],
 )
 def test_learned_term_names_the_dependence_and_reaches_the_noise(tmp_path, effect, seed):

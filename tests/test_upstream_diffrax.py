@@ -14,6 +14,7 @@ import pytest
 
 import idm_jax as I
 from idm_jax import waveforms
+from idm_jax._params import LITERAL_BOUC_WEN
 
 RTOL = 1e-8  # the default tolerance of SolverConfig
 MAX_STEPS = 8000
@@ -22,9 +23,16 @@ T_R = 5e-4
 TOL = 0.02
 
 
+#: the loop this watch was measured on (the paper's literal Bouc-Wen values): dx1/dt_r =
+#: 3.38e-3. With the package's default loop the derivative is 3.5x smaller (9.65e-4) and
+#: forward mode at RTOL is 2.9 % off it (exact to 0.04 % at rtol 1e-11): the same
+#: absolute error of the adaptive mesh, a larger share of a smaller derivative
+P = I.IDMParams(**LITERAL_BOUC_WEN)
+
+
 def x1_end(t_r, adjoint, rtol=RTOL):
     cfg = I.SolverConfig(rtol=rtol, atol=rtol, adjoint=adjoint, max_steps=MAX_STEPS)
-    return I.simulate_final(I.IDMParams(), waveforms.triangle(t_r=t_r), 1, config=cfg).x1[-1]
+    return I.simulate_final(P, waveforms.triangle(t_r=t_r), 1, config=cfg).x1[-1]
 
 
 @pytest.fixture(scope="module")
