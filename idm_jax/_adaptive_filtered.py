@@ -42,7 +42,7 @@ import scipy.linalg
 ORDER = 4
 
 
-def _chain(lam: float) -> tuple[np.ndarray, np.ndarray]:
+def chain(lam: float) -> tuple[np.ndarray, np.ndarray]:
     """State space of four first-order lags in series: w1' = lam (u - w1), ..."""
     A = lam * (np.diag(-np.ones(ORDER)) + np.diag(np.ones(ORDER - 1), -1))
     B = np.zeros(ORDER)
@@ -53,7 +53,7 @@ def _chain(lam: float) -> tuple[np.ndarray, np.ndarray]:
 def discretise(lam: float, dt: float):
     """``(Phi, G0, G1)``: w(t+dt) = Phi w + G0 u0 + G1 (u1 - u0) for an input linear
     from u0 to u1 over the step (G1 = 0 part: the zero-order hold)."""
-    A, B = _chain(lam)
+    A, B = chain(lam)
     n = ORDER
     M = np.zeros((n + 2, n + 2))
     M[:n, :n] = A * dt
@@ -77,19 +77,31 @@ def derivatives(w: np.ndarray, lam: float) -> np.ndarray:
     )
 
 
+@jax.jit
+def _scan_held(Phi, G0, G1, u, du):
+    def step(w, inp):
+        uk, duk = inp
+        return Phi @ w + G0 * uk + G1 * duk, w
+
+    return jax.lax.scan(step, jnp.zeros(ORDER), (u, du))[1]
+
+
+@jax.jit
+def _scan_impulses(Phi, B, u):
+    def step(W, uk):
+        W = W + uk[..., None] * B
+        return W @ Phi.T, W[..., -1]
+
+    return jax.lax.scan(step, jnp.zeros(u.shape[1:] + (ORDER,)), u)[1]
+
+
 def filter_samples(u: np.ndarray, lam: float, dt: float, hold: str) -> np.ndarray:
     """The chain's states at every sample time for the sampled input `u`
     (``hold="zoh"``: u held from each sample to the next; ``"foh"``: linear)."""
     Phi, G0, G1 = discretise(lam, dt)
     G1 = G1 if hold == "foh" else np.zeros_like(G1)
     du = np.diff(u, append=u[-1])
-
-    def step(w, inp):
-        uk, duk = inp
-        return Phi @ w + G0 * uk + G1 * duk, w
-
-    _, ws = jax.lax.scan(step, jnp.zeros(ORDER), (jnp.asarray(u), jnp.asarray(du)))
-    return np.asarray(ws)
+    return np.asarray(_scan_held(Phi, G0, G1, jnp.asarray(u), jnp.asarray(du)))
 
 
 def filtered_target(V, x, d33, m_p, c_p, k_p, lam, dt) -> np.ndarray:
@@ -103,15 +115,8 @@ def impulse_response_samples(u: np.ndarray, lam: float, dt: float) -> np.ndarray
     """F applied to impulses ``u[k] delta(t - t_k)`` (rows: samples, any trailing
     channels), at the sample times (the last lag's state, continuous there)."""
     Phi, _, _ = discretise(lam, dt)
-    _, B = _chain(lam)
-    u = np.asarray(u, float)
-
-    def step(W, uk):
-        W = W + uk[..., None] * B
-        return W @ Phi.T, W[..., -1]
-
-    _, out = jax.lax.scan(step, jnp.zeros(u.shape[1:] + (ORDER,)), jnp.asarray(u))
-    return np.asarray(out)
+    _, B = chain(lam)
+    return np.asarray(_scan_impulses(Phi, B, jnp.asarray(u, dtype=float)))
 
 
 @jax.jit
@@ -121,7 +126,6 @@ def filtered_law(z, dV, theta0, scale, z_scale, d33, Phi, B, gamma0, beta0, M_th
     parameter scales, `z_scale` [m/s]; `Phi`, `B` the chain's transition over one
     sample and its impulse input. Returns ``(theta_scaled (n, 3), e (n,), h (n,))``: e in
     units of z_scale, h the model's state [m] after each sample."""
-    lam_row = jnp.asarray([0.0, 0.0, 0.0, 1.0])  # F u = w4
 
     def step(carry, inp):
         theta, h, W = carry  # W: (3, ORDER) chain states of the regressor channels
@@ -134,7 +138,7 @@ def filtered_law(z, dV, theta0, scale, z_scale, d33, Phi, B, gamma0, beta0, M_th
         u = jnp.stack([d33 * dVk, -jnp.abs(dVk) * hm, -dVk * jnp.abs(hm)])
         h = h + phys @ u
         W = W + u[:, None] * B[None, :]  # impulses enter the first lag
-        phi = (W @ lam_row) * scale / z_scale
+        phi = W[:, -1] * scale / z_scale  # F u: the last lag's state
         e = phi @ theta - zk / z_scale
         mu = theta - gamma0 / (beta0 + phi @ phi) * e * phi
         nrm = jnp.sqrt(jnp.sum(mu**2))

@@ -82,6 +82,32 @@ from .io import Recording
 PHI_MAX = 2.0
 
 
+def _fixed_body_samples(rec, needs: str) -> tuple[np.ndarray, float]:
+    """``(t from 0, dt)`` of a uniformly sampled fixed-body recording, else an
+    AdaptiveError (`needs`: what requires the uniform sampling)."""
+    if not isinstance(rec, Recording):
+        raise AdaptiveError(f"expected an idm_jax.io.Recording, got {type(rec).__name__}")
+    if rec.experiment != "fixed_body":
+        raise AdaptiveError(
+            f"{rec.name}: the adaptive law needs a fixed_body recording (x = x_p, eq. 6), "
+            f"got a {rec.experiment!r} one"
+        )
+    t = np.asarray(rec.t - rec.t[0], dtype=float)
+    dts = np.diff(t)
+    dt = float(np.median(dts))
+    if np.max(np.abs(dts - dt)) > 1e-6 * dt + 1e-15:
+        raise AdaptiveError(
+            f"{rec.name}: {needs} need uniform sampling; resample the recording first"
+        )
+    return t, dt
+
+
+def _check_passes(passes) -> int:
+    if not (isinstance(passes, (int, np.integer)) and passes >= 1):
+        raise AdaptiveError(f"passes must be a positive integer, got {passes!r}")
+    return int(passes)
+
+
 def recover_h(
     rec: Recording,
     params: IDMParams | None = None,
@@ -99,22 +125,8 @@ def recover_h(
 
     **Returns:** ``(t, V, h)`` as numpy arrays (t from 0).
     """
-    if not isinstance(rec, Recording):
-        raise AdaptiveError(f"expected an idm_jax.io.Recording, got {type(rec).__name__}")
-    if rec.experiment != "fixed_body":
-        raise AdaptiveError(
-            f"{rec.name}: the adaptive law needs a fixed_body recording (x = x_p, eq. 6), "
-            f"got a {rec.experiment!r} one"
-        )
+    t, dt = _fixed_body_samples(rec, "Savitzky-Golay derivatives")
     p = IDMParams() if params is None else params
-    t = np.asarray(rec.t - rec.t[0], dtype=float)
-    dts = np.diff(t)
-    dt = float(np.median(dts))
-    if np.max(np.abs(dts - dt)) > 1e-6 * dt + 1e-15:
-        raise AdaptiveError(
-            f"{rec.name}: Savitzky-Golay derivatives need uniform sampling; "
-            f"resample the recording first"
-        )
     d33, k_p, m_p, c_p = (float(getattr(p, n)) for n in ("d33", "k_p", "m_p", "c_p"))
     # a quarter period of the rig's PE mode (7.1 kHz with Table 1: 35 us)
     quarter = 0.25 * 2 * np.pi * np.sqrt(m_p / k_p)
@@ -273,8 +285,7 @@ def adaptive_identify(
             raise AdaptiveError(f"{name} holds NaN or inf")
     if regressor not in ("midpoint", "euler"):
         raise AdaptiveError(f"regressor must be 'midpoint' or 'euler', got {regressor!r}")
-    if not (isinstance(passes, (int, np.integer)) and passes >= 1):
-        raise AdaptiveError(f"passes must be a positive integer, got {passes!r}")
+    passes = _check_passes(passes)
     d33 = float(p.d33)
     midpoint = regressor == "midpoint"
     raw = regressor_matrix(h, V, d33, midpoint)
@@ -362,20 +373,9 @@ def filtered_identify(
     """
     from . import _adaptive_filtered as F
 
-    if not isinstance(rec, Recording):
-        raise AdaptiveError(f"expected an idm_jax.io.Recording, got {type(rec).__name__}")
-    if rec.experiment != "fixed_body":
-        raise AdaptiveError(
-            f"{rec.name}: the filtered law needs a fixed_body recording (x = x_p), "
-            f"got a {rec.experiment!r} one"
-        )
-    if not (isinstance(passes, (int, np.integer)) and passes >= 1):
-        raise AdaptiveError(f"passes must be a positive integer, got {passes!r}")
+    t, dt = _fixed_body_samples(rec, "the filters")
+    passes = _check_passes(passes)
     p = IDMParams() if params is None else params
-    t = np.asarray(rec.t - rec.t[0], dtype=float)
-    dt = float(np.median(np.diff(t)))
-    if np.max(np.abs(np.diff(t) - dt)) > 1e-6 * dt + 1e-15:
-        raise AdaptiveError(f"{rec.name}: the filters need uniform sampling; resample first")
     d33, k_p, m_p, c_p = (float(getattr(p, n)) for n in ("d33", "k_p", "m_p", "c_p"))
     lam = float(np.sqrt(k_p / m_p) if bandwidth is None else bandwidth)
     if not (np.isfinite(lam) and lam > 0):
@@ -395,7 +395,7 @@ def filtered_identify(
     scale = z_scale / rms
     scale *= float(phi_max) / np.max(np.linalg.norm(phi * scale / z_scale, axis=1))
     Phi, _, _ = F.discretise(lam, dt)
-    _, B = F._chain(lam)
+    _, B = F.chain(lam)
     g0 = float(p.gamma0 if gamma0 is None else gamma0)
     b0 = float(p.beta0 if beta0 is None else beta0)
     M = float(p.M_theta if M_theta is None else M_theta)

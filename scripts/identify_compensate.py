@@ -50,8 +50,11 @@ def chain(folder, seed, cycles, plan=independent.PLAN_FULL, fs=FS):
     true_params = I.IDMParams(**{k: truth["device"][k] for k in ("alpha", "beta", "gamma", "d33")})
     comp = compensator.compensate(res.params, desired, cycles, warn=False)
     comp_true = compensator.compensate(true_params, desired, cycles, warn=False)
-    drives = {"plain": desired.voltage, "compensated": comp.voltage}
-    drives["compensated_true"] = comp_true.voltage
+    drives = {
+        "plain": desired.voltage,
+        "compensated": comp.voltage,
+        "compensated_true": comp_true.voltage,
+    }
     s0 = independent.step_per_cycle(
         *independent.play(desired.voltage, cycles, fs, {**P, "alpha": 0.0})[::2]
     )
