@@ -23,6 +23,10 @@ recordings carry an analytic `drive` object, stage 1 (or the first screen) is ru
 the analytic drive and with the `V` column as a DA converter holds it
 (:func:`idm_jax.waveforms.held`), and the better one is kept.
 
+Every stage has its own compiled programs (a screen, a solver step); on a CPU a stage's
+solves run on about one core, so the programs of the stages after the first compile on
+the other one while the first runs (`compile_ahead`, :mod:`idm_jax._ahead`).
+
 The result is honest about convergence: `success` needs the final solver to have
 converged *and* every recording's RMS residual within :data:`NOISE_TOLERANCE` times its
 noise estimate; otherwise the warnings say which recording the model does not explain.
@@ -31,22 +35,25 @@ noise estimate; otherwise the warnings say which recording the model does not ex
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 import time
 from typing import Sequence
 
-import diffrax
-import equinox as eqx
-import jax
-import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from ._ahead import Ahead, Pending
+from ._multistart import (
+    IDENTIFY_CONFIG,
+    SEARCH_BOX,
+    draw,
+    screen,
+    shorten,
+    warm_jobs,
+    with_extra,
+)
 from ._params import PARAMETER_TABLE, IDMParams
-from ._simulate import SolverConfig
 from .fit import ODE_FAILED, SOLVER_FAILED, FitError, FitResult, fit_batch
-from .fit._problem import build_problem
 from .fit._solve import check_solver
 from .fit._solvers import GaussNewtonArmijo
 from .fit._specs import as_idm, make_specs
@@ -57,20 +64,6 @@ HYSTERESIS = ("d33", "c_p", "alpha", "beta", "gamma")
 FRICTION = ("mu_s", "mu_k", "sigma0", "sigma1", "sigma2", "v_s")
 #: Every parameter identified by default (unless the case gives it as known).
 DEFAULT_FREE = HYSTERESIS + FRICTION
-#: The box the starts cover: name -> (kind, low, high). "signed_log": magnitude
-#: log-uniform in [low, high], either sign; "log": log-uniform; "linear": uniform;
-#: "ratio": mu_k as a fraction of mu_s.
-SEARCH_BOX = {
-    "alpha": ("linear", 0.0, 3.0),
-    "beta": ("signed_log", 1e-5, 1e-2),
-    "gamma": ("signed_log", 1e-5, 1e-2),
-    "mu_s": ("linear", 0.1, 1.0),
-    "mu_k": ("ratio", 0.4, 1.0),
-    "sigma0": ("log", 1e5, 1e7),
-    "sigma1": ("log", 30.0, 3000.0),
-    "sigma2": ("log", 0.1, 10.0),
-    "v_s": ("log", 1e-4, 1e-2),
-}
 #: A recording counts as explained when its RMS residual is within this factor of its
 #: noise estimate.
 NOISE_TOLERANCE = 1.5
@@ -78,15 +71,11 @@ NOISE_TOLERANCE = 1.5
 #: variances of sum of squares (the parameters then lie within ~0.1 standard errors of
 #: the optimum along the step).
 CHI2_TOL = 0.01
+#: Threads that compile the later stages' programs (:func:`identify`'s `compile_ahead`).
+AHEAD_THREADS = 1
 #: Rounds of refinement per stage: while no refined start explains the data to its
 #: noise, the next-best screened starts are refined.
 ROUNDS = 3
-
-
-#: The ODE solves of an identification: Tsit5 at rtol = atol = 1e-7 on the scaled state
-#: (within 0.1 nm of an independent scipy integration over 15 held-drive cycles at
-#: 100 kHz, tests/test_identify_independent.py; 1.4x fewer steps than 1e-8).
-IDENTIFY_CONFIG = SolverConfig(rtol=1e-7, atol=1e-7, adjoint=diffrax.ForwardMode())
 
 
 def default_solver():
@@ -191,103 +180,42 @@ def default_free(recordings, known=()) -> tuple[str, ...]:
     return tuple(n for n in free if n not in set(known))
 
 
-def _draw(names, n, rng, base: dict) -> list[dict]:
-    """`n` Latin-hypercube points of `names` over :data:`SEARCH_BOX` (others: `base`)."""
-    boxed = [nm for nm in names if nm in SEARCH_BOX]
-    u = np.empty((n, len(boxed)))
-    for j in range(len(boxed)):
-        u[:, j] = (rng.permutation(n) + rng.uniform(size=n)) / n
-    out = []
-    for i in range(n):
-        d = dict(base)
-        for j, nm in enumerate(boxed):
-            kind, lo, hi = SEARCH_BOX[nm]
-            if kind == "linear":
-                d[nm] = lo + (hi - lo) * u[i, j]
-            elif kind == "log":
-                d[nm] = math.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * u[i, j])
-            elif kind == "signed_log":
-                v = 2.0 * u[i, j] - 1.0  # sign and magnitude from one coordinate
-                mag = math.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * abs(v))
-                d[nm] = math.copysign(mag, v)
-            elif kind == "ratio":
-                d[nm] = lo + (hi - lo) * u[i, j]  # resolved below (needs mu_s)
-        if "mu_k" in boxed:
-            d["mu_k"] = d["mu_k"] * d.get("mu_s", base.get("mu_s", 0.55))
-        out.append(d)
-    return out
-
-
-@eqx.filter_jit
-def _screen_costs(Y, problem):
-    """Per start: the residual sum of squares, the one with the best scaling of the
-    prediction (exact for d33 on the fixed body: the rig is linear in it), the scale."""
-
-    def one(y):
-        ssr = a = b = c = jnp.zeros(())
-        bad = jnp.zeros((), bool)
-        for p, x, w in zip(problem.predict(y), problem.data, problem.sample_weights):
-            ok = jnp.isfinite(p)
-            bad = bad | ~jnp.all(ok)
-            p = jnp.where(ok, p, 0.0)
-            ssr += jnp.sum(w * (p - x) ** 2)
-            a += jnp.sum(w * p * x)
-            b += jnp.sum(w * p * p)
-            c += jnp.sum(w * x * x)
-        b = jnp.maximum(b, 1e-300)
-        scaled = jnp.where(a > 0, c - a * a / b, c)  # d33 > 0: at best 0 if a <= 0
-        return (jnp.where(bad, jnp.inf, ssr), jnp.where(bad, jnp.inf, scaled), a / b)
-
-    return jax.lax.map(one, Y)
-
-
-def _ys(problem_specs, starts: list[dict]):
-    return jnp.asarray([[s.to_y(float(d[s.name])) for s in problem_specs] for d in starts])
-
-
-def _with_extra(starts: list[dict], extra, names) -> list[dict]:
-    """`starts` plus the user's points (their values of `names` over the first start)."""
-    out = list(starts)
-    for e in extra:
-        if any(n in e for n in names):
-            out.append({**starts[0], **{n: float(e[n]) for n in names if n in e}})
-    return out
-
-
-def _screen(params, recs, free, starts, *, drive, scale_d33):
-    """Simulate every start once: (starts sorted best first, their costs [m^2])."""
-    problem, _, recs, specs = build_problem(params, recs, free, IDENTIFY_CONFIG, drive=drive)
-    ssr, ssr_scaled, scale = (np.asarray(a) for a in _screen_costs(_ys(specs, starts), problem))
-    key = ssr_scaled if scale_d33 else ssr
-    key = np.where(np.isfinite(key), key, np.inf)
-    order = np.argsort(key)
-    out = []
-    for i in order:
-        d = dict(starts[i])
-        if scale_d33 and np.isfinite(scale[i]) and scale[i] > 0:
-            d["d33"] = d["d33"] * float(scale[i])
-        out.append({k: v for k, v in d.items() if k in free})
-    return out, key[order]
-
-
 def _explained(res: FitResult) -> bool:
     """Whether every recording's residual is within NOISE_TOLERANCE of its noise."""
     return all(res.rmse[k] <= NOISE_TOLERANCE * res.noise[k] for k in res.rmse)
 
 
 def _stage(
-    name, params, recs, free, starts, *, sources, refine, max_steps, progress, scale_d33, solver
+    name,
+    params,
+    recs,
+    free,
+    starts,
+    *,
+    sources,
+    refine,
+    max_steps,
+    progress,
+    scale_d33,
+    solver,
+    ahead: Ahead,
+    screened_drive: Pending,
 ):
     """Screen `starts` by simulation, refine the best `refine` by batched LM.
 
     With several drive sources, the starts are screened under each, and the sources are
     refined in the order of their best screened residual until one explains the data to
-    within its noise (the better fit is kept if none does)."""
+    within its noise (the better fit is kept if none does). Programs that `ahead`
+    compiles (jobs ``"<name>:screen:<source>"``, ``"<name>:refine:<source>"``) are
+    waited for, not compiled twice; `screened_drive` is set to the source screened best.
+    """
     t0 = time.perf_counter()
-    screened = {
-        src: _screen(params, recs, free, starts, drive=src, scale_d33=scale_d33) for src in sources
-    }
+    screened = {}
+    for src in sources:
+        ahead.wait(f"{name}:screen:{src}", f"{name}:screen:*")  # "*": a pending source
+        screened[src] = screen(params, recs, free, starts, drive=src, scale_d33=scale_d33)
     order = sorted(screened, key=lambda src: screened[src][1][0])
+    screened_drive.set(order[0])
     n_data = sum(len(r) for r in recs)
     top, drive, refined = None, order[0], 0
     for src in order:
@@ -295,6 +223,7 @@ def _stage(
             picked = screened[src][0][rnd * refine : (rnd + 1) * refine]
             if not picked:
                 break
+            ahead.wait(f"{name}:refine:{src}", f"{name}:refine:*")
             if progress:
                 rms = np.sqrt(screened[src][1][rnd * refine] / n_data) * 1e9
                 print(
@@ -339,15 +268,6 @@ def _stage(
     return top, st
 
 
-def _shorten(rec: Recording, cycles: int) -> Recording:
-    """The first `cycles` periods of a recording (for the screens)."""
-    n = int(np.searchsorted(rec.t - rec.t[0], cycles * rec.period() * (1 + 1e-9), side="right"))
-    if n >= len(rec) - 1:
-        return rec
-    drv = dict(rec.drive, cycles=cycles) if rec.drive else None
-    return dataclasses.replace(rec, t=rec.t[:n], V=rec.V[:n], x=rec.x[:n], drive=drv)
-
-
 def identify(
     recordings: Sequence[Recording],
     params: IDMParams | None = None,
@@ -364,6 +284,7 @@ def identify(
     joint_solver=None,
     extra_starts: Sequence[dict] = (),
     progress: bool = False,
+    compile_ahead: bool = True,
 ) -> Identification:
     """Identify the IDM's parameters from recordings, with no start values needed.
 
@@ -389,6 +310,9 @@ def identify(
     - `extra_starts`: start points of the user's (dicts name -> value) screened beside
       the drawn ones (missing names take the drawn point's values).
     - `progress`: stage and step messages on stderr.
+    - `compile_ahead`: compile the later stages' programs in a background thread while
+      the first stage runs (:mod:`idm_jax._ahead`; on a CPU the solves of a stage use
+      about one core).
 
     **Returns:** an :class:`Identification`.
     """
@@ -425,57 +349,88 @@ def identify(
     hyst = [n for n in free if n in HYSTERESIS]
     fric = [n for n in free if n in FRICTION]
     chosen = candidates[0]
-    if fixed and hyst:
-        starts = _with_extra(_draw(hyst, n_starts, rng, base), extra_starts, hyst)
-        top, st = _stage(
-            "hysteresis",
-            current,
-            fixed,
-            hyst,
-            starts,
-            sources=candidates,
-            refine=refine,
-            max_steps=max_steps,
-            progress=progress,
-            scale_d33="d33" in hyst,
-            solver=solver,
+    hyst_stage = bool(fixed and hyst)
+    stage2_free = fric if hyst_stage else hyst + fric
+    step_stage = bool(stepping and stage2_free)
+    short = [shorten(r, screen_cycles) for r in stepping]
+    starts1 = with_extra(draw(hyst, n_starts, rng, base), extra_starts, hyst) if hyst_stage else []
+    # the shapes of the stepping stage's starts (their values come after the first stage)
+    n2 = n_starts * (2 if len(stage2_free) > 6 else 1)
+    shape2 = with_extra(
+        draw(stage2_free, n2, np.random.default_rng(0), base), extra_starts, stage2_free
+    )
+    name2 = "friction" if hyst_stage else "joint-screen"
+    first_drive = Pending()  # the source the first stage's screen ranks first
+    first = (
+        ("hysteresis", fixed, hyst, starts1) if hyst_stage else (name2, short, stage2_free, shape2)
+    )
+    later = (name2, short, stage2_free, shape2) if hyst_stage and step_stage else None
+    jobs = (
+        warm_jobs(
+            params,
+            first,
+            later,
+            (recordings, free),
+            candidates,
+            first_drive,
+            refine,
+            solver,
+            joint_solver,
         )
-        stages.append(st)
-        stage_fits.append(top)
-        n_tried += st.starts
-        chosen = st.drive
-        current = current.replace(**top.values)
-        candidates = [chosen]
-        stage2_free = fric
-    else:
-        stage2_free = hyst + fric
-    if stepping and stage2_free:
-        short = [_shorten(r, screen_cycles) for r in stepping]
-        starts = _with_extra(
-            _draw(
-                stage2_free, n_starts * (2 if len(stage2_free) > 6 else 1), rng, current.to_floats()
-            ),
-            extra_starts,
-            stage2_free,
-        )
-        top, st = _stage(
-            "friction" if fixed and hyst else "joint-screen",
-            current,
-            short,
-            stage2_free,
-            starts,
-            sources=candidates,
-            refine=refine,
-            max_steps=max_steps,
-            progress=progress,
-            scale_d33=False,
-            solver=solver,
-        )
-        stages.append(st)
-        stage_fits.append(top)
-        n_tried += st.starts
-        chosen = st.drive
-        current = current.replace(**top.values)
+        if compile_ahead and (hyst_stage or step_stage)
+        else []
+    )
+    ahead = Ahead(jobs, threads=AHEAD_THREADS)
+    try:
+        if hyst_stage:
+            top, st = _stage(
+                "hysteresis",
+                current,
+                fixed,
+                hyst,
+                starts1,
+                sources=candidates,
+                refine=refine,
+                max_steps=max_steps,
+                progress=progress,
+                scale_d33="d33" in hyst,
+                solver=solver,
+                ahead=ahead,
+                screened_drive=first_drive,
+            )
+            stages.append(st)
+            stage_fits.append(top)
+            n_tried += st.starts
+            chosen = st.drive
+            current = current.replace(**top.values)
+            candidates = [chosen]
+        if step_stage:
+            starts = with_extra(
+                draw(stage2_free, n2, rng, current.to_floats()), extra_starts, stage2_free
+            )
+            top, st = _stage(
+                name2,
+                current,
+                short,
+                stage2_free,
+                starts,
+                sources=candidates,
+                refine=refine,
+                max_steps=max_steps,
+                progress=progress,
+                scale_d33=False,
+                solver=solver,
+                ahead=ahead,
+                screened_drive=first_drive,
+            )
+            stages.append(st)
+            stage_fits.append(top)
+            n_tried += st.starts
+            chosen = st.drive
+            current = current.replace(**top.values)
+        ahead.wait("joint")
+    finally:
+        first_drive.set(None)  # a warm-up still waiting for a source gives up
     # stage 3: everything, every recording, full length
     t3 = time.perf_counter()
 

@@ -1,11 +1,13 @@
 """`fit(..., solver=...)`: another optimistix least-squares solver reaches the same optimum."""
 
+import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 import pytest
 
 import idm_jax as I
 from idm_jax import synth
-from idm_jax.fit import FitError, fit, fit_batch
+from idm_jax.fit import RESIDUAL_SCALE, FitError, fit, fit_batch, residual_function
 
 FREE = ("alpha", "beta", "gamma")
 TRUE = I.IDMParams(alpha=0.5, beta=0.01, gamma=0.002)
@@ -51,3 +53,24 @@ def test_dogleg_reaches_the_levenberg_marquardt_optimum_in_fewer_steps(recs):
 def test_a_solver_that_is_not_a_least_squares_solver_is_refused(recs):
     with pytest.raises(FitError, match="least-squares solver"):
         fit(START, recs[:1], FREE, solver=optx.BFGS(rtol=1e-8, atol=1e-8))
+
+
+def test_the_reported_jacobian_is_the_residuals_derivative_at_the_optimum(recs):
+    """The result's Jacobian (read from the solver's last linearisation) against central
+    differences of the residual at the fitted values."""
+    res = fit(START, recs[:1], FREE)
+    fn, _, info = residual_function(START, recs[:1], FREE)
+    y = np.asarray(info.to_y(res.values))
+    r0 = np.asarray(fn(jnp.asarray(y), info.args)) * RESIDUAL_SCALE
+    assert np.allclose(res.residuals[recs[0].name], r0, rtol=0, atol=1e-13)
+    for i, n in enumerate(FREE):
+        s = info.specs[i]
+        h = 1e-6
+        yp, ym = y.copy(), y.copy()
+        yp[i] += h
+        ym[i] -= h
+        rp, rm = (np.asarray(fn(jnp.asarray(v), info.args)) for v in (yp, ym))
+        dr_dy = (rp - rm) / (2 * h)
+        fd = dr_dy * RESIDUAL_SCALE / s.dvalue_dy(res.values[n])  # per unit of the value
+        col = res.jacobian[:, i]
+        assert np.linalg.norm(col - fd) < 1e-4 * np.linalg.norm(fd), n

@@ -84,6 +84,11 @@ def test_learned_term_names_the_dependence_and_reaches_the_noise(tmp_path, effec
         truth = L["_truth"]
         assert -L["terms"]["v|v|"] == pytest.approx(truth["params"]["c_d"], rel=0.1)
         assert max(L["library_scores"], key=L["library_scores"].get) == "main_force:v|v|"
+    elif effect == "mount_backlash":
+        # a position-dependent force in the weight's mount, saturating at the play's
+        # half-width b (read off the saturation c / k_p)
+        assert L["placement"] == "weight_force" and L["dependence"] == "position", L
+        assert L["play_half_width_m"] == pytest.approx(L["_truth"]["params"]["b"], rel=0.2), L
     else:  # the drift: a stroke t V (d33 drifting), or the same force pair written as a
         # force in the weight's mount (-k_p S: the two tie, BIC decides); either way the
         # description reads the drift rate kappa off it

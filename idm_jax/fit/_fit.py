@@ -15,7 +15,15 @@ from .._fold import common_folds
 from ..io import Recording
 from ._problem import FAILED_PREDICTION, RESIDUAL_SCALE, build_problem
 from ._progress import Progress
-from ._solve import MAX_STEPS_CODE, check_solver, default_solver, result_message, solve_batch, stack
+from ._solve import (
+    MAX_STEPS_CODE,
+    check_solver,
+    compile_batch,
+    default_solver,
+    result_message,
+    solve_batch,
+    stack,
+)
 from ._specs import FitError, from_idm, start_vector
 from ._stats import determined, noise_floor, uncertainty
 
@@ -261,6 +269,7 @@ def fit_batch(
     until: str = "all",
     chi2_tol: float | None = None,
     label: str | None = None,
+    compile_only: bool = False,
 ) -> list[FitResult]:
     """Fit many independent problems in ONE vmapped, compiled solver loop.
 
@@ -281,7 +290,9 @@ def fit_batch(
     time of the whole batch. ``until="best"`` (for a multi-start) stops the loop once the
     lowest-residual lane has converged. `chi2_tol` adds a statistical stopping test (an
     accepted step gains less than `chi2_tol` times the residual variance:
-    :func:`idm_jax.fit._solve.solve_batch`).
+    :func:`idm_jax.fit._solve.solve_batch`). ``compile_only=True`` compiles the batch's
+    programs without solving and returns ``[]`` (a later fit of the same structure and
+    solver then starts at once).
     """
     recording_lists = [[rl] if isinstance(rl, Recording) else list(rl) for rl in recording_lists]
     if not recording_lists:
@@ -332,6 +343,9 @@ def fit_batch(
     batched = stack(problems)
     t0 = time.perf_counter()
     solver = _solver_of(rtol, atol, solver)
+    if compile_only:
+        compile_batch(Y0, batched, solver)
+        return []
     name = label or (f"fit_batch ({B} fits)" if B > 1 else "fit")
     with Progress(name, max_steps, enabled=progress) as bar:
         out = solve_batch(

@@ -15,6 +15,7 @@ sample counts), and a batch of problems can be vmapped.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 from typing import Any
 
@@ -51,7 +52,28 @@ LOG_BOUND = 40.0
 FIT_SOLVER = SolverConfig(adjoint=diffrax.ForwardMode())
 
 
-class Problem(eqx.Module):
+class AbstractProblem(eqx.Module):
+    """A least-squares problem as the solver loop sees it (:mod:`._solve`).
+
+    `residuals(y)` the residual vector [um] at the transformed parameters `y`; `n_data`
+    its length; `stretch` the diagonal preconditioning (the solver's variable is
+    ``y / stretch``). Data are leaves, so one compiled program serves every problem of
+    the same structure.
+    """
+
+    stretch: eqx.AbstractVar[jax.Array]
+
+    @abc.abstractmethod
+    def residuals(self, y) -> jax.Array:
+        """The residual vector at `y`."""
+
+    @property
+    @abc.abstractmethod
+    def n_data(self) -> int:
+        """The length of the residual vector."""
+
+
+class Problem(AbstractProblem):
     """Data, drives and free parameters of one fit (a pytree: data are leaves).
 
     Recordings of the same experiment, length and drive type form a *group*: their
@@ -143,7 +165,29 @@ class Problem(eqx.Module):
         return tuple(self.kinds[g] for g, _ in self.order)
 
 
-def residual(y, problem: Problem):
+class Subspace(AbstractProblem):
+    r"""`inner` restricted to the rows of `directions` through `origin`:
+    $r(z) = r_{inner}(y_0 + E^\top z)$, with $E$ (m, N) the directions (zero rows pad
+    a problem to a shared shape: their Jacobian columns are zero, their steps zero)."""
+
+    inner: AbstractProblem
+    origin: jax.Array  # (N,)
+    directions: jax.Array  # (m, N)
+    stretch: jax.Array  # (m,)
+
+    def point(self, z):
+        """The inner problem's variable at `z`."""
+        return self.origin + z @ self.directions
+
+    def residuals(self, z):
+        return self.inner.residuals(self.point(z))
+
+    @property
+    def n_data(self) -> int:
+        return self.inner.n_data
+
+
+def residual(y, problem: AbstractProblem):
     """The residual handed to optimistix, ``fn(y, args)`` with args = the problem."""
     arrays, static = eqx.partition(problem, eqx.is_array)
 

@@ -29,7 +29,7 @@ import numpy as np
 import optimistix as optx
 
 from .._sharding import _pad, batch_mesh, shard_batch
-from ._problem import Problem, residual, value_and_jacobian
+from ._problem import AbstractProblem, Subspace, residual, value_and_jacobian
 from ._progress import Progress
 from ._specs import FitError
 
@@ -116,6 +116,14 @@ def _lane_final(y, problem):
     return r, J
 
 
+def _lane_final_from_state(dyn, stretch, holder):
+    """The residual and Jacobian at the last accepted point, read from a Gauss-Newton-
+    family state (its linearisation there holds the Jacobian): no further solve.
+    The state's Jacobian is in the solver's variable u = y / stretch."""
+    f_info = eqx.combine(dyn, holder.value).f_info
+    return f_info.residual, f_info.jac.as_matrix() / stretch
+
+
 @eqx.filter_jit
 def _init_batch(Y0, problems, solver):
     return eqx.filter_vmap(_lane_init, in_axes=(0, 0, None))(Y0, problems, solver)
@@ -142,6 +150,11 @@ def _final_batch(Y, problems):
     return eqx.filter_vmap(_lane_final)(Y, problems)
 
 
+@eqx.filter_jit
+def _final_batch_from_state(DYN, stretch, holder):
+    return eqx.filter_vmap(_lane_final_from_state, in_axes=(0, 0, None))(DYN, stretch, holder)
+
+
 @dataclasses.dataclass
 class LoopResult:
     """Per lane: final y, steps taken, optimistix result code, residual, Jacobian."""
@@ -156,7 +169,7 @@ class LoopResult:
 
 def solve_batch(
     Y0,
-    problems: Problem,
+    problems: AbstractProblem,
     solver,
     *,
     max_steps: int,
@@ -244,8 +257,13 @@ def solve_batch(
             progress.step(k, acc, float(np.sqrt(max(c, 0.0) / lane0.n_data)) * 1e-6)
     _SEEN.add(id(holder))
     code = np.where(done, np.where(at_floor, 0, code), MAX_STEPS_CODE)
+    # a Gauss-Newton-family state holds r and J at its last accepted point (its first
+    # step accepts the start, so this needs one step taken)
+    if isinstance(solver, optx.AbstractGaussNewton) and k > 0:
+        r, J = _final_batch_from_state(dyn, problems.stretch, holder)
+    else:
+        r, J = _final_batch(Y * problems.stretch, problems)
     Y = Y * problems.stretch
-    r, J = _final_batch(Y, problems)
     return LoopResult(
         y=np.asarray(Y)[:B],
         n_steps=steps[:B],
@@ -254,6 +272,75 @@ def solve_batch(
         J=np.asarray(J)[:B],
         stopped_at_floor=at_floor[:B],
     )
+
+
+def compile_batch(Y0, problems: AbstractProblem, solver) -> None:
+    """Compile the programs :func:`solve_batch` runs on `problems` with `solver` (the
+    start, the step, the last residual and Jacobian) without solving: JAX's in-memory
+    cache then holds them for the solve (a warm-up; a no-op on several devices)."""
+    if int(batch_mesh().devices.size) > 1:
+        return
+    Y0 = jnp.asarray(Y0, dtype=float) / problems.stretch
+    lane0 = jax.tree.map(lambda x: x[0] if eqx.is_array(x) else x, problems)
+    holder = _static_state(solver, Y0[0], lane0)
+    dyn, _, _ = _init_batch(Y0, problems, solver)  # no ODE solve in a start
+    done = jnp.zeros(Y0.shape[0], dtype=bool)
+    _step_batch.lower(Y0, dyn, problems, done, solver, holder).compile()
+    if isinstance(solver, optx.AbstractGaussNewton):
+        _final_batch_from_state.lower(dyn, problems.stretch, holder).compile()
+    else:
+        _final_batch.lower(Y0 * problems.stretch, problems).compile()
+
+
+#: Jacobian column norm of every direction of :func:`solve_along`: optimistix's
+#: Levenberg-Marquardt starts at damping 1, i.e. at 1e-3 of each column's curvature.
+_COLUMN_NORM = 1e-3**-0.5
+
+
+def solve_along(
+    problem: AbstractProblem,
+    y,
+    directions,
+    *,
+    max_steps: int,
+    rtol: float = 1e-4,
+    solver=None,
+    progress: Progress | None = None,
+):
+    """Least squares of `problem` along the rows of `directions` (m, N), from `y`.
+
+    The directions are first scaled so that their Jacobian columns at `y` have norm
+    :data:`_COLUMN_NORM`: Levenberg-Marquardt's isotropic damping (it starts at 1) then
+    acts like Marquardt's scaled one, at 1e-3 of each column's curvature (MLP weights and
+    log-scaled physical parameters differ by decades in effect).
+    Converged when an accepted step lowers the sum of squares by less than `rtol` of it.
+
+    **Returns:** ``(y, r, J, steps)``: the point reached, its residual, the Jacobian
+    along the rows of `directions` (m columns, zero for zero rows), the steps taken.
+    """
+    solver = optx.LevenbergMarquardt(rtol=1e-6, atol=1e-6) if solver is None else solver
+    E = jnp.asarray(directions, dtype=float)
+    m = int(E.shape[0])
+    sub = Subspace(
+        inner=problem, origin=jnp.asarray(y, dtype=float), directions=E, stretch=jnp.ones(m)
+    )
+    batch = stack([sub])
+    z0 = jnp.zeros((1, m))
+    c = np.linalg.norm(solve_batch(z0, batch, solver, max_steps=1).J[0], axis=0)
+    ok = np.isfinite(c) & (c > 0)
+    stretch = np.ones(m)
+    stretch[ok] = _COLUMN_NORM / c[ok]
+    batch = eqx.tree_at(lambda b: b.stretch, batch, jnp.asarray(stretch)[None])
+    out = solve_batch(
+        z0,
+        batch,
+        solver,
+        max_steps=max_steps,
+        chi2_tol=rtol * problem.n_data,
+        stall=8,
+        progress=progress,
+    )
+    return sub.point(jnp.asarray(out.y[0])), out.r[0], out.J[0], int(out.n_steps[0]) + 1
 
 
 _SEEN: set = set()

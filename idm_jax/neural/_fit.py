@@ -10,7 +10,8 @@ first-order ones by far: the fit is the regularised least-squares problem
 $$\min_{\theta, w}\ \sum_i \lVert \hat x_i(\theta, w) - x_i \rVert^2
    + \lambda_w \lVert w \rVert^2 + \lambda_\theta \lVert \theta - \theta_0 \rVert^2 ,$$
 
-solved by Levenberg-Marquardt. The L2 penalty on the MLP's weights keeps the term near
+solved by the fitting layer's Levenberg-Marquardt (optimistix's, along a direction
+matrix: :func:`idm_jax.fit._solve.solve_along`). The L2 penalty on the MLP's weights keeps the term near
 zero where the data do not ask for it; the weak prior on the physical parameters
 (log-relative, around the baseline refit $\theta_0$) stops the term and the friction
 law from trading a Coulomb level for a learned ``sign(v)`` force. Both weights are set
@@ -21,8 +22,8 @@ with its last layer at zero (so each is exactly zero until it is fitted). The ba
 refit on the training recordings, the score test that ranks the placements (one
 Jacobian with respect to every last layer), and the fit of each placement (LM along
 that placement's weights and the physical parameters only, the direction matrix
-padded to one shape) all reuse the same two compiled functions, also across cases
-with the same sample counts.
+padded to one shape) all reuse the same compiled programs (the score test's Jacobian,
+the solver's start and step), also across cases with the same sample counts.
 
 **Evidence.** :func:`close_gap` ranks the placements by the score test, fits the best
 ones and keeps the one with the lowest error on the held-out recording (near-ties,
@@ -47,6 +48,9 @@ from .._fold import with_folds
 from .._model import IDM
 from .._simulate import SolverConfig, _simulate_jit, simulate, step_budget
 from ..fit import FIT_SOLVER, RESIDUAL_SCALE
+from ..fit._problem import AbstractProblem
+from ..fit._progress import Progress
+from ..fit._solve import solve_along
 from ..fit._stats import bic
 from ..io import Recording
 from ._term import PLACEMENTS, AbstractNeuralTerm, input_stats, make_term
@@ -61,7 +65,7 @@ class NeuralError(IDMError, ValueError):
     """A neural fit was set up wrongly (no stepping recording, bad placement, ...)."""
 
 
-class _Problem(eqx.Module):
+class _Problem(AbstractProblem):
     model: IDM  # physical parameters at their start, then the base effects, then terms
     waveforms: tuple
     ts: tuple
@@ -69,6 +73,7 @@ class _Problem(eqx.Module):
     lam_w: jax.Array  # L2 weight on the MLP weights [um^2 per weight^2]
     lam_p: jax.Array  # prior weight on the physical parameters
     y_prior: jax.Array  # prior centre (transformed physical parameters)
+    stretch: jax.Array  # (N,) ones: the variable is unscaled (see solve_along)
     free: tuple = eqx.field(static=True)
     v0: tuple = eqx.field(static=True)
     n_terms: int = eqx.field(static=True)
@@ -101,6 +106,11 @@ class _Problem(eqx.Module):
             for w, c, ts, ms in zip(self.waveforms, self.cycles, self.ts, self.max_steps)
         )
 
+    @property
+    def n_data(self) -> int:
+        """Samples of every recording, then one penalty row per variable."""
+        return int(sum(x.shape[-1] for x in self.xs) + self.stretch.shape[-1])
+
     def residuals(self, y):
         out = [
             jnp.where(jnp.isfinite(p), p - x, FAILED) / RESIDUAL_SCALE
@@ -125,39 +135,13 @@ def _jacobian(y, E, problem):
 
 
 def _lm(y, E, problem, max_steps, log=None, rtol=1e-4, label=""):
-    """Levenberg-Marquardt along the rows of E, from y. Returns (y, r, J, steps)."""
-    E_np = np.asarray(E)
-    live = np.any(E_np != 0, axis=1)
-    r = np.asarray(_residuals(y, problem))
-    cost = float(r @ r)
-    mu, J, k = 1e-3, None, 0
-    for k in range(max_steps):
-        J = np.asarray(_jacobian(y, E, problem))
-        Jl = J[:, live]
-        g, A = Jl.T @ r, Jl.T @ Jl
-        d = np.diag(A).copy()
-        d = np.where(d > 0, d, max(float(d.max()) if d.size else 1.0, 1e-12) * 1e-9)
-        improved, rel = False, 0.0
-        for _ in range(8):
-            try:
-                step = np.linalg.solve(A + mu * np.diag(d), -g)
-            except np.linalg.LinAlgError:
-                mu *= 10
-                continue
-            y_new = y + jnp.asarray(step @ E_np[live])
-            r_new = np.asarray(_residuals(y_new, problem))
-            c_new = float(r_new @ r_new) if np.all(np.isfinite(r_new)) else math.inf
-            if c_new < cost:
-                improved, rel = True, (cost - c_new) / cost
-                y, r, cost = y_new, r_new, c_new
-                mu = max(mu / 3, 1e-9)
-                break
-            mu *= 4
-        if log:
-            log(f"{label} LM step {k + 1}: cost {cost:.5g}")
-        if not improved or rel < rtol:
-            break
-    return y, r, J, k + 1
+    """Levenberg-Marquardt (the fitting layer's, optimistix's) along the rows of E,
+    from y. Returns (y, r, J along the rows of E, steps)."""
+    with Progress(label or "learned term", max_steps, enabled=log is not None) as bar:
+        y, r, J, steps = solve_along(problem, y, E, max_steps=max_steps, rtol=rtol, progress=bar)
+    if log:
+        log(f"{label} Levenberg-Marquardt: {steps} steps, cost {float(np.sum(r**2)):.5g}")
+    return y, r, J, steps
 
 
 @dataclasses.dataclass
@@ -204,6 +188,8 @@ def _problem(model, recs, free, n_terms, lam_w, lam_p=0.0, y_prior=None):
         ms.append(step_budget(w, int(c), FIT_SOLVER))
     v0 = tuple(float(getattr(model.params, f)) for f in free)
     yp = jnp.zeros(len(free)) if y_prior is None else jnp.asarray(y_prior)
+    i0 = len(model.effects) - n_terms
+    n_w = int(ravel_pytree([e.weights for e in model.effects[i0:]])[0].size)
     return _Problem(
         model=model,
         waveforms=tuple(ws),
@@ -212,6 +198,7 @@ def _problem(model, recs, free, n_terms, lam_w, lam_p=0.0, y_prior=None):
         lam_w=jnp.asarray(float(lam_w)),
         lam_p=jnp.asarray(float(lam_p)),
         y_prior=yp,
+        stretch=jnp.ones(len(free) + n_w),
         free=tuple(free),
         v0=v0,
         n_terms=n_terms,

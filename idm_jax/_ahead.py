@@ -1,0 +1,67 @@
+"""Compile later programs on a spare core while the current one runs.
+
+An identification runs three stages, each with its own compiled programs (a screen, a
+solver step, a start). On a CPU the ODE solves of a stage run on about one core, and
+XLA compiles a program on one core too: :class:`Ahead` runs a list of warm-up jobs (each
+calls a later stage's programs once, on data of that stage's shapes, so that JAX's
+in-memory cache holds them) in a background thread, and the stage waits for its job
+before it starts, so no program is compiled twice.
+
+A warm-up that fails costs nothing but its time: the stage then compiles as it would
+have (its own error, if any, is raised there, in the caller's thread).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+
+
+class Ahead:
+    """``Ahead([("joint", job), ...])`` runs the jobs in order on `threads` daemon threads;
+    ``wait("joint")`` blocks until that job has run (at once if it was never given)."""
+
+    def __init__(self, jobs: list[tuple[str, Callable[[], object]]], threads: int = 1):
+        self._done = {name: threading.Event() for name, _ in jobs}
+        self.failed: dict[str, BaseException] = {}
+        self._queue = list(jobs)
+        self._lock = threading.Lock()
+        for _ in range(max(1, min(int(threads), len(jobs)))):
+            threading.Thread(target=self._run, daemon=True).start()
+
+    def _run(self) -> None:
+        while True:
+            with self._lock:
+                if not self._queue:
+                    return
+                name, job = self._queue.pop(0)
+            try:
+                job()
+            except Exception as e:  # noqa: BLE001 -- the stage compiles (and raises) itself
+                self.failed[name] = e
+            finally:
+                self._done[name].set()
+
+    def wait(self, *names: str) -> None:
+        """Block until every job of `names` that was given has run."""
+        for name in names:
+            ev = self._done.get(name)
+            if ev is not None:
+                ev.wait()
+
+
+class Pending:
+    """A value that one thread sets and another waits for (``None`` if cancelled)."""
+
+    def __init__(self):
+        self._ev = threading.Event()
+        self.value: object = None
+
+    def set(self, value) -> None:
+        if not self._ev.is_set():
+            self.value = value
+            self._ev.set()
+
+    def get(self):
+        self._ev.wait()
+        return self.value
