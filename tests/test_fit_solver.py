@@ -1,5 +1,8 @@
 """`fit(..., solver=...)`: another optimistix least-squares solver reaches the same optimum."""
 
+import logging
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
@@ -7,6 +10,7 @@ import pytest
 
 import idm_jax as I
 from idm_jax import synth
+from idm_jax._ahead import Ahead, Pending
 from idm_jax.fit import RESIDUAL_SCALE, FitError, fit, fit_batch, residual_function
 
 FREE = ("alpha", "beta", "gamma")
@@ -74,3 +78,36 @@ def test_the_reported_jacobian_is_the_residuals_derivative_at_the_optimum(recs):
         fd = dr_dy * RESIDUAL_SCALE / s.dvalue_dy(res.values[n])  # per unit of the value
         col = res.jacobian[:, i]
         assert np.linalg.norm(col - fd) < 1e-4 * np.linalg.norm(fd), n
+
+
+def test_compile_only_leaves_nothing_to_compile_for_the_fit(recs, caplog):
+    """`fit_batch(compile_only=True)` compiles the solver's programs: the fit that
+    follows (other start values) compiles no solver step, start or final program."""
+    starts = [{"alpha": 0.45}, {"alpha": 0.35}]
+    assert fit_batch(START, [recs[:1]] * 2, FREE, starts=starts, compile_only=True) == []
+    with jax.log_compiles(), caplog.at_level(logging.WARNING):
+        out = fit_batch(START, [recs[:1]] * 2, FREE, starts=[{"alpha": 0.5}, {"alpha": 0.3}])
+    compiled = [r.getMessage() for r in caplog.records if "XLA compilation" in r.getMessage()]
+    assert not [m for m in compiled if "_batch" in m], compiled
+    assert all(r.success for r in out)
+
+
+def test_ahead_runs_jobs_in_order_and_a_failure_is_kept_not_raised():
+    ran = []
+    pending = Pending()
+
+    def boom():
+        raise RuntimeError("no")
+
+    ahead = Ahead(
+        [
+            ("a", lambda: ran.append(("a", pending.get()))),
+            ("b", boom),
+            ("c", lambda: ran.append("c")),
+        ]
+    )
+    pending.set("held")
+    pending.set("drive")  # set once: the first value stays
+    ahead.wait("a", "b", "c", "never given")
+    assert ran == [("a", "held"), "c"]
+    assert isinstance(ahead.failed["b"], RuntimeError) and set(ahead.failed) == {"b"}

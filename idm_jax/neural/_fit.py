@@ -14,8 +14,8 @@ solved by the fitting layer's Levenberg-Marquardt (optimistix's, along a directi
 matrix: :func:`idm_jax.fit._solve.solve_along`). The L2 penalty on the MLP's weights
 keeps the term near zero where the data do not ask for it; the weak prior on the
 physical parameters (log-relative, around the baseline refit $\theta_0$) stops the term
-and the friction law from trading a Coulomb level for a learned ``sign(v)`` force. Both weights are set
-relative to the noise energy $n\sigma^2$.
+and the friction law from trading a Coulomb level for a learned ``sign(v)`` force. Both
+weights are set relative to the noise energy $n\sigma^2$.
 
 **One compiled super-model.** The four placements are four terms of one model, each
 with its last layer at zero (so each is exactly zero until it is fitted). The baseline
