@@ -295,6 +295,8 @@ def compile_batch(Y0, problems: AbstractProblem, solver) -> None:
 #: Jacobian column norm of every direction of :func:`solve_along`: optimistix's
 #: Levenberg-Marquardt starts at damping 1, i.e. at 1e-3 of each column's curvature.
 _COLUMN_NORM = 1e-3**-0.5
+#: Steps of :func:`solve_along` between two rescalings of its directions.
+RESCALE_EVERY = 10
 
 
 def solve_along(
@@ -309,11 +311,13 @@ def solve_along(
 ):
     """Least squares of `problem` along the rows of `directions` (m, N), from `y`.
 
-    The directions are first scaled so that their Jacobian columns at `y` have norm
-    :data:`_COLUMN_NORM`: Levenberg-Marquardt's isotropic damping (it starts at 1) then
-    acts like Marquardt's scaled one, at 1e-3 of each column's curvature (MLP weights and
-    log-scaled physical parameters differ by decades in effect).
-    Converged when an accepted step lowers the sum of squares by less than `rtol` of it.
+    Every direction is scaled so that its Jacobian column has norm :data:`_COLUMN_NORM`
+    (the largest norm it has had so far, as scipy's ``x_scale="jac"``), and rescaled
+    every :data:`RESCALE_EVERY` steps: Levenberg-Marquardt's isotropic damping (it
+    starts at 1) then acts like Marquardt's scaled one, at 1e-3 of each column's
+    curvature (MLP weights, whose columns are zero until the layer after them moves, and
+    log-scaled physical parameters differ by decades in effect). Converged when an
+    accepted step lowers the sum of squares by less than `rtol` of it.
 
     **Returns:** ``(y, r, J, steps)``: the point reached, its residual, the Jacobian
     along the rows of `directions` (m columns, zero for zero rows), the steps taken.
@@ -325,22 +329,26 @@ def solve_along(
         inner=problem, origin=jnp.asarray(y, dtype=float), directions=E, stretch=jnp.ones(m)
     )
     batch = stack([sub])
-    z0 = jnp.zeros((1, m))
-    c = np.linalg.norm(solve_batch(z0, batch, solver, max_steps=1).J[0], axis=0)
-    ok = np.isfinite(c) & (c > 0)
-    stretch = np.ones(m)
-    stretch[ok] = _COLUMN_NORM / c[ok]
-    batch = eqx.tree_at(lambda b: b.stretch, batch, jnp.asarray(stretch)[None])
-    out = solve_batch(
-        z0,
-        batch,
-        solver,
-        max_steps=max_steps,
-        chi2_tol=rtol * problem.n_data,
-        stall=8,
-        progress=progress,
-    )
-    return sub.point(jnp.asarray(out.y[0])), out.r[0], out.J[0], int(out.n_steps[0]) + 1
+    z = np.zeros((1, m))
+    out = solve_batch(jnp.asarray(z), batch, solver, max_steps=1)
+    c_max, steps = np.zeros(m), 1
+    while True:
+        c_max = np.maximum(c_max, np.nan_to_num(np.linalg.norm(out.J[0], axis=0)))
+        stretch = np.where(c_max > 0, _COLUMN_NORM / np.where(c_max > 0, c_max, 1.0), 1.0)
+        batch = eqx.tree_at(lambda b: b.stretch, batch, jnp.asarray(stretch)[None])
+        out = solve_batch(
+            jnp.asarray(z),
+            batch,
+            solver,
+            max_steps=min(RESCALE_EVERY, max_steps - steps),
+            chi2_tol=rtol * problem.n_data,
+            stall=8,
+            progress=progress,
+        )
+        z, steps = out.y, steps + int(out.n_steps[0])
+        if int(out.code[0]) != MAX_STEPS_CODE or steps >= max_steps:
+            break
+    return sub.point(jnp.asarray(z[0])), out.r[0], out.J[0], steps
 
 
 _SEEN: set = set()
