@@ -13,11 +13,10 @@ $h$ the Bouc-Wen state integrated along the sampled voltage (midpoint rule in $V
 the core's :func:`idm_jax.bouc_wen_rate`), $x_0$ the sensor offset, and $f_w$ an MLP of
 $u = (V, \dot V, h, \bar V)$ — voltage, its rate, the hysteresis state, and a slow
 memory $\bar V$ (the voltage low-passed over one drive period: what creep would follow).
-In the rig a stroke error and a sensor error are the same term. Fitted by the
-fitting layer's Levenberg-Marquardt (:func:`idm_jax.fit._solve.solve_along`, every
-direction scaled by its Jacobian column) on the fit window of each record; the whole
-record is simulated, and the error is reported on the fit window and on the validation
-window separately.
+In the rig a stroke error and a sensor error are the same term. Fitted by
+Levenberg-Marquardt (scipy's, Jacobian by ``jax.jacfwd``) on the fit window of each
+record; the whole record is simulated, and the error is reported on the fit window and
+on the validation window separately.
 """
 
 from __future__ import annotations
@@ -30,10 +29,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
+from scipy.optimize import least_squares
 
 from .._hysteresis import bouc_wen_rate
-from ..fit._problem import AbstractProblem
-from ..fit._solve import solve_along
 from ._describe import sensitivity, stlsq
 
 RIG_INPUTS = ("V", "dVdt", "h", "V_slow")
@@ -85,47 +83,6 @@ def _h_path(V, p):
     return jnp.concatenate([jnp.zeros(1), hs])
 
 
-class _RigProblem(AbstractProblem):
-    """The rig's residual [um] on the fit window, then the L2 rows of the MLP weights.
-
-    Variable q: x0 [um], log|d33|, alpha, beta * Vs, gamma * Vs, then the weights."""
-
-    V: jax.Array
-    rate: jax.Array
-    slow: jax.Array
-    x: jax.Array
-    mask: jax.Array
-    lam: jax.Array
-    stretch: jax.Array
-    term: RigTerm | None
-    sgn: float = eqx.field(static=True)
-    Vs: float = eqx.field(static=True)
-    k: int = eqx.field(static=True)
-
-    def physical(self, q):
-        return (self.sgn * jnp.exp(q[1]), q[2], q[3] / self.Vs, q[4] / self.Vs)
-
-    def predict(self, q):
-        p = self.physical(q)
-        h = _h_path(self.V, p)
-        xh = q[0] * 1e-6 + p[0] * self.V - h
-        if self.term is not None:
-            _, unravel = ravel_pytree(self.term.weights)
-            tm = eqx.tree_at(lambda m: m.weights, self.term, unravel(q[self.k :]))
-            U = jnp.stack([self.V, self.rate, h, self.slow], axis=1)
-            xh = xh + jax.vmap(tm.value)(U)
-        return xh, h
-
-    def residuals(self, q):
-        xh, _ = self.predict(q)
-        r = jnp.where(self.mask, (xh - self.x) / 1e-6, 0.0)
-        return jnp.concatenate([r, jnp.sqrt(self.lam) * q[self.k :]])
-
-    @property
-    def n_data(self) -> int:
-        return int(self.x.shape[-1] + self.stretch.shape[-1] - self.k)
-
-
 @dataclasses.dataclass
 class RigFit:
     """A fitted rig model (see the module docstring); errors in metres."""
@@ -159,7 +116,7 @@ def fit_rig(
     noise=None,
     start=None,
     seed=0,
-    max_steps=40,
+    max_nfev=40,
 ):
     """Fit the rig model (with the learned stroke if `learned`) on `fit_window`
     (t0, t1) [s] of `rec`; the rest of the record is the validation window."""
@@ -206,33 +163,50 @@ def fit_rig(
     else:
         w0, unravel = jnp.zeros(0), None
     k = p0.size
+    Vj, rj, sj, xj = map(jnp.asarray, (V, rate, slow, x))
+    mj = jnp.asarray(fit_m)
+
+    def physical(q):
+        return (sgn * jnp.exp(q[1]), q[2], q[3] / Vs, q[4] / Vs)
+
+    def predict(q):
+        p = physical(q)
+        h = _h_path(Vj, p)
+        xh = q[0] * 1e-6 + p[0] * Vj - h
+        if term is not None:
+            tm = eqx.tree_at(lambda m: m.weights, term, unravel(q[k:]))
+            U = jnp.stack([Vj, rj, h, sj], axis=1)
+            xh = xh + jax.vmap(tm.value)(U)
+        return xh, h
+
     sig = noise if noise is not None else 1e-8
-    lam = lam_rel * int(fit_m.sum()) * (sig / 1e-6) ** 2
+    n_fit = int(fit_m.sum())
+    lam = lam_rel * n_fit * (sig / 1e-6) ** 2
+
+    def resid(q):
+        xh, _ = predict(q)
+        r = jnp.where(mj, (xh - xj) / 1e-6, 0.0)
+        return jnp.concatenate([r, jnp.sqrt(lam) * q[k:]])
+
+    fr = jax.jit(resid)
+    fj = jax.jit(jax.jacfwd(resid))
     q0 = np.concatenate([p0, np.asarray(w0)])
-    prob = _RigProblem(
-        V=jnp.asarray(V),
-        rate=jnp.asarray(rate),
-        slow=jnp.asarray(slow),
-        x=jnp.asarray(x),
-        mask=jnp.asarray(fit_m),
-        lam=jnp.asarray(float(lam)),
-        stretch=jnp.ones(q0.size),
-        term=term,
-        sgn=sgn,
-        Vs=Vs,
-        k=int(k),
+    sol = least_squares(
+        lambda q: np.asarray(fr(jnp.asarray(q))),
+        q0,
+        jac=lambda q: np.asarray(fj(jnp.asarray(q))),
+        method="trf",
+        x_scale="jac",
+        max_nfev=max_nfev,
     )
-    q, _, _, _ = solve_along(
-        prob, jnp.asarray(q0), jnp.eye(q0.size), max_steps=max_steps, rtol=1e-8
-    )
-    xh, h = prob.predict(q)
+    q = jnp.asarray(sol.x)
+    xh, h = predict(q)
     xh = np.asarray(xh)
     e = xh - x
     if validate_window is None:
         val_m = ~fit_m & (t >= fit_window[1])
     else:
         val_m = (t >= validate_window[0]) & (t < validate_window[1])
-    physical = prob.physical
     p = physical(q)
     phys = {
         "x0": float(q[0]) * 1e-6,
