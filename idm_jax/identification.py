@@ -34,7 +34,6 @@ noise estimate; otherwise the warnings say which recording the model does not ex
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import time
 from typing import Sequence
@@ -43,6 +42,7 @@ import numpy as np
 import optimistix as optx
 
 from ._ahead import Ahead, Pending
+from ._identified import NOISE_TOLERANCE, Identification, Stage, finish
 from ._multistart import (
     IDENTIFY_CONFIG,
     SEARCH_BOX,
@@ -57,16 +57,12 @@ from .fit import ODE_FAILED, SOLVER_FAILED, FitError, FitResult, fit_batch
 from .fit._solve import check_solver
 from .fit._solvers import GaussNewtonArmijo
 from .fit._specs import as_idm, make_specs
-from .fit._stats import determined, robust_stderr
 from .io import Recording
 
 HYSTERESIS = ("d33", "c_p", "alpha", "beta", "gamma")
 FRICTION = ("mu_s", "mu_k", "sigma0", "sigma1", "sigma2", "v_s")
 #: Every parameter identified by default (unless the case gives it as known).
 DEFAULT_FREE = HYSTERESIS + FRICTION
-#: A recording counts as explained when its RMS residual is within this factor of its
-#: noise estimate.
-NOISE_TOLERANCE = 1.5
 #: A stage has converged when an accepted step gains less than this many residual
 #: variances of sum of squares (the parameters then lie within ~0.1 standard errors of
 #: the optimum along the step).
@@ -105,71 +101,6 @@ def _stretch(free, params, results) -> np.ndarray:
         return np.ones(len(free))
     c = np.where(ok, c, np.exp(np.mean(np.log(c[ok]))))
     return np.exp(np.mean(np.log(c))) / c
-
-
-@dataclasses.dataclass
-class Stage:
-    """One stage of :func:`identify`: what it fitted and what it cost."""
-
-    name: str
-    free: tuple[str, ...]
-    recordings: tuple[str, ...]
-    starts: int
-    refined: int
-    best_rmse: float
-    time_s: float
-    drive: str
-
-
-@dataclasses.dataclass
-class Identification:
-    """The outcome of :func:`identify`.
-
-    `fit` is the final joint :class:`~idm_jax.fit.FitResult` (values, standard errors,
-    correlations, residuals, predictions); `noise` the noise estimate of each recording
-    [m]; `success` whether the fit converged with every recording within
-    :data:`NOISE_TOLERANCE` of its noise; `determined` the parameters the data pin;
-    `starts` how many start points were tried; `drive` how the command was modelled.
-    """
-
-    fit: FitResult
-    params: IDMParams
-    stages: list[Stage]
-    noise: dict[str, float]
-    success: bool
-    determined: list[str]
-    starts: int
-    drive: str
-    warnings: list[str]
-    time_s: float
-
-    @property
-    def values(self) -> dict[str, float]:
-        return self.fit.values
-
-    @property
-    def stderr(self) -> dict[str, float]:
-        return self.fit.stderr
-
-    def summary(self) -> str:
-        lines = [
-            f"identified {len(self.fit.names)} parameters from {self.starts} starts "
-            f"in {self.time_s:.1f} s ({'success' if self.success else 'FAILED'}; "
-            f"drive: {self.drive})"
-        ]
-        for st in self.stages:
-            lines.append(
-                f"  stage {st.name}: {len(st.free)} free, {st.starts} starts, "
-                f"{st.refined} refined, rmse {st.best_rmse * 1e9:.2f} nm, "
-                f"{st.time_s:.1f} s"
-            )
-        for n in self.fit.names:
-            mark = "" if n in self.determined else "  (not determined)"
-            lines.append(f"  {n:>8s} = {self.fit.values[n]: .6g} +- {self.fit.stderr[n]:.3g}{mark}")
-        for k, v in self.fit.rmse.items():
-            lines.append(f"  rmse {k}: {v * 1e9:.2f} nm = {v / self.noise[k]:.2f} x noise")
-        lines += [f"  warning: {w}" for w in self.warnings]
-        return "\n".join(lines)
 
 
 def default_free(recordings, known=()) -> tuple[str, ...]:
@@ -471,68 +402,8 @@ def identify(
             "(mu_s, mu_k, sigma0, sigma1, sigma2, v_s) do not act on a fixed body "
             "and were not fitted"
         )
-    return _finish(
+    return finish(
         final, stages, n_tried + 1, chosen, time.perf_counter() - t_start, notes, recordings
-    )
-
-
-def _period_blocks(recordings) -> list[np.ndarray]:
-    """Sample indices of every drive period of every recording (in the stacked order)."""
-    blocks, i = [], 0
-    for rec in recordings:
-        n = len(rec)
-        per = max(int(round(rec.period() / rec.dt)), 8)
-        edges = list(range(0, n, per))
-        blocks += [np.arange(i + a, i + min(a + per, n)) for a in edges if n - a >= per // 2]
-        i += n
-    return blocks
-
-
-def _robust(final: FitResult, recordings) -> FitResult:
-    """`final` with standard errors that hold for coloured noise: the larger of the
-    white-noise ones and the period-block sandwich (:func:`idm_jax.fit._stats.robust_stderr`)."""
-    blocks = _period_blocks(recordings)
-    if len(blocks) <= 2 * len(final.names) or not np.all(np.isfinite(final.jacobian)):
-        return final
-    r = np.concatenate([final.residuals[rec.name] for rec in recordings])
-    rob = robust_stderr(final.jacobian, r, blocks)
-    stderr = {n: float(max(final.stderr[n], rob[i])) for i, n in enumerate(final.names)}
-    specs = make_specs(as_idm(final.model), final.names)
-    return dataclasses.replace(
-        final, stderr=stderr, determined=determined(final.values, stderr, specs)
-    )
-
-
-def _finish(
-    final: FitResult, stages, n_tried, drive, t_el, notes=(), recordings=()
-) -> Identification:
-    final = _robust(final, recordings) if recordings else final
-    warnings = list(notes) + list(final.warnings)
-    noise = {k: float(v) for k, v in final.noise.items()}
-    bad = {
-        k: final.rmse[k] / noise[k]
-        for k in final.rmse
-        if not (noise[k] > 0 and final.rmse[k] <= NOISE_TOLERANCE * noise[k])
-    }
-    for k, ratio in bad.items():
-        warnings.append(
-            f"{k}: the fitted model leaves {ratio:.1f}x the noise "
-            f"({final.rmse[k] * 1e9:.2f} nm against {noise[k] * 1e9:.2f} nm): "
-            f"the model misses something there (run `idm diagnose`)"
-        )
-    success = bool(final.success and not bad)
-    params = final.model if isinstance(final.model, IDMParams) else final.model.params
-    return Identification(
-        fit=final,
-        params=params,
-        stages=stages,
-        noise=noise,
-        success=success,
-        determined=list(final.determined),
-        starts=int(n_tried),
-        drive=drive,
-        warnings=warnings,
-        time_s=t_el,
     )
 
 
