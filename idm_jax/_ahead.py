@@ -3,9 +3,9 @@
 An identification runs three stages, each with its own compiled programs (a screen, a
 solver step, a start). On a CPU the ODE solves of a stage run on about one core, and
 XLA compiles a program on one core too: :class:`Ahead` runs a list of warm-up jobs (each
-calls a later stage's programs once, on data of that stage's shapes, so that JAX's
-in-memory cache holds them) in a background thread, and the stage waits for its job
-before it starts, so no program is compiled twice.
+compiles a later stage's programs, ``.lower(...).compile()`` on data of that stage's
+shapes, so that JAX's in-memory cache holds them) in a background thread, and the stage
+waits for its job before it starts, so no program is compiled twice.
 
 A warm-up that fails costs nothing but its time: the stage then compiles as it would
 have (its own error, if any, is raised there, in the caller's thread).
