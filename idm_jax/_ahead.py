@@ -18,23 +18,17 @@ from collections.abc import Callable
 
 
 class Ahead:
-    """``Ahead([("joint", job), ...])`` runs the jobs in order on `threads` daemon threads;
+    """``Ahead([("joint", job), ...])`` runs the jobs in order on one daemon thread;
     ``wait("joint")`` blocks until that job has run (at once if it was never given)."""
 
-    def __init__(self, jobs: list[tuple[str, Callable[[], object]]], threads: int = 1):
+    def __init__(self, jobs: list[tuple[str, Callable[[], object]]]):
         self._done = {name: threading.Event() for name, _ in jobs}
         self.failed: dict[str, BaseException] = {}
-        self._queue = list(jobs)
-        self._lock = threading.Lock()
-        for _ in range(max(1, min(int(threads), len(jobs)))):
-            threading.Thread(target=self._run, daemon=True).start()
+        threading.Thread(target=self._run, args=(list(jobs),), daemon=True).start()
 
-    def _run(self) -> None:
-        while True:
-            with self._lock:
-                if not self._queue:
-                    return
-                name, job = self._queue.pop(0)
+    def _run(self, jobs) -> None:
+        # one thread: two compile beside a stage's solves on two cores (oversubscribed)
+        for name, job in jobs:
             try:
                 job()
             except Exception as e:  # noqa: BLE001 -- the stage compiles (and raises) itself

@@ -67,8 +67,6 @@ DEFAULT_FREE = HYSTERESIS + FRICTION
 #: variances of sum of squares (the parameters then lie within ~0.1 standard errors of
 #: the optimum along the step).
 CHI2_TOL = 0.01
-#: Threads that compile the later stages' programs (:func:`identify`'s `compile_ahead`).
-AHEAD_THREADS = 1
 #: Rounds of refinement per stage: while no refined start explains the data to its
 #: noise, the next-best screened starts are refined.
 ROUNDS = 3
@@ -311,7 +309,7 @@ def identify(
         if compile_ahead and (hyst_stage or step_stage)
         else []
     )
-    ahead = Ahead(jobs, threads=AHEAD_THREADS)
+    ahead = Ahead(jobs)
     try:
         if hyst_stage:
             top, st = _stage(
