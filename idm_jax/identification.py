@@ -67,6 +67,12 @@ DEFAULT_FREE = HYSTERESIS + FRICTION
 #: variances of sum of squares (the parameters then lie within ~0.1 standard errors of
 #: the optimum along the step).
 CHI2_TOL = 0.01
+#: The friction stage (after a hysteresis stage) stops sooner, at a gain of one residual
+#: variance (within ~1 standard error along the step): the joint stage starts there and
+#: polishes. (The hysteresis stage does not: its Levenberg-Marquardt crawls along the
+#: Bouc-Wen valley with small gains per step, and stopped there the joint stage ends
+#: above the noise.)
+STAGE_CHI2_TOL = 1.0
 #: Rounds of refinement per stage: while no refined start explains the data to its
 #: noise, the next-best screened starts are refined.
 ROUNDS = 3
@@ -129,8 +135,10 @@ def _stage(
     solver,
     ahead: Ahead,
     screened_drive: Pending,
+    chi2_tol: float = CHI2_TOL,
 ):
-    """Screen `starts` by simulation, refine the best `refine` by batched LM.
+    """Screen `starts` by simulation, refine the best `refine` by batched LM (stopped
+    at `chi2_tol`).
 
     With several drive sources, the starts are screened under each, and the sources are
     refined in the order of their best screened residual until one explains the data to
@@ -174,7 +182,7 @@ def _stage(
                 label=f"identify {name}",
                 solver=solver,
                 until="best",
-                chi2_tol=CHI2_TOL,
+                chi2_tol=chi2_tol,
             )
             refined += len(picked)
             best = min(res, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
@@ -351,6 +359,7 @@ def identify(
                 solver=solver,
                 ahead=ahead,
                 screened_drive=first_drive,
+                chi2_tol=STAGE_CHI2_TOL if hyst_stage else CHI2_TOL,
             )
             stages.append(st)
             stage_fits.append(top)

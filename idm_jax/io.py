@@ -93,6 +93,10 @@ class Recording:
     drive: dict | None = None
     comments: list[str] = dataclasses.field(default_factory=list)
     extra: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    #: what :meth:`waveform`'s ``"auto"`` means for this recording: ``"auto"`` (the
+    #: analytic drive if there is one, else the V column linearly interpolated) or a
+    #: source the data chose (:func:`idm_jax.identify`'s ``drive``, set by the diagnosis)
+    drive_source: str = "auto"
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -107,12 +111,15 @@ class Recording:
         `source`: ``"drive"`` the analytic `drive` object; ``"held"`` the `V` column as a
         DA converter holds it (zero-order hold, :func:`idm_jax.waveforms.held`);
         ``"linear"`` the `V` column linearly interpolated (a smoothing reconstruction
-        filter); ``"auto"`` the analytic drive if the recording has one, else linear.
+        filter); ``"auto"`` the recording's `drive_source`, which by default is the
+        analytic drive if the recording has one, else linear.
         """
         from . import waveforms
 
         if source not in DRIVE_SOURCES:
             raise DataError(f"drive source {source!r} is unknown: use one of {DRIVE_SOURCES}")
+        if source == "auto" and self.drive_source != "auto":
+            return self.waveform(self.drive_source)
         if source == "drive" and not self.drive:
             raise DataError(
                 f"{self.name}: no 'drive' object to simulate from; use the V "

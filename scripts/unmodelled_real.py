@@ -24,7 +24,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=ROOT / "data" / "real")
     ap.add_argument("--out", type=Path, default=None, help="write the rows as JSON here")
-    ap.add_argument("--max-nfev", type=int, default=40)
+    ap.add_argument(
+        "--max-steps", type=int, default=40, help="Levenberg-Marquardt steps of the learned fit"
+    )
     args = ap.parse_args(argv)
     from idm_jax import io
     from idm_jax.neural import close_gap_rig
@@ -39,7 +41,7 @@ def main(argv=None):
             fw = tuple(split.get("fit", (0.0, 0.5 * float(t[-1]))))
             vw = tuple(split.get("validate", (fw[1], float(t[-1]) + 1)))
             t0 = time.perf_counter()
-            out = close_gap_rig(rec, fw, validate_window=vw, max_nfev=args.max_nfev)
+            out = close_gap_rig(rec, fw, validate_window=vw, max_steps=args.max_steps)
             L = out["learned"]
             row = {
                 "case": case_dir.name,

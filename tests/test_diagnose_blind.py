@@ -110,14 +110,20 @@ def test_located_shares_sum_to_one_per_view(blind):
 
 
 @pytest.mark.slow
-# CI's check that physics outside the library is called unmodelled, not misnamed (the
-# backlash and the drift: tests/test_unmodelled_blind.py, long); the drag's learned term
-# is test_learned_term_names_* there
-def test_out_of_library_drag_is_unmodelled_not_misnamed(blind):
+# A drag quadratic in velocity, -c_d v|v|, is outside the library, but on a short case the
+# paper's own friction law (sigma1, sigma2 and the Stribeck velocity v_s fitted with the
+# rest) takes it up to the noise: what the paper's parameters can remove is not blamed on
+# an effect. (Physics outside the library's and the paper's reach, the backlash and the
+# drift, is called unmodelled: tests/test_unmodelled_blind.py, long.)
+def test_a_residual_the_paper_can_absorb_is_not_blamed(blind):
     truth, d, _ = blind("out_of_library", ["quadratic_drag"], SEEDS["out_of_library"])
     rep = d.report()
-    assert rep["unmodelled"] is True
     assert rep["detected"] == []
+    assert rep["unmodelled"] is False
+    assert d.baseline.rmse_total <= 1.15 * truth["noise_floor"]
+    # it is the friction law's parameters that take it up (held at their assumed values,
+    # the same case stops at 1.46x the noise: docs/diagnosis.md)
+    assert "v_s" in d.baseline.names and "sigma2" in d.baseline.names
 
 
 #: the concealed-effect cases run by default: none beyond the external force of the fast

@@ -198,6 +198,16 @@ def test_rig_learned_stroke_closes_an_asymmetry_bouc_wen_cannot():
     assert L["baseline_rmse_heldout"] > 5 * 5e-9
     assert L["rmse_heldout"] < 1.5 * 5e-9 * 1.5
     assert L["dependence"] == "asymmetry" and L["asymmetry_share"] > 0.5
+    # the learned stroke holds nothing along 1 and V on the fit window (x0, d33 carry it)
+    t_, V_, rate, slow, h_, _ = out["data"]
+    fit = t_ < 3.0
+    U = np.stack([V_, rate, h_, slow], axis=1)[fit]
+    S = np.asarray(jax.vmap(out["fit"].term.value)(jnp.asarray(U)))
+    A = np.stack([np.ones(fit.sum()), V_[fit]], axis=1)
+    along = A @ np.linalg.lstsq(A, S, rcond=None)[0]
+    assert np.std(S) > 1e-8 and np.sqrt(np.mean(along**2)) < 1e-6 * np.std(S)
+    # and the refit with the term moves Bouc-Wen towards the truth
+    assert abs(L["params"]["alpha"] - a) < abs(L["baseline_params"]["alpha"] - a)
 
 
 def test_held_out_error_chooses_the_placement_and_bic_breaks_near_ties():

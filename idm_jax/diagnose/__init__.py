@@ -1,16 +1,19 @@
 """Diagnose missing physics: locate the mismatch, name the effect, refit, decide.
 
-``diagnose(io.read_case(folder))`` fits the paper's model to all recordings of a case,
+``diagnose(io.read_case(folder))`` identifies the paper's model from all recordings of a
+case (:func:`idm_jax.identify`),
 says where the residual lives (:mod:`._locate`), ranks the effects of
 :mod:`idm_jax.effects` by a score test and refits the best (:mod:`._name`), and decides
-by BIC, held-out error and the noise floor (:mod:`._core`). The result's ``report()``
-is the diagnosis report of docs/data-formats.md.
+by BIC, practical significance, held-out error and the noise floor (:mod:`._core`). The
+result's ``report()`` is the diagnosis report of docs/data-formats.md.
 """
 
 from ._core import (
     DBIC_MIN as DBIC_MIN,
     EXPLAIN_MIN as EXPLAIN_MIN,
     EXPLAIN_TOTAL_MIN as EXPLAIN_TOTAL_MIN,
+    LOO_MAX as LOO_MAX,
+    PRACTICAL_MIN as PRACTICAL_MIN,
     RHO_OK as RHO_OK,
     Diagnosis as Diagnosis,
     Step as Step,
@@ -24,7 +27,6 @@ from ._locate import (
     noise_floor as noise_floor,
 )
 from ._name import (
-    BASELINE_FREE as BASELINE_FREE,
     Score as Score,
     bic as bic,
     loo_ssr as loo_ssr,

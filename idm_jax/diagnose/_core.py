@@ -13,18 +13,18 @@ import numpy as np
 
 from .. import effects as E
 from .._model import IDM
-from .._params import LITERAL_BOUC_WEN, IDMParams
+from .._params import IDMParams
 from ..fit import FitError, fit
+from ..fit._specs import as_idm
+from ..identification import default_free, identify
 from ..io import Case
 from ._drive import infer_drive
 from ._locate import Location, locate, noise_floor
 from ._name import (
-    BASELINE_FREE,
     Score,
     bic,
     fit_fields,
     loo_ssr,
-    prediction_ssr,
     probe_columns,
     scan_start,
     score_tests,
@@ -37,6 +37,11 @@ RHO_OK = 1.15
 DBIC_MIN = 10.0
 #: share of the current excess residual energy (above the noise) an effect must remove
 EXPLAIN_MIN = 0.25
+#: practical significance: the energy a refit removes, as a share of the noise energy
+#: n sigma^2 (0.1: the RMS residual drops by at least ~5 % of the noise floor). With
+#: 10^4 samples BIC alone calls a 1 % drop of the squared residual strong evidence; a
+#: model at 1.01x the noise has nothing left that matters to remove
+PRACTICAL_MIN = 0.1
 #: share of the baseline's excess energy the accepted effects must explain together when
 #: a significant residual remains; below it they are withdrawn (never name the least bad)
 EXPLAIN_TOTAL_MIN = 0.8
@@ -52,8 +57,6 @@ TOP_CLOSE_MAX = 3
 #: a refit within this factor of the noise floor that removes 98 % of the excess ends the
 #: round's refits (the remaining candidates cannot do measurably better)
 RHO_DONE = 1.02
-#: Bouc-Wen alpha values tried (by simulation only) to start the baseline fit
-ALPHA_GRID = (0.0, 0.15, 0.3, 0.5, 1.0, 2.0, 5.0, 10.0)
 
 
 @dataclasses.dataclass
@@ -109,25 +112,6 @@ def _log(progress, msg, t0):
 
 def _rho(res, sigma):
     return res.rmse_total / sigma if sigma > 0 else float("inf")
-
-
-def baseline_start(params: IDMParams, recordings, free) -> IDMParams:
-    """A start for the baseline fit: the best alpha of :data:`ALPHA_GRID` (by
-    simulation only; the paper's literal alpha = 10 is far from most devices)."""
-    if "alpha" not in free:
-        return params
-    # beta, gamma start at the paper's values where they are fitted (the saturating
-    # loop that ALPHA_GRID's scan and the thresholds were calibrated with)
-    params = params.replace(
-        **{k: v for k, v in LITERAL_BOUC_WEN.items() if k in free and k != "alpha"}
-    )
-    best, best_ssr = params, math.inf
-    for a in ALPHA_GRID:
-        p = params.replace(alpha=a)
-        ssr = prediction_ssr(IDM(p), recordings)
-        if ssr < best_ssr:
-            best, best_ssr = p, ssr
-    return best
 
 
 #: factors applied to an effect's fitted parameters to restart a refit that stopped in a
@@ -242,7 +226,7 @@ def diagnose(
     max_effects: int = 2,
     top: int = 2,
     free=None,
-    max_steps: int = 40,
+    max_steps: int = 60,
     refit_steps: int = 40,
     rtol: float = 1e-7,
     atol: float = 3e-5,
@@ -259,9 +243,13 @@ def diagnose(
     - `candidates`: effect names to consider (default: the whole vocabulary).
     - `max_effects`: how many effects to add at most (greedy, one per round).
     - `top`: candidates refitted per round (the best by score test).
-    - `free`: baseline parameters to fit (default :data:`BASELINE_FREE` minus those
-      the case's ``parameters`` fix).
-    - `max_steps`, `refit_steps`, `rtol`, `atol`: Levenberg-Marquardt limits (a fit
+    - `free`: baseline parameters to fit (default
+      :func:`idm_jax.identification.default_free`: every parameter the recordings
+      excite, minus those the case's ``parameters`` fix). The baseline is
+      :func:`idm_jax.identify` (multi-start, staged; no start values), and every later
+      fit replays the command the way it found it (``drive``: held or analytic).
+    - `max_steps` (the baseline's), `refit_steps`, `rtol`, `atol`: Levenberg-Marquardt
+      limits (a fit
       stops once an accepted step moves no sample by more than ``atol`` um, 0.03 nm:
       far below any sensor's noise; see :func:`idm_jax.fit`).
     - `progress`: print what it is doing (and the fits' progress) on stderr.
@@ -289,35 +277,33 @@ def diagnose(
     case = dataclasses.replace(case, recordings=recs)
     candidates = tuple(E.VOCABULARY if candidates is None else candidates)
     params = IDMParams(**case.parameters)
-    if free is None:
-        free = tuple(s for s in BASELINE_FREE if s not in case.parameters)
-    free = tuple(free)
-    if not free:
-        raise FitError("every baseline parameter is fixed by the case: nothing to fit")
     stepping = any(r.experiment == "stepping" for r in recs)
-    if not stepping:  # the rig has no friction: fit what it can see
-        free = tuple(f for f in free if f not in ("mu_s", "mu_k", "sigma0"))
+    if not stepping:  # the rig has no friction
         candidates = tuple(c for c in candidates if E.get_effect(c).acts_on_fixed_body)
     n = sum(len(r) for r in recs)
 
-    # 1. the paper's model
+    # 1. the paper's model, every parameter the recordings excite (no start values)
+    free = default_free(recs, case.parameters) if free is None else tuple(free)
+    if not free:
+        raise FitError("every baseline parameter is fixed by the case: nothing to fit")
     _log(
         progress,
-        f"{len(recs)} recording(s), {n} samples; fitting the paper's model ({', '.join(free)})",
+        f"{len(recs)} recording(s), {n} samples; identifying the paper's model ({', '.join(free)})",
         t0,
     )
-    start = baseline_start(params, recs, free)
-    _log(progress, f"start alpha = {float(start.alpha):g}", t0)
-    base = fit(
-        IDM(start),
+    ident = identify(
         recs,
-        free,
+        params,
+        free=free,
+        known=case.parameters,
         max_steps=max_steps,
-        rtol=rtol,
-        atol=atol,
         progress=progress,
-        throw=False,
     )
+    # every later simulation replays the command the way the identification found it
+    recs = [dataclasses.replace(r, drive_source=ident.drive) for r in recs]
+    case = dataclasses.replace(case, recordings=recs)
+    base = dataclasses.replace(ident.fit, model=as_idm(ident.fit.model))
+    _log(progress, f"the command is modelled as {ident.drive!r}", t0)
     timings["baseline_fit"] = time.perf_counter() - t0
     sigma = noise_floor(list(base.residuals.values()))
     _log(
@@ -332,7 +318,7 @@ def diagnose(
     _log(progress, loc.headline(), t0)
 
     # 3. name, greedily
-    current, cur_free = base, list(free)
+    current, cur_free = base, list(base.names)
     scores_all, steps, accepted = [], [], []
     remaining = list(candidates)
     for rnd in range(max_effects):
@@ -425,13 +411,17 @@ def diagnose(
             dbic = bic(res.cost, n, k1) - bic(ssr0, n, k0)
             explained = (ssr0 - res.cost) / excess0
             loo_ratio = loo_ssr(res, recs) / max(loo0, 1e-300)
-            # the held-out veto guards against a fit that explains the recordings it saw
-            # but not the device; a refit that reaches the noise with strong evidence is
-            # not vetoed (the linearised leave-one-out overstates the held-out error of
-            # parameters that only the left-out recording separates, e.g. a sensor gain
-            # and d33 without the fixed-body run)
-            loo_ok = loo_ratio < LOO_MAX or _rho(res, sigma) <= RHO_OK
-            ok = dbic < -DBIC_MIN and explained >= EXPLAIN_MIN and loo_ok
+            # practical significance: the removed energy matters against the noise's
+            practical = (ssr0 - res.cost) / max(n * sigma**2, 1e-300)
+            # the held-out veto, always: a fit that explains the recordings it saw but
+            # not the device is not an effect of the device
+            loo_ok = loo_ratio < LOO_MAX
+            ok = (
+                dbic < -DBIC_MIN
+                and explained >= EXPLAIN_MIN
+                and practical >= PRACTICAL_MIN
+                and loo_ok
+            )
             reason = (
                 "accepted"
                 if ok
@@ -439,6 +429,8 @@ def diagnose(
                 if dbic >= -DBIC_MIN
                 else "explains too little of the residual"
                 if explained < EXPLAIN_MIN
+                else "removes too little energy against the noise's to matter"
+                if practical < PRACTICAL_MIN
                 else "does not improve the held-out error"
             )
             _log(

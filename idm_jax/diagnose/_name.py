@@ -34,9 +34,6 @@ from .._simulate import SimulationError
 from ..fit._problem import predict as predict
 from ..fit._stats import bic as bic, loo_ssr as loo_ssr
 
-#: parameters of the paper's model fitted in every diagnosis (unless the case knows them)
-BASELINE_FREE = ("d33", "alpha", "beta", "gamma", "mu_s", "mu_k", "sigma0")
-
 
 def fit_fields(cls) -> tuple[str, ...]:
     """The effect fields freed in a refit (`fit_fields` ClassVar, else its probes)."""
@@ -123,7 +120,7 @@ def score_tests(fitres, recordings, cols: dict, sigma: float) -> list[Score]:
     r = np.concatenate([fitres.residuals[rec.name] for rec in recordings])
     n = r.size
     Q = _orth(np.asarray(fitres.jacobian))
-    excess = max(float(r @ r) - n * sigma**2, 1e-300)
+    excess = max(float(r @ r) - n * sigma**2, 1e-300)  # share at most 1 below the noise
     out = []
     for c, (fields, Je) in cols.items():
         Jt = Je - Q @ (Q.T @ Je)
@@ -142,7 +139,9 @@ def score_tests(fitres, recordings, cols: dict, sigma: float) -> list[Score]:
         null = cls()
         step = {f: float(getattr(null, f)) + float(d) for f, d in zip(fields, delta)}
         out.append(
-            Score(effect=c, lm=lm, df=df, log10_p=lp, z=z, explained=red / excess, step=step)
+            Score(
+                effect=c, lm=lm, df=df, log10_p=lp, z=z, explained=red / max(excess, red), step=step
+            )
         )
     # Rank by the BIC gain the one-step extended model promises (LM - df ln n): for the
     # huge statistics of a strong effect a p-value (or z) would favour more parameters.

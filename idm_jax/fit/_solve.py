@@ -308,6 +308,7 @@ def solve_along(
     rtol: float = 1e-4,
     solver=None,
     progress: Progress | None = None,
+    scale_rows: int | None = None,
 ):
     """Least squares of `problem` along the rows of `directions` (m, N), from `y`.
 
@@ -316,8 +317,11 @@ def solve_along(
     every :data:`RESCALE_EVERY` steps: Levenberg-Marquardt's isotropic damping (it
     starts at 1) then acts like Marquardt's scaled one, at 1e-3 of each column's
     curvature (MLP weights, whose columns are zero until the layer after them moves, and
-    log-scaled physical parameters differ by decades in effect). Converged when an
-    accepted step lowers the sum of squares by less than `rtol` of it.
+    log-scaled physical parameters differ by decades in effect). `scale_rows`: take the
+    column norms over the first `scale_rows` residual rows only (the data, not a ridge
+    penalty after them: a column that only the penalty moves then keeps scale 1, and is
+    not pulled to zero in one step). Converged when an accepted step lowers the sum of
+    squares by less than `rtol` of it.
 
     **Returns:** ``(y, r, J, steps)``: the point reached, its residual, the Jacobian
     along the rows of `directions` (m columns, zero for zero rows), the steps taken.
@@ -333,7 +337,7 @@ def solve_along(
     out = solve_batch(jnp.asarray(z), batch, solver, max_steps=1)
     c_max, steps = np.zeros(m), 1
     while True:
-        c_max = np.maximum(c_max, np.nan_to_num(np.linalg.norm(out.J[0], axis=0)))
+        c_max = np.maximum(c_max, np.nan_to_num(np.linalg.norm(out.J[0][:scale_rows], axis=0)))
         stretch = np.where(c_max > 0, _COLUMN_NORM / np.where(c_max > 0, c_max, 1.0), 1.0)
         batch = eqx.tree_at(lambda b: b.stretch, batch, jnp.asarray(stretch)[None])
         out = solve_batch(

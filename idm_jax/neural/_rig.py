@@ -13,8 +13,10 @@ $h$ the Bouc-Wen state integrated along the sampled voltage (midpoint rule in $V
 the core's :func:`idm_jax.bouc_wen_rate`), $x_0$ the sensor offset, and $f_w$ an MLP of
 $u = (V, \dot V, h, \bar V)$ — voltage, its rate, the hysteresis state, and a slow
 memory $\bar V$ (the voltage low-passed over one drive period: what creep would follow).
-In the rig a stroke error and a sensor error are the same term. Fitted by
-Levenberg-Marquardt (scipy's, Jacobian by ``jax.jacfwd``) on the fit window of each
+In the rig a stroke error and a sensor error are the same term; its part along
+$1$ and $V$ over the fit window is removed ($x_0$ and $d_{33}$ carry it), so the term
+holds only what the paper's rig cannot. Fitted by the fitting layer's
+Levenberg-Marquardt (:func:`idm_jax.fit._solve.solve_along`) on the fit window of each
 record; the whole record is simulated, and the error is reported on the fit window and
 on the validation window separately.
 """
@@ -23,20 +25,26 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
-from scipy.optimize import least_squares
 
 from .._hysteresis import bouc_wen_rate
+from ..fit._problem import AbstractProblem
+from ..fit._solve import solve_along
 from ._describe import sensitivity, stlsq
 
 RIG_INPUTS = ("V", "dVdt", "h", "V_slow")
 RIG_KIND = {"V": "voltage", "dVdt": "voltage_rate", "h": "hysteresis", "V_slow": "creep"}
 OUT = 1e-7  # [m] output scale of the learned stroke
+#: Step limit of the Bouc-Wen rig fit before the learned term: its Levenberg-Marquardt
+#: follows the d33-alpha valley (d33 (1 - alpha) sets the slope) for ~100 steps on a
+#: real record; a step costs milliseconds.
+BASELINE_STEPS = 200
 
 
 def _lowpass(t, V, tau):
@@ -55,18 +63,36 @@ def _period(t, V):
 
 
 class RigTerm(eqx.Module):
-    """The learned stroke of the rig: an MLP of (V, dV/dt, h, V_slow), normalised."""
+    r"""The learned stroke of the rig [m]: an MLP of (V, dV/dt, h, V_slow), normalised,
+    less its part along 1 and V over the fit window, ``linear = (a, b)``:
+    $S(u) = 10^{-7}\,\mathrm{mlp}(\hat u) - a - b\hat V$."""
 
     weights: eqx.nn.MLP
     structure: eqx.nn.MLP = eqx.field(static=True)
     center: tuple = eqx.field(static=True)
     spread: tuple = eqx.field(static=True)
+    linear: jax.Array = eqx.field(default_factory=lambda: jnp.zeros(2))
     input_names = RIG_INPUTS
     placement = "stroke"
 
-    def value(self, u):
+    def raw(self, u):
+        """The MLP's stroke [m], before its 1 and V part is removed."""
         mlp = eqx.combine(self.weights, self.structure)
         return OUT * mlp((u - jnp.asarray(self.center)) / jnp.asarray(self.spread))
+
+    def value(self, u):
+        v_hat = (u[0] - self.center[0]) / self.spread[0]
+        return self.raw(u) - self.linear[0] - self.linear[1] * v_hat
+
+    def with_weights(self, weights, U, mask) -> RigTerm:
+        """This term with `weights`, its 1 and V part refitted on the rows `mask` of
+        the inputs `U` (n, 4)."""
+        term = eqx.tree_at(lambda m: m.weights, self, weights)
+        S = jax.vmap(term.raw)(U)
+        A = jnp.stack([jnp.ones_like(S), (U[:, 0] - self.center[0]) / self.spread[0]], 1)
+        A = A * mask[:, None]
+        linear = jnp.linalg.solve(A.T @ A, A.T @ (S * mask))
+        return eqx.tree_at(lambda m: m.linear, term, linear)
 
 
 def _h_path(V, p):
@@ -81,6 +107,50 @@ def _h_path(V, p):
 
     _, hs = jax.lax.scan(step, jnp.zeros(()), jnp.diff(V))
     return jnp.concatenate([jnp.zeros(1), hs])
+
+
+class _RigProblem(AbstractProblem):
+    r"""The rig's residual [um] on the fit window (zero outside it), then the ridge
+    penalty $\sqrt\lambda\,w$ of the learned term's weights. The variable:
+    ``(x0 [um], log|d33|, alpha, beta*Vs, gamma*Vs, weights...)``."""
+
+    V: jax.Array
+    rate: jax.Array
+    slow: jax.Array
+    x: jax.Array
+    mask: jax.Array
+    lam: jax.Array
+    term: RigTerm | None
+    unravel: Callable | None = eqx.field(static=True)
+    k: int = eqx.field(static=True)
+    v_scale: float = eqx.field(static=True)
+    sign: float = eqx.field(static=True)
+    size: int = eqx.field(static=True)  # the residual's length
+    stretch: jax.Array
+
+    @property
+    def n_data(self) -> int:
+        return self.size
+
+    def physical(self, q):
+        """(d33 [m/V], alpha, beta [1/V], gamma [1/V])."""
+        return (self.sign * jnp.exp(q[1]), q[2], q[3] / self.v_scale, q[4] / self.v_scale)
+
+    def predict(self, q):
+        """Predicted x [m], the Bouc-Wen h [m] and the learned term (or None)."""
+        p = self.physical(q)
+        h = _h_path(self.V, p)
+        xh = q[0] * 1e-6 + p[0] * self.V - h
+        if self.term is None or self.unravel is None:
+            return xh, h, None
+        U = jnp.stack([self.V, self.rate, h, self.slow], axis=1)
+        term = self.term.with_weights(self.unravel(q[self.k :]), U, self.mask)
+        return xh + jax.vmap(term.value)(U), h, term
+
+    def residuals(self, q):
+        xh, _, _ = self.predict(q)
+        r = self.mask * (xh - self.x) / 1e-6
+        return jnp.concatenate([r, jnp.sqrt(self.lam) * q[self.k :]])
 
 
 @dataclasses.dataclass
@@ -116,10 +186,11 @@ def fit_rig(
     noise=None,
     start=None,
     seed=0,
-    max_nfev=40,
+    max_steps=40,
 ):
     """Fit the rig model (with the learned stroke if `learned`) on `fit_window`
-    (t0, t1) [s] of `rec`; the rest of the record is the validation window."""
+    (t0, t1) [s] of `rec`, at most `max_steps` Levenberg-Marquardt steps; the rest of
+    the record is the validation window."""
     t, V, rate, slow, T = _prepare(rec)
     x = np.asarray(rec.x, dtype=float)
     fit_m = (t >= fit_window[0]) & (t < fit_window[1])
@@ -162,52 +233,35 @@ def fit_rig(
         w0, unravel = ravel_pytree(term.weights)
     else:
         w0, unravel = jnp.zeros(0), None
-    k = p0.size
-    Vj, rj, sj, xj = map(jnp.asarray, (V, rate, slow, x))
-    mj = jnp.asarray(fit_m)
-
-    def physical(q):
-        return (sgn * jnp.exp(q[1]), q[2], q[3] / Vs, q[4] / Vs)
-
-    def predict(q):
-        p = physical(q)
-        h = _h_path(Vj, p)
-        xh = q[0] * 1e-6 + p[0] * Vj - h
-        if term is not None:
-            tm = eqx.tree_at(lambda m: m.weights, term, unravel(q[k:]))
-            U = jnp.stack([Vj, rj, h, sj], axis=1)
-            xh = xh + jax.vmap(tm.value)(U)
-        return xh, h
-
     sig = noise if noise is not None else 1e-8
-    n_fit = int(fit_m.sum())
-    lam = lam_rel * n_fit * (sig / 1e-6) ** 2
-
-    def resid(q):
-        xh, _ = predict(q)
-        r = jnp.where(mj, (xh - xj) / 1e-6, 0.0)
-        return jnp.concatenate([r, jnp.sqrt(lam) * q[k:]])
-
-    fr = jax.jit(resid)
-    fj = jax.jit(jax.jacfwd(resid))
-    q0 = np.concatenate([p0, np.asarray(w0)])
-    sol = least_squares(
-        lambda q: np.asarray(fr(jnp.asarray(q))),
-        q0,
-        jac=lambda q: np.asarray(fj(jnp.asarray(q))),
-        method="trf",
-        x_scale="jac",
-        max_nfev=max_nfev,
+    lam = lam_rel * int(fit_m.sum()) * (sig / 1e-6) ** 2
+    problem = _RigProblem(
+        V=jnp.asarray(V),
+        rate=jnp.asarray(rate),
+        slow=jnp.asarray(slow),
+        x=jnp.asarray(x),
+        mask=jnp.asarray(fit_m, dtype=float),
+        lam=jnp.asarray(lam),
+        term=term,
+        unravel=unravel,
+        k=int(p0.size),
+        v_scale=Vs,
+        sign=sgn,
+        size=int(V.size + np.size(w0)),
+        stretch=jnp.ones(p0.size + np.size(w0)),
     )
-    q = jnp.asarray(sol.x)
-    xh, h = predict(q)
+    q0 = jnp.concatenate([jnp.asarray(p0, dtype=float), jnp.asarray(w0)])
+    q, _, _, _ = solve_along(
+        problem, q0, jnp.eye(q0.size), max_steps=max_steps, scale_rows=int(V.size)
+    )
+    xh, h, tm = problem.predict(q)
     xh = np.asarray(xh)
     e = xh - x
     if validate_window is None:
         val_m = ~fit_m & (t >= fit_window[1])
     else:
         val_m = (t >= validate_window[0]) & (t < validate_window[1])
-    p = physical(q)
+    p = problem.physical(q)
     phys = {
         "x0": float(q[0]) * 1e-6,
         "d33": float(p[0]),
@@ -215,12 +269,11 @@ def fit_rig(
         "beta": float(p[2]),
         "gamma": float(p[3]),
     }
-    tm = None if term is None else eqx.tree_at(lambda m: m.weights, term, unravel(q[k:]))
     out = RigFit(
         phys=phys,
         rmse_fit=float(np.sqrt(np.mean(e[fit_m] ** 2))),
         rmse_validate=float(np.sqrt(np.mean(e[val_m] ** 2))) if val_m.any() else math.nan,
-        n_params=int(q.size),
+        n_params=int(q.size) - (2 if tm is not None else 0),
         term=tm,
         prediction=xh,
     )
@@ -291,7 +344,7 @@ def close_gap_rig(rec, fit_window, *, validate_window=None, noise=None, **kw) ->
     record (or on `validate_window`)."""
     from ..fit._stats import noise_floor
 
-    base, data = fit_rig(rec, fit_window, validate_window=validate_window, learned=False)
+    base, data = fit_rig(rec, fit_window, validate_window=validate_window, max_steps=BASELINE_STEPS)
     fit_m = (data[0] >= fit_window[0]) & (data[0] < fit_window[1])
     if noise is None:
         noise = noise_floor([(base.prediction - data[-1])[fit_m]])
