@@ -4,6 +4,7 @@ errors that hold for coloured noise, and the noise check that decides `success`.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -116,7 +117,7 @@ def finish(
     warnings = list(notes) + list(final.warnings)
     noise = {k: float(v) for k, v in final.noise.items()}
     bad = {
-        k: final.rmse[k] / noise[k]
+        k: final.rmse[k] / noise[k] if noise[k] > 0 else math.inf
         for k in final.rmse
         if not (noise[k] > 0 and final.rmse[k] <= NOISE_TOLERANCE * noise[k])
     }

@@ -69,6 +69,9 @@ V_LIMIT = 200.0  # amplifier output range +-200 V
 EXPERIMENTS = ("stepping", "fixed_body")
 #: How a recording's command reaches the PE (:meth:`Recording.waveform`).
 DRIVE_SOURCES = ("auto", "drive", "held", "linear")
+#: What a fit may add to the model's sensor reading (:attr:`Recording.sensor_offset`):
+#: nothing, an unknown constant zero, or an unknown zero that drifts linearly in time.
+SENSOR_OFFSETS = ("none", "constant", "drift")
 REQUIRED = ("t", "V", "x")
 LIMIT_KEYS = ("V_max", "x_max")  # case.json "limits": the amplifier's |V|, the sensor's |x|
 
@@ -97,6 +100,18 @@ class Recording:
     #: analytic drive if there is one, else the V column linearly interpolated) or a
     #: source the data chose (:func:`idm_jax.identify`'s ``drive``, set by the diagnosis)
     drive_source: str = "auto"
+    #: the sensor's zero as a fit treats it (:data:`SENSOR_OFFSETS`): ``"none"`` (the
+    #: model's zero is the sensor's), ``"constant"`` (an unknown offset c0) or
+    #: ``"drift"`` (c0 + c1 t): nuisance parameters solved in closed form in every fit
+    #: (projected out of the residual), never reported as physics
+    sensor_offset: str = "none"
+
+    def __post_init__(self):
+        if self.sensor_offset not in SENSOR_OFFSETS:
+            raise DataError(
+                f"{self.name}: sensor_offset {self.sensor_offset!r} is unknown: use one of "
+                f"{SENSOR_OFFSETS}"
+            )
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -511,6 +526,12 @@ def read_case(path) -> Case:
                 drive_to_waveform(drive)
             except (ValueError, TypeError, KeyError, ArithmeticError) as exc:
                 raise DataError(f"{cj}: recordings[{j}].drive is invalid: {exc}") from None
+        offset = item.get("sensor_offset", "none")
+        if offset not in SENSOR_OFFSETS:
+            raise DataError(
+                f"{cj}: recordings[{j}].sensor_offset is {offset!r}; use one of "
+                f"{', '.join(map(repr, SENSOR_OFFSETS))}"
+            )
         names = [r.name for r in out]
         if name in names:
             raise DataError(f"{cj}: recordings[{j}] names {name!r} a second time")
@@ -520,6 +541,7 @@ def read_case(path) -> Case:
             )
         )
         out[-1].name = name
+        out[-1].sensor_offset = offset
     return Case(
         path=path,
         description=str(meta.get("description", "")),
@@ -557,6 +579,8 @@ def write_case(
         item: dict[str, Any] = {"file": rec.name, "experiment": rec.experiment}
         if rec.drive:
             item["drive"] = rec.drive
+        if rec.sensor_offset != "none":
+            item["sensor_offset"] = rec.sensor_offset
         items.append(item)
     meta: dict[str, Any] = {
         "description": description,

@@ -8,11 +8,14 @@ own, integrated by scipy under the DA converter's held 12-bit command, white + 1
 and a slow sensor-offset drift — and `idm_jax.diagnose.diagnose` reads only the folder.
 A row: truth, what was named, the verdict, the final RMS residual over the true noise
 floor, the time. Scored strictly: a case with an effect is right when the effect is
-named first and nothing else is named; a control when nothing is named and
-``unmodelled`` is false.
+named and nothing else is; a pair when both are named and nothing else; a control when
+nothing is named and ``unmodelled`` is false.
 
     python scripts/diagnosis_exam.py OUT_DIR [--effects NAME ...] [--seeds 11 12 13]
-        [--visibility 10] [--controls 3]
+        [--visibility 10] [--controls 3] [--pairs A+B ...] [--full]
+
+The small plan (default): three recordings (forward and backward ellipse stepping,
+fixed-body ellipse) of 2-3 cycles at 50 kHz.
 """
 
 import argparse
@@ -23,23 +26,31 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+import independent as I0  # noqa: E402
 import independent_effects as X  # noqa: E402
 
 from idm_jax.diagnose import diagnose  # noqa: E402
 from idm_jax.io import read_case  # noqa: E402
 
 
-def run_case(folder, effect, seed, visibility):
-    truth = X.make(folder, effect, seed, visibility=visibility)
+def run_case(folder, effect, seed, visibility, full=False):
+    size = {"plan": I0.PLAN_FULL, "fs": 100e3} if full else {}
+    truth = X.make(folder, effect, seed, visibility=visibility, **size)
     t0 = time.perf_counter()
     d = diagnose(read_case(folder))
     dt = time.perf_counter() - t0
     rep = d.report()
     named = [e["effect"] for e in rep["detected"]]
-    want = [] if effect is None else [effect]
-    right = named == want and (effect is not None or not rep["unmodelled"])
+    if effect is None:  # a control: nothing named, nothing unmodelled
+        right = not named and not rep["unmodelled"]
+    elif isinstance(effect, str):  # the effect named (first and alone)
+        right = named == [effect]
+    else:  # a pair: both named, nothing else
+        right = sorted(named) == sorted(effect)
     return {
-        "truth": effect or "control",
+        "truth": "control"
+        if effect is None
+        else "+".join([effect] if isinstance(effect, str) else effect),
         "seed": seed,
         "visibility": visibility,
         "strength": truth["strength"],
@@ -74,18 +85,31 @@ def table(rows) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", type=Path)
-    ap.add_argument("--effects", nargs="+", default=list(X.EFFECTS))
+    ap.add_argument("--effects", nargs="*", default=list(X.EFFECTS))
     ap.add_argument("--seeds", type=int, nargs="+", default=[11, 12, 13])
     ap.add_argument("--visibility", type=float, nargs="+", default=[10.0])
     ap.add_argument("--controls", type=int, default=3, help="control cases (no effect)")
+    ap.add_argument(
+        "--full",
+        action="store_true",
+        help="the full plan (five recordings, 15 cycles at 100 kHz) instead of the small one",
+    )
+    ap.add_argument(
+        "--pairs",
+        nargs="*",
+        default=[],
+        help="pairs of effects concealed together (A+B), one case per seed",
+    )
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     jobs = [(None, 1000 + k, 0.0) for k in range(a.controls)]
     jobs += [(e, s, v) for e in a.effects for s in a.seeds for v in a.visibility]
+    jobs += [(tuple(p.split("+")), s, v) for p in a.pairs for s in a.seeds for v in a.visibility]
     rows = []
     for effect, seed, vis in jobs:
-        name = f"{effect or 'control'}_{seed}_{vis:g}"
-        row = run_case(a.out / name, effect, seed, vis)
+        label = "+".join(effect) if isinstance(effect, tuple) else effect or "control"
+        name = f"{label}_{seed}_{vis:g}"
+        row = run_case(a.out / name, effect, seed, vis, full=a.full)
         rows.append(row)
         print(json.dumps(row), flush=True)
         (a.out / "exam.json").write_text(json.dumps(rows, indent=2) + "\n")

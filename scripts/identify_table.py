@@ -51,6 +51,7 @@ def _row(seed, truth, res, dt):
         "success": res.success,
         "determined": res.determined,
         "worst_z": (worst, z[worst]) if worst else None,
+        "z": z,
         "time_s": dt,
         "drive": res.drive,
     }
@@ -74,8 +75,9 @@ def main(argv=None):
         if draws:
             est = [[res.values[n] for n in res.fit.names]]
             for k in range(len(draws)):
-                r2, _ = _identify(folder / f"noise_{k}")
+                r2, dt2 = _identify(folder / f"noise_{k}")
                 est.append([r2.values[n] for n in res.fit.names])
+                print(json.dumps({"draw": k, **_row(seed, truth, r2, dt2)}), flush=True)
             spread = np.std(np.asarray(est), axis=0, ddof=1)
             ratio = {n: float(res.stderr[n] / s) for n, s in zip(res.fit.names, spread)}
             print(

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from independent import PLAN_SMALL, command, draw_device, pink, quantise, write_case
+from independent import command, draw_device, pink, quantise, write_case
 from reference import DEFAULTS
 from scipy.integrate import solve_ivp
 
@@ -252,13 +252,24 @@ def respond(t, V, experiment, P, effects, rtol=1e-9):
 # --- a case ------------------------------------------------------------------------------
 
 
+#: the exam's small plan (file, shape, direction, V_max, cycles, experiment): forward and
+#: backward runs of the same drive, as a lab records them to see an asymmetry (a force
+#: along the track, an asymmetric loop: with two different drives the friction law's
+#: six parameters can tune each direction apart), and the fixed-body rig
+PLAN_EXAM = [
+    ("fwd_ellipse_100V.csv", "ellipse", "forward", 100.0, 3, "stepping"),
+    ("bwd_ellipse_100V.csv", "ellipse", "backward", 100.0, 3, "stepping"),
+    ("fixed_ellipse_100V.csv", "ellipse", "forward", 100.0, 2, "fixed_body"),
+]
+
+
 def make(
     folder,
     effect,
     seed,
     *,
     visibility=10.0,
-    plan=PLAN_SMALL,
+    plan=PLAN_EXAM,
     fs=50e3,
     white=3e-9,
     coloured=1.5e-9,
@@ -317,4 +328,4 @@ def make(
     }
 
 
-__all__ = ["EFFECTS", "make", "quantise", "respond"]
+__all__ = ["EFFECTS", "PLAN_EXAM", "make", "quantise", "respond"]

@@ -64,7 +64,7 @@ def test_visibility_sets_the_strength(tmp_path):
     # the effect alone changes the clean recordings by vis x the noise floor, +-15 %
     Pd = {**DEFAULTS, **truth["device"]}
     diffs = []
-    for name, shape, direction, V_max, cycles, experiment in I0.PLAN_SMALL:
+    for name, shape, direction, V_max, cycles, experiment in X.PLAN_EXAM:
         t, Vc = I0.command(shape, direction, V_max, cycles, 50e3)
         a = X.respond(t, Vc, experiment, Pd, truth["effects"])
         b = X.respond(t, Vc, experiment, Pd, {})

@@ -55,6 +55,14 @@ def add_parser(sub):
         action="store_true",
         help="when the residual is unmodelled, do not fit a learned (neural) term",
     )
+    p.add_argument(
+        "--sensor-offset",
+        choices=("none", "constant", "drift", "case"),
+        default="drift",
+        help="the sensor's zero in every fit: an unknown offset and linear drift per "
+        "recording (drift, the default), an offset only (constant), the model's zero "
+        "(none), or what case.json's recordings say (case)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument(
         "--force",
@@ -102,6 +110,7 @@ def run_diagnose(args):
         progress=not args.quiet,
         learn=not args.no_learn,
         learn_options=learn_opts,
+        sensor_offset=None if args.sensor_offset == "case" else args.sensor_offset,
     )
     write_json(report, {**d.report(), **report_meta(args)})
     print(d.verdict())

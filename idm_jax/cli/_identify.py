@@ -98,6 +98,14 @@ def add_parser(sub):
         help="step limit of each Levenberg-Marquardt run (default 60)",
     )
     p.add_argument(
+        "--sensor-offset",
+        choices=("case", "none", "constant", "drift"),
+        default="case",
+        help="the sensor's zero: what case.json's recordings say (case, the default; "
+        "none unless they say otherwise), or for every recording an unknown offset "
+        "(constant) or offset and linear drift (drift), solved for in the fit",
+    )
+    p.add_argument(
         "--allow-unconverged",
         action="store_true",
         help="exit 0 even when the fit did not converge to the noise",
@@ -176,6 +184,11 @@ def run_identify(args):
     from ..io import read_case
 
     case = read_case(args.case)
+    if args.sensor_offset != "case":
+        import dataclasses
+
+        recs = [dataclasses.replace(r, sensor_offset=args.sensor_offset) for r in case.recordings]
+        case = dataclasses.replace(case, recordings=recs)
     free, fixed, starts, known = _check(args, case)
     start_work(args)
     from .._params import IDMParams

@@ -233,6 +233,7 @@ def diagnose(
     progress: bool = False,
     learn: bool = False,
     learn_options: dict | None = None,
+    sensor_offset: str | None = "drift",
 ) -> Diagnosis:
     """Diagnose a case: fit the paper's model, locate the residual, name the missing
     effect(s) of the library, refit, decide.
@@ -253,6 +254,10 @@ def diagnose(
       stops once an accepted step moves no sample by more than ``atol`` um, 0.03 nm:
       far below any sensor's noise; see :func:`idm_jax.fit`).
     - `progress`: print what it is doing (and the fits' progress) on stderr.
+    - `sensor_offset`: the sensor's zero in every fit
+      (:attr:`idm_jax.io.Recording.sensor_offset`; default ``"drift"``: an unknown
+      offset and linear drift per recording, solved for and never blamed on an
+      effect); None keeps each recording's own.
     - `learn`: when the verdict is ``unmodelled``, fit a learned term
       (:func:`idm_jax.neural.close_gap`, options `learn_options`) and describe it in
       the report's ``learned`` section.
@@ -273,6 +278,8 @@ def diagnose(
                 t0,
             )
             r = dataclasses.replace(r, drive=d)
+        if sensor_offset is not None:
+            r = dataclasses.replace(r, sensor_offset=sensor_offset)
         recs.append(r)
     case = dataclasses.replace(case, recordings=recs)
     candidates = tuple(E.VOCABULARY if candidates is None else candidates)

@@ -31,7 +31,7 @@ from scipy import stats
 from .. import effects as E
 from .._model import IDM
 from .._simulate import SimulationError
-from ..fit._problem import predict as predict
+from ..fit._problem import offset_columns, predict as predict
 from ..fit._stats import bic as bic, loo_ssr as loo_ssr
 
 
@@ -119,7 +119,8 @@ def score_tests(fitres, recordings, cols: dict, sigma: float) -> list[Score]:
     """Score test of every candidate (module docstring), best first."""
     r = np.concatenate([fitres.residuals[rec.name] for rec in recordings])
     n = r.size
-    Q = _orth(np.asarray(fitres.jacobian))
+    # the baseline's directions: its parameters' and the sensor offsets' it solved for
+    Q = _orth(np.hstack([np.asarray(fitres.jacobian), offset_columns(recordings)]))
     excess = max(float(r @ r) - n * sigma**2, 1e-300)  # share at most 1 below the noise
     out = []
     for c, (fields, Je) in cols.items():

@@ -73,6 +73,45 @@ class AbstractProblem(eqx.Module):
         """The length of the residual vector."""
 
 
+def offset_basis(wt, ts, mode: str):
+    r"""The sensor-offset nuisance basis of recordings (rows): the weighted constant and,
+    for ``"drift"``, the weighted linear drift $\tau = t/t_{end} - 1/2$; shape (..., q, n)."""
+    cols = [wt]
+    if mode == "drift":
+        tau = ts / jnp.maximum(ts[..., -1:], 1e-300) - 0.5
+        cols.append(wt * tau)
+    return jnp.stack(cols, axis=-2)
+
+
+def project_offset(r, wt, ts, mode: str):
+    r"""`r` (m, n) minus its least-squares fit by the offset basis, row by row:
+    $r - B^T (B B^T)^{-1} B r$ (the offset c0, and the drift c1, solved in closed form;
+    the projection is linear, so the Jacobian of the projected residual is the projected
+    Jacobian: variable projection)."""
+    B = offset_basis(wt, ts, mode)
+    G = jnp.einsum("mqn,mpn->mqp", B, B) + 1e-300 * jnp.eye(B.shape[-2])
+    c = jnp.linalg.solve(G, jnp.einsum("mqn,mn->mq", B, r)[..., None])[..., 0]
+    return r - jnp.einsum("mq,mqn->mn", c, B)
+
+
+def offset_columns(recordings) -> np.ndarray:
+    """The nuisance columns (n, q) of `recordings` stacked (zero outside a column's own
+    recording): one per unknown offset and drift; (n, 0) when every zero is known."""
+    n = sum(len(r) for r in recordings)
+    cols, i = [], 0
+    for rec in recordings:
+        m = len(rec)
+        if rec.sensor_offset != "none":
+            ts = np.asarray(rec.t - rec.t[0], float)
+            B = np.asarray(offset_basis(np.ones(m), ts, rec.sensor_offset))
+            for b in B:
+                c = np.zeros(n)
+                c[i : i + m] = b
+                cols.append(c)
+        i += m
+    return np.stack(cols, axis=1) if cols else np.zeros((n, 0))
+
+
 class Problem(AbstractProblem):
     """Data, drives and free parameters of one fit (a pytree: data are leaves).
 
@@ -95,6 +134,7 @@ class Problem(AbstractProblem):
     max_steps: tuple = eqx.field(static=True)  # per group
     order: tuple = eqx.field(static=True)  # per recording: (group, index)
     config: SolverConfig = eqx.field(static=True)
+    offsets: tuple = eqx.field(static=True, default=())  # per group: a SENSOR_OFFSETS mode
 
     def to_model(self, y) -> IDM:
         # log-space values are kept within e^+-LOG_BOUND of their scale (no under- or
@@ -140,11 +180,19 @@ class Problem(AbstractProblem):
         return self.per_recording(self.predict_groups(y))
 
     def residuals(self, y):
-        """Weighted residuals [um] of every recording, stacked in the caller's order."""
+        """Weighted residuals [um] of every recording, stacked in the caller's order
+        (with the sensor's offset, where a recording leaves it unknown, projected out)."""
         res = []
-        for pred, x, wt in zip(self.predict_groups(y), self.xs, self.weights):
-            r = jnp.where(jnp.isfinite(pred), pred - x, FAILED_PREDICTION)
-            res.append(wt * r / RESIDUAL_SCALE)
+        offsets = self.offsets or ("none",) * len(self.xs)
+        for pred, x, wt, ts, mode in zip(
+            self.predict_groups(y), self.xs, self.weights, self.ts, offsets
+        ):
+            ok = jnp.isfinite(pred)
+            r = wt * jnp.where(ok, pred - x, 0.0) / RESIDUAL_SCALE
+            if mode != "none":
+                r = project_offset(r, wt, ts, mode)
+            # a failed solve stays visible (the projection must not take up its flag)
+            res.append(jnp.where(ok, r, wt * FAILED_PREDICTION / RESIDUAL_SCALE))
         return jnp.concatenate(self.per_recording(res))
 
     @property
@@ -258,6 +306,7 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
         arrays, static = eqx.partition(w, eqx.is_array)
         key = (
             r.experiment,
+            r.sensor_offset,
             len(r),
             c,
             jax.tree.structure(arrays),
@@ -271,7 +320,7 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
         g = groups.setdefault(key, [])
         order.append((list(groups).index(key), len(g)))
         g.append((w, c, r, wt))
-    ws, ts, xs, wts, cyc, ms, kinds = [], [], [], [], [], [], []
+    ws, ts, xs, wts, cyc, ms, kinds, offs = [], [], [], [], [], [], [], []
     for key, members in groups.items():
         stacked_w = jax.tree.map(
             lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *[m[0] for m in members]
@@ -280,9 +329,10 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
         ts.append(jnp.stack([jnp.asarray(m[2].t - m[2].t[0], dtype=float) for m in members]))
         xs.append(jnp.stack([jnp.asarray(m[2].x, dtype=float) for m in members]))
         wts.append(jnp.stack([jnp.asarray(m[3]) for m in members]))
-        cyc.append(key[2])
-        ms.append(max(step_budget(m[0], key[2], cfg) for m in members))
+        cyc.append(key[3])
+        ms.append(max(step_budget(m[0], key[3], cfg) for m in members))
         kinds.append(key[0])
+        offs.append(key[1])
     # exact exponents (p of the drives, n unless fitted) compiled into the solves
     cfg = with_folds(cfg, idm, [p[1] for p in per], exclude=tuple(sp.name for sp in specs))
     structural = tuple(dataclasses.replace(sp, scale=1.0) for sp in specs)
@@ -300,6 +350,7 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
         max_steps=tuple(ms),
         order=tuple(order),
         config=cfg,
+        offsets=tuple(offs),
     )
     y0 = jnp.asarray([sp.to_y(sp.get(idm)) for sp in specs], dtype=float)
     return problem, y0, recordings, specs
