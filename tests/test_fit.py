@@ -8,7 +8,7 @@ from idm_jax import synth
 from idm_jax.fit import FitError, fit, fit_batch, residual_function
 
 # A cheap fixed-body problem: 2 ellipse cycles at 20 kHz (121 samples), Bouc-Wen values
-# whose hysteresis is a few percent of the stroke (the literal alpha = 10 is MODEL.md's
+# whose hysteresis is a few percent of the stroke (the literal alpha = 10 is the paper's
 # defect 3), 5 nm sensor noise and the sensor's 10 nm quantum.
 TRUE = I.IDMParams(alpha=0.5, beta=0.01, gamma=0.002)
 START = I.IDMParams(alpha=0.4, beta=0.012, gamma=0.001)

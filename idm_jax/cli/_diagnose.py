@@ -57,11 +57,11 @@ def add_parser(sub):
     )
     p.add_argument(
         "--sensor-offset",
-        choices=("none", "constant", "drift", "case"),
-        default="drift",
-        help="the sensor's zero in every fit: an unknown offset and linear drift per "
-        "recording (drift, the default), an offset only (constant), the model's zero "
-        "(none), or what case.json's recordings say (case)",
+        choices=("auto", "none", "constant", "drift", "case"),
+        default="auto",
+        help="the sensor's zero in every fit: auto (the default) an unknown offset and "
+        "linear drift in fixed-body recordings and an offset in stepping runs; drift, "
+        "constant or none for every recording; case: what case.json's recordings say",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument(

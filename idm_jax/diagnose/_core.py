@@ -110,6 +110,13 @@ def _log(progress, msg, t0):
         sys.stderr.flush()
 
 
+def _offset_mode(mode: str, rec) -> str:
+    """The sensor-offset mode of `rec` for the diagnosis's `sensor_offset` `mode`."""
+    if mode == "auto":
+        return "drift" if rec.experiment == "fixed_body" else "constant"
+    return mode
+
+
 def _rho(res, sigma):
     return res.rmse_total / sigma if sigma > 0 else float("inf")
 
@@ -233,7 +240,7 @@ def diagnose(
     progress: bool = False,
     learn: bool = False,
     learn_options: dict | None = None,
-    sensor_offset: str | None = "drift",
+    sensor_offset: str | None = "auto",
 ) -> Diagnosis:
     """Diagnose a case: fit the paper's model, locate the residual, name the missing
     effect(s) of the library, refit, decide.
@@ -255,9 +262,12 @@ def diagnose(
       far below any sensor's noise; see :func:`idm_jax.fit`).
     - `progress`: print what it is doing (and the fits' progress) on stderr.
     - `sensor_offset`: the sensor's zero in every fit
-      (:attr:`idm_jax.io.Recording.sensor_offset`; default ``"drift"``: an unknown
-      offset and linear drift per recording, solved for and never blamed on an
-      effect); None keeps each recording's own.
+      (:attr:`idm_jax.io.Recording.sensor_offset`), solved for and never blamed on an
+      effect. Default ``"auto"``: an unknown offset and linear drift in a fixed-body
+      recording, an unknown offset in a stepping run (there a drift of the zero is a
+      change of the mean step rate, which the friction law takes up, and a drift term
+      would take up the slope by which a force along the track shows). None keeps
+      each recording's own.
     - `learn`: when the verdict is ``unmodelled``, fit a learned term
       (:func:`idm_jax.neural.close_gap`, options `learn_options`) and describe it in
       the report's ``learned`` section.
@@ -279,7 +289,7 @@ def diagnose(
             )
             r = dataclasses.replace(r, drive=d)
         if sensor_offset is not None:
-            r = dataclasses.replace(r, sensor_offset=sensor_offset)
+            r = dataclasses.replace(r, sensor_offset=_offset_mode(sensor_offset, r))
         recs.append(r)
     case = dataclasses.replace(case, recordings=recs)
     candidates = tuple(E.VOCABULARY if candidates is None else candidates)
