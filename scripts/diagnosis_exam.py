@@ -33,11 +33,11 @@ from idm_jax.diagnose import diagnose  # noqa: E402
 from idm_jax.io import read_case  # noqa: E402
 
 
-def run_case(folder, effect, seed, visibility, full=False):
+def run_case(folder, effect, seed, visibility, full=False, sensor_offset="auto"):
     size = {"plan": I0.PLAN_FULL, "fs": 100e3} if full else {}
     truth = X.make(folder, effect, seed, visibility=visibility, **size)
     t0 = time.perf_counter()
-    d = diagnose(read_case(folder))
+    d = diagnose(read_case(folder), sensor_offset=sensor_offset)
     dt = time.perf_counter() - t0
     rep = d.report()
     named = [e["effect"] for e in rep["detected"]]
@@ -90,6 +90,13 @@ def main(argv=None):
     ap.add_argument("--visibility", type=float, nargs="+", default=[10.0])
     ap.add_argument("--controls", type=int, default=3, help="control cases (no effect)")
     ap.add_argument(
+        "--sensor-offset",
+        default="auto",
+        choices=("auto", "drift", "constant", "none"),
+        help="the diagnosis's sensor_offset (default auto: drift on the rig, offset in "
+        "stepping runs)",
+    )
+    ap.add_argument(
         "--full",
         action="store_true",
         help="the full plan (five recordings, 15 cycles at 100 kHz) instead of the small one",
@@ -109,7 +116,7 @@ def main(argv=None):
     for effect, seed, vis in jobs:
         label = "+".join(effect) if isinstance(effect, tuple) else effect or "control"
         name = f"{label}_{seed}_{vis:g}"
-        row = run_case(a.out / name, effect, seed, vis, full=a.full)
+        row = run_case(a.out / name, effect, seed, vis, full=a.full, sensor_offset=a.sensor_offset)
         rows.append(row)
         print(json.dumps(row), flush=True)
         (a.out / "exam.json").write_text(json.dumps(rows, indent=2) + "\n")

@@ -58,10 +58,11 @@ def add_parser(sub):
     p.add_argument(
         "--sensor-offset",
         choices=("auto", "none", "constant", "drift", "case"),
-        default="auto",
-        help="the sensor's zero in every fit: auto (the default) an unknown offset and "
-        "linear drift in fixed-body recordings and an offset in stepping runs; drift, "
-        "constant or none for every recording; case: what case.json's recordings say",
+        default="drift",
+        help="the sensor's zero in every fit: drift (the default) an unknown offset and "
+        "linear drift in every recording; auto: the drift in fixed-body recordings and "
+        "an offset in stepping runs; constant or none for every recording; case: what "
+        "case.json's recordings say",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument(

@@ -13,7 +13,9 @@ import numpy as np
 
 from .. import effects as E
 from .._model import IDM
+from .._multistart import IDENTIFY_CONFIG
 from .._params import IDMParams
+from .._simulate import SimulationError
 from ..fit import FitError, fit
 from ..fit._specs import as_idm
 from ..identification import default_free, identify
@@ -240,7 +242,7 @@ def diagnose(
     progress: bool = False,
     learn: bool = False,
     learn_options: dict | None = None,
-    sensor_offset: str | None = "auto",
+    sensor_offset: str | None = "drift",
 ) -> Diagnosis:
     """Diagnose a case: fit the paper's model, locate the residual, name the missing
     effect(s) of the library, refit, decide.
@@ -263,11 +265,11 @@ def diagnose(
     - `progress`: print what it is doing (and the fits' progress) on stderr.
     - `sensor_offset`: the sensor's zero in every fit
       (:attr:`idm_jax.io.Recording.sensor_offset`), solved for and never blamed on an
-      effect. Default ``"auto"``: an unknown offset and linear drift in a fixed-body
-      recording, an unknown offset in a stepping run (there a drift of the zero is a
-      change of the mean step rate, which the friction law takes up, and a drift term
-      would take up the slope by which a force along the track shows). None keeps
-      each recording's own.
+      effect. Default ``"drift"``: an unknown offset and linear drift in every
+      recording. ``"auto"``: the drift in fixed-body recordings, an offset only in
+      stepping runs (there a drift of the zero is a change of the mean step rate, and
+      a drift term takes up part of the slope by which a force along the track
+      shows). None keeps each recording's own.
     - `learn`: when the verdict is ``unmodelled``, fit a learned term
       (:func:`idm_jax.neural.close_gap`, options `learn_options`) and describe it in
       the report's ``learned`` section.
@@ -344,12 +346,18 @@ def diagnose(
         if not remaining or (rnd > 0 and _rho(current, sigma) <= RHO_OK):
             break
         ts = time.perf_counter()
-        cols = probe_columns(
-            current.model,
-            remaining,
-            recs,
-            progress=(lambda m: _log(progress, m, t0)) if progress else None,
-        )
+        try:
+            # the solver the baseline was identified with (it found the model there)
+            cols = probe_columns(
+                current.model,
+                remaining,
+                recs,
+                progress=(lambda m: _log(progress, m, t0)) if progress else None,
+                config=IDENTIFY_CONFIG,
+            )
+        except SimulationError as exc:
+            _log(progress, f"no score tests: {exc}; nothing more is named", t0)
+            break
         scores = score_tests(current, recs, cols, sigma)
         scores_all.append(scores)
         timings[f"score_tests_{rnd + 1}"] = time.perf_counter() - ts

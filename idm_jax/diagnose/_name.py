@@ -65,11 +65,12 @@ def prediction_ssr(model: IDM, recordings) -> float:
     return v if np.isfinite(v) else math.inf
 
 
-def probe_columns(model: IDM, candidates, recordings, progress=None) -> dict:
+def probe_columns(model: IDM, candidates, recordings, progress=None, config=None) -> dict:
     """d(prediction)/d(effect parameter) at the null value, by a finite difference to
-    the effect's probe, for every candidate (one compiled super-model for all)."""
+    the effect's probe, for every candidate (one compiled super-model for all; solved
+    with `config`, default :func:`idm_jax.simulate`'s)."""
     sup = _super_model(model, candidates)
-    base = predict(sup, recordings)
+    base = predict(sup, recordings, config)
     if base is None:
         raise SimulationError("the current model cannot be simulated for the score tests")
     base = np.concatenate(base)
@@ -78,7 +79,7 @@ def probe_columns(model: IDM, candidates, recordings, progress=None) -> dict:
         cls = E.get_effect(c)
         fields, J = [], []
         for field, val in cls.probe.items():
-            p = predict(_with_effect(sup, model, candidates, c, {field: val}), recordings)
+            p = predict(_with_effect(sup, model, candidates, c, {field: val}), recordings, config)
             if p is None:
                 continue
             fields.append(field)

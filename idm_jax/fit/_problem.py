@@ -395,17 +395,20 @@ def residual_function(model, recordings, free, *, config=None, drive="auto"):
     return residual, y0, info
 
 
-def predict(model: IDM, recordings) -> list[np.ndarray] | None:
-    """The model's sensor reading at every recording's samples (None if a solve fails)."""
+def predict(model: IDM, recordings, config=None) -> list[np.ndarray] | None:
+    """The model's sensor reading at every recording's samples (None if a solve fails),
+    solved with `config` (default: :func:`idm_jax.simulate`'s)."""
     out = []
+    kw = {} if config is None else {"config": config}
     for rec in recordings:
         ts = rec.t - rec.t[0]
         w, cyc = rec.waveform(), rec.cycles()
         try:
             if rec.experiment == "fixed_body":
-                tr = simulate_fixed_body(FixedBody(model.params, model.effects), w, cyc, ts=ts)
+                rig = FixedBody(model.params, model.effects)
+                tr = simulate_fixed_body(rig, w, cyc, ts=ts, **kw)
             else:
-                tr = simulate(model, w, cyc, ts=ts)
+                tr = simulate(model, w, cyc, ts=ts, **kw)
         except SimulationError:
             return None
         out.append(np.asarray(tr.x))
