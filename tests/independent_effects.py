@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from independent import command, draw_device, pink, quantise, write_case
+from independent import PLAN_SMALL, command, draw_device, pink, quantise, write_case
 from reference import DEFAULTS
 from scipy.integrate import solve_ivp
 
@@ -257,9 +257,9 @@ def respond(t, V, experiment, P, effects, rtol=1e-9):
 #: along the track, an asymmetric loop: with two different drives the friction law's
 #: six parameters can tune each direction apart), and the fixed-body rig
 PLAN_EXAM = [
-    ("fwd_ellipse_100V.csv", "ellipse", "forward", 100.0, 3, "stepping"),
+    PLAN_SMALL[0],
     ("bwd_ellipse_100V.csv", "ellipse", "backward", 100.0, 3, "stepping"),
-    ("fixed_ellipse_100V.csv", "ellipse", "forward", 100.0, 2, "fixed_body"),
+    PLAN_SMALL[2],
 ]
 
 

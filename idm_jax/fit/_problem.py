@@ -134,7 +134,7 @@ class Problem(AbstractProblem):
     max_steps: tuple = eqx.field(static=True)  # per group
     order: tuple = eqx.field(static=True)  # per recording: (group, index)
     config: SolverConfig = eqx.field(static=True)
-    offsets: tuple = eqx.field(static=True, default=())  # per group: a SENSOR_OFFSETS mode
+    offsets: tuple = eqx.field(static=True)  # per group: a SENSOR_OFFSETS mode
 
     def to_model(self, y) -> IDM:
         # log-space values are kept within e^+-LOG_BOUND of their scale (no under- or
@@ -183,9 +183,8 @@ class Problem(AbstractProblem):
         """Weighted residuals [um] of every recording, stacked in the caller's order
         (with the sensor's offset, where a recording leaves it unknown, projected out)."""
         res = []
-        offsets = self.offsets or ("none",) * len(self.xs)
         for pred, x, wt, ts, mode in zip(
-            self.predict_groups(y), self.xs, self.weights, self.ts, offsets
+            self.predict_groups(y), self.xs, self.weights, self.ts, self.offsets
         ):
             ok = jnp.isfinite(pred)
             r = wt * jnp.where(ok, pred - x, 0.0) / RESIDUAL_SCALE
