@@ -165,14 +165,15 @@ def warm_refine(params, recs, free, starts, drive, solver, *, lanes: int, stretc
 def warm_jobs(params, first, later, joint, sources, pending, refine, solver, joint_solver):
     """The warm-ups of an identification, in the order its stages need them.
 
-    `first`, `later`: ``(name, recordings, free, starts)`` of the first screened stage
-    and of the stepping stage after it (or None); `joint`: ``(recordings, free)``;
+    `first`, `later`: ``(name, recordings, whole, free, starts)`` of the first screened
+    stage and of the stepping stage after it (or None), `whole` the full recordings its
+    best start is continued on (or None); `joint`: ``(recordings, free)``;
     `sources` the first stage's drive sources; `pending` the source its screen ranks
     first (the later stages' source). Every program but the first screen compiles on
     the spare core: the first stage's other screens and its refinement under the first
     source, then the later stages' programs under the pending source.
     """
-    name, recs, free, starts = first
+    name, recs, full, free, starts = first
     jobs = [
         (f"{name}:screen:{src}", partial(warm_screen, params, recs, free, starts, src))
         for src in sources[1:]
@@ -185,7 +186,7 @@ def warm_jobs(params, first, later, joint, sources, pending, refine, solver, joi
         )
     )
     if later is not None:
-        name, recs, free, starts = later
+        name, recs, full, free, starts = later
         lanes = min(refine, len(starts))
         jobs.append((f"{name}:screen:*", partial(warm_screen, params, recs, free, starts, pending)))
         jobs.append(
@@ -194,6 +195,13 @@ def warm_jobs(params, first, later, joint, sources, pending, refine, solver, joi
                 partial(warm_refine, params, recs, free, starts, pending, solver, lanes=lanes),
             )
         )
+        if full is not None:
+            jobs.append(
+                (
+                    f"{name}:whole:*",
+                    partial(warm_refine, params, full, free, starts, pending, solver, lanes=1),
+                )
+            )
     recs, free = joint
     ones = np.ones(len(free))
     jobs.append(

@@ -14,8 +14,11 @@ parameter (:data:`SEARCH_BOX`) and stages the search the way the physics allows:
    Levenberg-Marquardt (:func:`idm_jax.fit.fit_batch`).
 2. **Friction** on the stepping recordings, the hysteresis held: `n_starts` points of
    (`mu_s`, `mu_k`, `sigma0`, `sigma1`, `sigma2`, `v_s`) screened on the first
-   `screen_cycles` periods, the best `refine` refined there. Without fixed-body
-   recordings the hysteresis joins this stage.
+   `screen_cycles` periods, the best `refine` refined there, and the best of those
+   continued on the whole recordings (a few periods leave the Stribeck curve's valley
+   of `mu_k` against `v_s` and `sigma2` so flat that a fit of them converges far from
+   the optimum of the full data).
+   Without fixed-body recordings the hysteresis joins this stage.
 3. **Joint**: every free parameter, every recording, full length, from the best.
 
 How the command reaches the PE is decided by the data too (``drive="auto"``): when the
@@ -38,6 +41,7 @@ import sys
 import time
 from typing import Sequence
 
+import lineax as lx
 import numpy as np
 import optimistix as optx
 
@@ -53,8 +57,8 @@ from ._multistart import (
     with_extra,
 )
 from ._params import PARAMETER_TABLE, IDMParams
-from .fit import ODE_FAILED, SOLVER_FAILED, FitError, FitResult, fit_batch
-from .fit._solve import check_solver
+from .fit import MAX_STEPS, ODE_FAILED, SOLVER_FAILED, FitError, FitResult, fit_batch
+from .fit._solve import DECREMENT_RCOND, check_solver
 from .fit._solvers import GaussNewtonArmijo
 from .fit._specs import as_idm, make_specs
 from .io import Recording
@@ -73,6 +77,13 @@ CHI2_TOL = 0.01
 #: Bouc-Wen valley with small gains per step, and stopped there the joint stage ends
 #: above the noise.)
 STAGE_CHI2_TOL = 1.0
+#: Every stage's small-gain stop is gated on the Gauss-Newton decrement: it stops only
+#: once the linearised optimum is within ~3 standard errors (a decrement of 10 residual
+#: variances). Small gains alone also come from steps that crawl along a curved valley
+#: (mu_k against v_s and sigma2 in the Stribeck curve: measured decrements of 80-2800
+#: there); a tighter gate fights the ODE solver's own error (near the optimum, steps
+#: that the linearisation says gain a few variances are rejected).
+DECREMENT_TOL = 10.0
 #: Rounds of refinement per stage: while no refined start explains the data to its
 #: noise, the next-best screened starts are refined.
 ROUNDS = 3
@@ -136,9 +147,11 @@ def _stage(
     ahead: Ahead,
     screened_drive: Pending,
     chi2_tol: float = CHI2_TOL,
+    whole=None,
 ):
-    """Screen `starts` by simulation, refine the best `refine` by batched LM (stopped
-    at `chi2_tol`).
+    """Screen `starts` by simulation on `recs`, refine the best `refine` there by
+    batched LM, stopped at `chi2_tol`, and continue the best on `whole` (optional:
+    the full recordings that `recs` shortens; one lane).
 
     With several drive sources, the starts are screened under each, and the sources are
     refined in the order of their best screened residual until one explains the data to
@@ -183,6 +196,7 @@ def _stage(
                 solver=solver,
                 until="best",
                 chi2_tol=chi2_tol,
+                decrement_tol=DECREMENT_TOL,
             )
             refined += len(picked)
             best = min(res, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
@@ -192,6 +206,22 @@ def _stage(
                 break
         if _explained(top):
             break
+    if whole is not None:
+        ahead.wait(f"{name}:whole:{drive}", f"{name}:whole:*")
+        top = fit_batch(
+            params,
+            [whole],
+            free,
+            starts=[{n: top.values[n] for n in free}],
+            drive=drive,
+            config=IDENTIFY_CONFIG,
+            max_steps=max_steps,
+            progress=progress,
+            label=f"identify {name} (whole recordings)",
+            solver=solver,
+            chi2_tol=chi2_tol,
+            decrement_tol=DECREMENT_TOL,
+        )[0]
     st = Stage(
         name=name,
         free=tuple(free),
@@ -243,7 +273,8 @@ def identify(
     - `solver`: the solver of the screened starts' refinement (default
       :func:`default_solver`, Levenberg-Marquardt); `joint_solver`: the one of the last,
       joint stage, which starts near the optimum (default
-      :class:`~idm_jax.fit.GaussNewtonArmijo`).
+      :class:`~idm_jax.fit.GaussNewtonArmijo`, its SVD blind to directions 1e6 times less
+      determined than the best).
     - `extra_starts`: start points of the user's (dicts name -> value) screened beside
       the drawn ones (missing names take the drawn point's values).
     - `progress`: stage and step messages on stderr.
@@ -256,7 +287,7 @@ def identify(
     t_start = time.perf_counter()
     solver = default_solver() if solver is None else check_solver(solver)
     joint_solver = (
-        GaussNewtonArmijo(rtol=1e-6, atol=1e-6)
+        GaussNewtonArmijo(rtol=1e-6, atol=1e-6, linear_solver=lx.SVD(rcond=DECREMENT_RCOND))
         if joint_solver is None
         else check_solver(joint_solver)
     )
@@ -298,10 +329,13 @@ def identify(
     )
     name2 = "friction" if hyst_stage else "joint-screen"
     first_drive = Pending()  # the source the first stage's screen ranks first
+    whole = stepping if any(len(a) < len(b) for a, b in zip(short, stepping)) else None
     first = (
-        ("hysteresis", fixed, hyst, starts1) if hyst_stage else (name2, short, stage2_free, shape2)
+        ("hysteresis", fixed, None, hyst, starts1)
+        if hyst_stage
+        else (name2, short, None, stage2_free, shape2)
     )
-    later = (name2, short, stage2_free, shape2) if hyst_stage and step_stage else None
+    later = (name2, short, whole, stage2_free, shape2) if hyst_stage and step_stage else None
     jobs = (
         warm_jobs(
             params,
@@ -360,6 +394,7 @@ def identify(
                 ahead=ahead,
                 screened_drive=first_drive,
                 chi2_tol=STAGE_CHI2_TOL if hyst_stage else CHI2_TOL,
+                whole=whole if hyst_stage else None,
             )
             stages.append(st)
             stage_fits.append(top)
@@ -384,11 +419,13 @@ def identify(
             label=label,
             solver=solver_,
             chi2_tol=CHI2_TOL,
+            decrement_tol=DECREMENT_TOL,
             stretch=stretch,
         )[0]
 
     final = joint(joint_solver, "identify joint", _stretch(free, current, stage_fits))
-    if final.status in (SOLVER_FAILED, ODE_FAILED):  # Gauss-Newton left the region
+    if final.status in (SOLVER_FAILED, ODE_FAILED, MAX_STEPS):
+        # Gauss-Newton left the region, or its steps stalled short of the optimum
         final = joint(solver, "identify joint (Levenberg-Marquardt)")
     stages.append(
         Stage(

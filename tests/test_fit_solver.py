@@ -12,6 +12,8 @@ import idm_jax as I
 from idm_jax import synth
 from idm_jax._ahead import Ahead, Pending
 from idm_jax.fit import RESIDUAL_SCALE, FitError, fit, fit_batch, residual_function
+from idm_jax.fit._problem import AbstractProblem
+from idm_jax.fit._solve import solve_batch, stack
 
 FREE = ("alpha", "beta", "gamma")
 TRUE = I.IDMParams(alpha=0.5, beta=0.01, gamma=0.002)
@@ -111,3 +113,45 @@ def test_ahead_runs_jobs_in_order_and_a_failure_is_kept_not_raised():
     ahead.wait("a", "b", "c", "never given")
     assert ran == [("a", "held"), "c"]
     assert isinstance(ahead.failed["b"], RuntimeError) and set(ahead.failed) == {"b"}
+
+
+class _Valley(AbstractProblem):
+    """Rosenbrock's curved valley with noise on every residual row."""
+
+    e: jax.Array
+    stretch: jax.Array
+
+    def residuals(self, y):
+        m = self.e.shape[0] // 2
+        return jnp.concatenate([30.0 * (y[1] - y[0] ** 2) + self.e[:m], 1.0 - y[0] + self.e[m:]])
+
+    @property
+    def n_data(self):
+        return self.e.shape[0]
+
+
+def test_a_small_gain_along_a_curved_valley_is_not_taken_for_convergence():
+    """Levenberg-Marquardt's damped steps gain less than one residual variance long
+    before the optimum of a curved valley; the decrement gate keeps it going. Distances
+    are Mahalanobis distances d^2 = dy^T J^T J dy / s^2 at the optimum."""
+    e = np.random.default_rng(0).standard_normal(200)
+    problems = stack([_Valley(e=jnp.asarray(e), stretch=jnp.ones(2))])
+    lm = optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10)
+    y0 = jnp.asarray([[-1.2, 1.0]])
+
+    def run(**kw):
+        return solve_batch(y0, problems, lm, max_steps=500, **kw)
+
+    opt = run()
+    J, s2 = opt.J[0], float(np.sum(opt.r[0] ** 2) / 200)
+    assert int(opt.code[0]) == 0
+
+    def d2(out):
+        dy = out.y[0] - opt.y[0]
+        return float(dy @ J.T @ J @ dy / s2)
+
+    plain = run(chi2_tol=1.0)
+    gated = run(chi2_tol=1.0, decrement_tol=1.0)
+    assert d2(plain) > 30.0  # the plain small-gain test stops far off
+    assert d2(gated) < 0.1 * d2(plain)
+    assert int(gated.n_steps[0]) > int(plain.n_steps[0])

@@ -270,6 +270,7 @@ def fit_batch(
     chi2_tol: float | None = None,
     label: str | None = None,
     compile_only: bool = False,
+    decrement_tol: float | None = None,
 ) -> list[FitResult]:
     """Fit many independent problems in ONE vmapped, compiled solver loop.
 
@@ -290,9 +291,11 @@ def fit_batch(
     time of the whole batch. ``until="best"`` (for a multi-start) stops the loop once the
     lowest-residual lane has converged. `chi2_tol` adds a statistical stopping test (an
     accepted step gains less than `chi2_tol` times the residual variance:
-    :func:`idm_jax.fit._solve.solve_batch`). ``compile_only=True`` compiles the batch's
-    programs without solving and returns ``[]`` (a later fit of the same structure and
-    solver then starts at once).
+    :func:`idm_jax.fit._solve.solve_batch`), `decrement_tol` gates it on the
+    Gauss-Newton decrement (the step's gain is small *and* the linearised optimum is
+    within $\\sqrt{\\text{decrement\\_tol}}$ standard errors). ``compile_only=True``
+    compiles the batch's programs without solving and returns ``[]`` (a later fit of
+    the same structure and solver then starts at once).
     """
     recording_lists = [[rl] if isinstance(rl, Recording) else list(rl) for rl in recording_lists]
     if not recording_lists:
@@ -358,6 +361,7 @@ def fit_batch(
             mesh=mesh,
             until=until,
             chi2_tol=chi2_tol,
+            decrement_tol=decrement_tol,
         )
     t_el = time.perf_counter() - t0
     results = []

@@ -179,6 +179,7 @@ def solve_batch(
     until: str = "all",
     chi2_tol: float | None = None,
     stall: int = 4,
+    decrement_tol: float | None = None,
 ) -> LoopResult:
     """Run `solver` on a batch of problems (leading axis B on `Y0` and every data leaf).
 
@@ -193,6 +194,15 @@ def solve_batch(
     residual variance $SSR/n$ (the parameters then lie within about
     $\\sqrt{\text{chi2\\_tol}}$ standard errors of the optimum along the step), or when
     `stall` steps in a row were rejected after such a small gain.
+
+    `decrement_tol` (optional, a Gauss-Newton-family `solver` with `chi2_tol`) gates
+    that test: a lane whose gain is small stops only if its Gauss-Newton decrement
+    $r^T J (J^T J)^{+} J^T r$ (the sum of squares the linearised model still removes) is
+    below `decrement_tol` residual variances, i.e. the linearised optimum lies within
+    $\\sqrt{\\text{decrement\\_tol}}$ standard errors in *every* direction. A small gain
+    alone does not mean that: damped or backtracked steps gain little while they
+    crawl along a curved valley. A lane that stalls (rejected steps) above that
+    decrement stops unconverged (the max-steps code); one that still gains goes on.
     """
     Y0 = jnp.asarray(Y0, dtype=float) / problems.stretch  # the solver's variable
     B = int(Y0.shape[0])
@@ -224,6 +234,13 @@ def solve_batch(
     cost_acc = np.full(n, np.inf)  # cost at the last accepted step
     since = np.zeros(n, dtype=int)  # steps since the last accepted one
     n_data = lane0.n_data
+    gate = (
+        decrement_tol is not None
+        and chi2_tol is not None
+        and isinstance(solver, optx.AbstractGaussNewton)
+    )
+    stalled = np.zeros(n, dtype=bool)  # stopped by a stall above the decrement gate
+    checked = np.full(n, -(10**9))  # the step of each lane's last decrement check
     k = 0
     while k < max_steps and not done.all():
         if until == "best" and k > 0 and done[int(np.argmin(last))]:
@@ -246,9 +263,20 @@ def solve_batch(
             gain = np.where(new, cost_acc - cost, np.inf)
             tiny = new & (gain < chi2_tol * cost / n_data)
             since = np.where(new, 0, since + 1)
-            small = tiny | (live & (since >= stall) & np.isfinite(cost_acc))
+            stuck = live & (since >= stall) & np.isfinite(cost_acc)
+            small = tiny | stuck
             cost_acc = np.where(new, cost, cost_acc)
             acc_prev = np.where(live, acc, acc_prev)
+            if gate and small.any():
+                ask = small & (k - checked >= _RECHECK)
+                far = np.zeros(n, dtype=bool)
+                if ask.any():
+                    dec = _decrements(dyn, problems.stretch, holder, cost_acc, n_data)
+                    far = ask & ~(dec < decrement_tol)
+                    checked = np.where(ask, k, checked)
+                far |= small & ~ask  # checked too recently: still far
+                stalled |= stuck & far
+                small = (small & ~far) | (stuck & far)
         done = done | (live & (term | (rcode != 0))) | hit | small
         if progress is not None:  # the best lane's accepted steps and residual
             i = int(np.argmin(last[:B]))
@@ -256,7 +284,7 @@ def solve_batch(
             c = float(last[i])
             progress.step(k, acc, float(np.sqrt(max(c, 0.0) / lane0.n_data)) * 1e-6)
     _SEEN.add(id(holder))
-    code = np.where(done, np.where(at_floor, 0, code), MAX_STEPS_CODE)
+    code = np.where(done & ~stalled, np.where(at_floor, 0, code), MAX_STEPS_CODE)
     # a Gauss-Newton-family state holds r and J at its last accepted point (its first
     # step accepts the start, so this needs one step taken)
     if isinstance(solver, optx.AbstractGaussNewton) and k > 0:
@@ -272,6 +300,31 @@ def solve_batch(
         J=np.asarray(J)[:B],
         stopped_at_floor=at_floor[:B],
     )
+
+
+#: Directions whose singular value (unit-norm columns) is below this fraction of the
+#: largest are left out of the decrement: they are 1e6 times less determined than the
+#: best one (a parameter the data do not see), and no Gauss-Newton step acts on them.
+DECREMENT_RCOND = 1e-6
+#: Steps between two decrement checks of one lane in :func:`solve_batch`.
+_RECHECK = 3
+
+
+def _decrements(dyn, stretch, holder, cost, n_data) -> np.ndarray:
+    """Per lane: the Gauss-Newton decrement at the last accepted point, in residual
+    variances cost / n_data (the state's linearisation; columns scaled to norm 1)."""
+    r, J = _final_batch_from_state(dyn, stretch, holder)
+    r, J = np.asarray(r), np.asarray(J)
+    out = np.full(r.shape[0], np.inf)
+    for b in range(r.shape[0]):
+        if not (np.all(np.isfinite(J[b])) and np.isfinite(cost[b]) and cost[b] > 0):
+            continue
+        norms = np.linalg.norm(J[b], axis=0)
+        Jn = J[b][:, norms > 0] / norms[norms > 0]
+        U, s, _ = np.linalg.svd(Jn, full_matrices=False)
+        U = U[:, s > s.max() * DECREMENT_RCOND] if s.size else U
+        out[b] = float(np.sum((U.T @ r[b]) ** 2) / (cost[b] / n_data))
+    return out
 
 
 def compile_batch(Y0, problems: AbstractProblem, solver) -> None:
