@@ -68,3 +68,15 @@ def test_a_constant_offset_leaves_the_drift_in_the_residual(drifting):
 def test_an_unknown_mode_is_refused():
     with pytest.raises(DataError, match="sensor_offset"):
         Recording(np.arange(3.0), np.zeros(3), np.zeros(3), sensor_offset="linear")
+
+
+def test_the_start_scan_of_the_diagnosis_solves_for_the_zero_too(drifting):
+    """`prediction_ssr` (the diagnosis's start scan) ranks a model by the residual that
+    the fits see: with the zero's drift solved for, the true rig is at the noise."""
+    from idm_jax.diagnose._name import prediction_ssr
+
+    model = I.IDM(I.IDMParams(**{k: v for k, v in P.items() if k in ("c_p", "alpha", "d33")}))
+    rec = dataclasses.replace(drifting, sensor_offset="drift", drive_source="held")
+    n = len(rec)
+    assert prediction_ssr(model, [drifting]) > n * (3 * NOISE) ** 2
+    assert prediction_ssr(model, [rec]) < n * (1.2 * NOISE) ** 2

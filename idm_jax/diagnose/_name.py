@@ -57,11 +57,19 @@ def _with_effect(sup: IDM, model: IDM, candidates, name: str, values: dict) -> I
 
 
 def prediction_ssr(model: IDM, recordings) -> float:
-    """Sum of squared residuals [m^2] of the model's predictions (inf if a solve fails)."""
+    """Sum of squared residuals [m^2] of the model's predictions (inf if a solve fails),
+    each recording's unknown sensor zero (`Recording.sensor_offset`) solved for as the
+    fits do."""
     pred = predict(model, recordings)
     if pred is None:
         return math.inf
-    v = sum(float(np.sum((p - r.x) ** 2)) for p, r in zip(pred, recordings))
+    v = 0.0
+    for p, rec in zip(pred, recordings):
+        r = np.asarray(p - rec.x, float)
+        N = offset_columns([rec])
+        if N.shape[1] and np.all(np.isfinite(r)):
+            r = r - N @ np.linalg.lstsq(N, r, rcond=None)[0]
+        v += float(np.sum(r**2))
     return v if np.isfinite(v) else math.inf
 
 
