@@ -19,6 +19,10 @@ class IDMError(Exception):
     """
 
 
+class DesignError(IDMError, ValueError):
+    """A design constraint or option is inconsistent."""
+
+
 class AdaptiveError(IDMError, ValueError):
     """Bad input to the adaptive identification (:mod:`idm_jax.adaptive`)."""
 
