@@ -201,8 +201,12 @@ def solve_batch(
     below `decrement_tol` residual variances, i.e. the linearised optimum lies within
     $\\sqrt{\\text{decrement\\_tol}}$ standard errors in *every* direction. A small gain
     alone does not mean that: damped or backtracked steps gain little while they
-    crawl along a curved valley. A lane that stalls (rejected steps) above that
-    decrement stops unconverged (the max-steps code); one that still gains goes on.
+    crawl along a curved valley. A lane that still gains goes on. A lane that stalls
+    (rejected steps) above that decrement stops: converged for a trust-region solver
+    (Levenberg-Marquardt, Dogleg: after `stall` rejections its steps are short and
+    gradient-like, and that none lowers the sum of squares says the decrement left is
+    below what the residual resolves, e.g. the ODE solver's error), unconverged (the
+    max-steps code) for a line search (its rejected steps were only halved).
     """
     Y0 = jnp.asarray(Y0, dtype=float) / problems.stretch  # the solver's variable
     B = int(Y0.shape[0])
@@ -239,6 +243,7 @@ def solve_batch(
         and chi2_tol is not None
         and isinstance(solver, optx.AbstractGaussNewton)
     )
+    trust_region = gate and isinstance(solver.search, optx.ClassicalTrustRegion)
     stalled = np.zeros(n, dtype=bool)  # stopped by a stall above the decrement gate
     checked = np.full(n, -(10**9))  # the step of each lane's last decrement check
     k = 0
@@ -275,7 +280,8 @@ def solve_batch(
                     far = ask & ~(dec < decrement_tol)
                     checked = np.where(ask, k, checked)
                 far |= small & ~ask  # checked too recently: still far
-                stalled |= stuck & far
+                if not trust_region:
+                    stalled |= stuck & far
                 small = (small & ~far) | (stuck & far)
         done = done | (live & (term | (rcode != 0))) | hit | small
         if progress is not None:  # the best lane's accepted steps and residual
