@@ -131,6 +131,24 @@ def _explained(res: FitResult) -> bool:
     return all(res.rmse[k] <= NOISE_TOLERANCE * res.noise[k] for k in res.rmse)
 
 
+def _refit(params, rec_lists, free, starts, drive, label, solver, *, chi2_tol, **kw):
+    """One batched least-squares run of an identification stage: the stage's ODE solves
+    (:data:`IDENTIFY_CONFIG`), its stop test gated on the decrement (:data:`DECREMENT_TOL`)."""
+    return fit_batch(
+        params,
+        rec_lists,
+        free,
+        starts=starts,
+        drive=drive,
+        config=IDENTIFY_CONFIG,
+        label=label,
+        solver=solver,
+        chi2_tol=chi2_tol,
+        decrement_tol=DECREMENT_TOL,
+        **kw,
+    )
+
+
 def _stage(
     name,
     params,
@@ -156,7 +174,8 @@ def _stage(
     With several drive sources, the starts are screened under each, and the sources are
     refined in the order of their best screened residual until one explains the data to
     within its noise (the better fit is kept if none does). Programs that `ahead`
-    compiles (jobs ``"<name>:screen:<source>"``, ``"<name>:refine:<source>"``) are
+    compiles (jobs ``"<name>:screen:<source>"``, ``"<name>:refine:<source>"``,
+    ``"<name>:whole:<source>"``) are
     waited for, not compiled twice; `screened_drive` is set to the source screened best.
     """
     t0 = time.perf_counter()
@@ -183,20 +202,18 @@ def _stage(
                     flush=True,
                     file=sys.stderr,
                 )
-            res = fit_batch(
+            res = _refit(
                 params,
                 [recs] * len(picked),
                 free,
-                starts=picked,
-                drive=src,
-                config=IDENTIFY_CONFIG,
+                picked,
+                src,
+                f"identify {name}",
+                solver,
+                chi2_tol=chi2_tol,
                 max_steps=max_steps,
                 progress=progress,
-                label=f"identify {name}",
-                solver=solver,
                 until="best",
-                chi2_tol=chi2_tol,
-                decrement_tol=DECREMENT_TOL,
             )
             refined += len(picked)
             best = min(res, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
@@ -208,19 +225,19 @@ def _stage(
             break
     if whole is not None:
         ahead.wait(f"{name}:whole:{drive}", f"{name}:whole:*")
-        top = fit_batch(
+        start = [{n: top.values[n] for n in free}]
+        label = f"identify {name} (whole recordings)"
+        top = _refit(
             params,
             [whole],
             free,
-            starts=[{n: top.values[n] for n in free}],
-            drive=drive,
-            config=IDENTIFY_CONFIG,
+            start,
+            drive,
+            label,
+            solver,
+            chi2_tol=chi2_tol,
             max_steps=max_steps,
             progress=progress,
-            label=f"identify {name} (whole recordings)",
-            solver=solver,
-            chi2_tol=chi2_tol,
-            decrement_tol=DECREMENT_TOL,
         )[0]
     st = Stage(
         name=name,
@@ -408,18 +425,17 @@ def identify(
     t3 = time.perf_counter()
 
     def joint(solver_, label, stretch=None):
-        return fit_batch(
+        return _refit(
             current,
             [recordings],
             list(free),
-            drive=chosen,
-            max_steps=max_steps,
-            config=IDENTIFY_CONFIG,
-            progress=progress,
-            label=label,
-            solver=solver_,
+            None,
+            chosen,
+            label,
+            solver_,
             chi2_tol=CHI2_TOL,
-            decrement_tol=DECREMENT_TOL,
+            max_steps=max_steps,
+            progress=progress,
             stretch=stretch,
         )[0]
 
