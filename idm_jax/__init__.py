@@ -32,7 +32,9 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "_config": ("X64Error", "enable_x64"),
     "_friction": ("leuven_bristle_rate", "leuven_force", "stribeck"),
     "_hysteresis": ("bouc_wen_rate",),
-    "_model": ("AbstractEffect", "FixedBody", "IDM"),
+    "_model": ("AbstractEffect", "FixedBody", "IDM", "QuasiStatic"),
+    "_rig": ("drive_bandwidth", "pe_resonance", "rig_form"),
+    "_simulate_qs": ("simulate_quasi_static",),
     "_params": (
         "CHOSEN_BOUC_WEN",
         "LITERAL_BOUC_WEN",
@@ -174,13 +176,23 @@ if TYPE_CHECKING:  # what static tools (mypy, mkdocstrings) see
         stribeck as stribeck,
     )
     from ._hysteresis import bouc_wen_rate as bouc_wen_rate
-    from ._model import IDM as IDM, AbstractEffect as AbstractEffect, FixedBody as FixedBody
+    from ._model import (
+        IDM as IDM,
+        AbstractEffect as AbstractEffect,
+        FixedBody as FixedBody,
+        QuasiStatic as QuasiStatic,
+    )
     from ._params import (
         CHOSEN_BOUC_WEN as CHOSEN_BOUC_WEN,
         LITERAL_BOUC_WEN as LITERAL_BOUC_WEN,
         PARAMETER_TABLE as PARAMETER_TABLE,
         IDMParams as IDMParams,
         ParameterError as ParameterError,
+    )
+    from ._rig import (
+        drive_bandwidth as drive_bandwidth,
+        pe_resonance as pe_resonance,
+        rig_form as rig_form,
     )
     from ._sharding import (
         batch_mesh as batch_mesh,
@@ -200,6 +212,7 @@ if TYPE_CHECKING:  # what static tools (mypy, mkdocstrings) see
         simulate_final as simulate_final,
         simulate_fixed_body as simulate_fixed_body,
     )
+    from ._simulate_qs import simulate_quasi_static as simulate_quasi_static
     from ._unrolled import (
         UnrolledDopri5 as UnrolledDopri5,
         UnrolledDopri8 as UnrolledDopri8,

@@ -84,10 +84,12 @@ class Identification:
 
 
 def _period_blocks(recordings) -> list[np.ndarray]:
-    """Sample indices of every drive period of every recording (in the stacked order)."""
+    """Indices, among the fitted samples (:meth:`~idm_jax.io.Recording.fit_weights`)
+    in the stacked order, of every drive period of every recording."""
     blocks, i = [], 0
     for rec in recordings:
-        n = len(rec)
+        fitted = np.flatnonzero(rec.fit_weights() > 0)
+        n = fitted.size
         per = max(int(round(rec.period() / rec.dt)), 8)
         edges = list(range(0, n, per))
         blocks += [np.arange(i + a, i + min(a + per, n)) for a in edges if n - a >= per // 2]
@@ -101,7 +103,9 @@ def _robust(final: FitResult, recordings) -> FitResult:
     blocks = _period_blocks(recordings)
     if len(blocks) <= 2 * len(final.names) or not np.all(np.isfinite(final.jacobian)):
         return final
-    r = np.concatenate([final.residuals[rec.name] for rec in recordings])
+    r = np.concatenate([final.residuals[rec.name][rec.fit_weights() > 0] for rec in recordings])
+    if r.size != final.jacobian.shape[0]:  # weights other than the recordings' own
+        return final
     rob = robust_stderr(final.jacobian, r, blocks)
     stderr = {n: float(max(final.stderr[n], rob[i])) for i, n in enumerate(final.names)}
     specs = make_specs(as_idm(final.model), final.names)

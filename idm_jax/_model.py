@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._hysteresis import bouc_wen_rate
 from ._params import IDMParams
 from ._vector_field import STATE_SCALE, fixed_body_rates, idm_rates
 from .waveforms import Drive
@@ -257,4 +258,97 @@ class FixedBody(eqx.Module):
         for e, ye in zip(self.effects, ext):
             if e.acts_on_fixed_body:
                 x = e.measure(t, x, core, ye, self.params)
+        return x
+
+
+class QuasiStatic(eqx.Module):
+    r"""The fixed-body rig far below the PE's resonance: state $(h, \ldots)$.
+
+    When the drive is slow against the PE's mode ($f_p = \sqrt{k_p/m_p}/2\pi$ far
+    above the drive's bandwidth, :func:`idm_jax.rig_form`), the inertia and damping
+    of eq. (6) are negligible and the PE end follows its free stroke,
+
+    $$x_p = d_{33} V - h + S,$$
+
+    with $h$ from eq. (3) and $S$ the effects' extra stroke (creep). The model has no
+    $k_p$, $m_p$ or $c_p$ and no time scale of its own: a 1 Hz record at kHz sampling
+    costs a step per sample, where eq. (6) would need microsecond steps. The effects
+    that act on a fixed body act here through the same hooks (the amplifier on $V$,
+    creep on $S$, rate dependence on $dh$, the sensor on the reading); they see the
+    core state as $(x_p, 0, h)$.
+    """
+
+    params: IDMParams
+    effects: tuple[AbstractEffect, ...] = ()
+
+    def __init__(self, params: IDMParams | None = None, effects=()):
+        self.params = IDMParams() if params is None else params
+        self.effects = tuple(effects)
+
+    @property
+    def n_states(self) -> int:
+        return 1 + sum(e.n_states for e in self.effects)
+
+    @property
+    def state_scale(self):
+        scales = [1e-6]
+        for e in self.effects:
+            scales.extend(e.state_scale)
+        return jnp.asarray(scales, dtype=float)
+
+    def initial_state(self):
+        return _initial_state(1, self.effects, self.params)
+
+    def split(self, y):
+        return _split_state(y, 1, self.effects)
+
+    def _active(self, ext):
+        return [(e, ye) for e, ye in zip(self.effects, ext) if e.acts_on_fixed_body]
+
+    def _view(self, t, core, active, V):
+        """(V_pe, dV-less view (x_p, 0, h)) of the rig at commanded voltage V."""
+        p = self.params
+        for e, ye in active:
+            V, _ = e.pe_voltage(t, V, 1.0, 0.0, ye, p)
+        S = sum(e.stroke(t, ye, V, p) for e, ye in active)
+        h = core[0]
+        return V, jnp.stack([p.d33 * V - h + S, jnp.zeros_like(h), h])
+
+    def rates(self, tau, y, d: Drive):
+        core, ext = self.split(y)
+        t, V, dV, p = d.t, d.V, d.dV, self.params
+        active = self._active(ext)
+        for e, ye in active:
+            V, dV = e.pe_voltage(t, V, d.dt, dV, ye, p)
+        S = sum(e.stroke(t, ye, V, p) for e, ye in active)
+        h = core[0]
+        view = jnp.stack([p.d33 * V - h + S, jnp.zeros_like(h), h])
+        dh = bouc_wen_rate(h, dV, p.alpha, p.beta, p.gamma, p.d33)
+        for e, ye in active:
+            dh = e.hysteresis_increment(t, h, ye, d.dt, dV, dh, p)
+        parts = [jnp.stack([dh])]
+        for e, ye in zip(self.effects, ext):
+            if e.acts_on_fixed_body:
+                parts.append(e.state_rates(t, view, ye, V, d.dt, dV, p))
+            else:
+                parts.append(jnp.zeros(e.n_states))
+        return jnp.concatenate(parts)
+
+    def x_p(self, t, y, V):
+        """The PE end's position [m] at commanded voltage `V`."""
+        core, ext = self.split(y)
+        return self._view(t, core, self._active(ext), V)[1][0]
+
+    def pe_voltage(self, t, y, V):
+        _, ext = self.split(y)
+        return self._view(t, y[:1], self._active(ext), V)[0]
+
+    def measure(self, t, y, V):
+        """What the displacement sensor reads of the PE end [m] at commanded `V`."""
+        core, ext = self.split(y)
+        active = self._active(ext)
+        _, view = self._view(t, core, active, V)
+        x = view[0]
+        for e, ye in active:
+            x = e.measure(t, x, view, ye, self.params)
         return x

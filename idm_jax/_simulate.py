@@ -27,7 +27,7 @@ from ._config import require_x64
 from ._errors import IDMError
 from ._fold import fold_args, guard, with_folds
 from ._friction import leuven_bristle_rate
-from ._model import IDM, FixedBody
+from ._model import IDM, FixedBody, QuasiStatic
 from ._params import IDMParams
 from .waveforms import AbstractWaveform
 
@@ -303,8 +303,8 @@ def _as_model(params, cls):
         return params
     if params is None or isinstance(params, IDMParams):
         return cls(params)
-    if cls is FixedBody and isinstance(params, IDM):
-        return FixedBody(params.params, params.effects)
+    if cls in (FixedBody, QuasiStatic) and isinstance(params, (IDM, FixedBody, QuasiStatic)):
+        return cls(params.params, params.effects)
     raise TypeError(f"expected IDMParams or {cls.__name__}, got {type(params).__name__}")
 
 

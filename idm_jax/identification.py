@@ -57,6 +57,7 @@ from ._multistart import (
     with_extra,
 )
 from ._params import PARAMETER_TABLE, IDMParams
+from ._rig import rig_form
 from .fit import MAX_STEPS, ODE_FAILED, SOLVER_FAILED, FitError, FitResult, fit_batch
 from .fit._solve import DECREMENT_RCOND, check_solver
 from .fit._solvers import GaussNewtonArmijo
@@ -118,11 +119,18 @@ def _stretch(free, params, results) -> np.ndarray:
     return np.exp(np.mean(np.log(c))) / c
 
 
-def default_free(recordings, known=()) -> tuple[str, ...]:
+def default_free(recordings, known=(), params: IDMParams | None = None) -> tuple[str, ...]:
     """The parameters :func:`identify` fits by default: :data:`DEFAULT_FREE` minus the
-    friction when there is no stepping recording, minus the `known` ones."""
+    friction when there is no stepping recording, minus `c_p` when every recording is
+    a quasi-static fixed-body one (:func:`idm_jax.rig_form`: the PE's damping does not
+    act there), minus the `known` ones."""
     kinds = {r.experiment for r in recordings}
     free = HYSTERESIS + (FRICTION if "stepping" in kinds else ())
+    p = IDMParams() if params is None else params
+    if isinstance(known, dict) and known:
+        p = p.replace(**known)
+    if all(rig_form(r, p) == "quasi_static" for r in recordings):
+        free = tuple(n for n in free if n != "c_p")
     return tuple(n for n in free if n not in set(known))
 
 
@@ -314,7 +322,7 @@ def identify(
     known = dict(known or {})
     params = IDMParams() if params is None else params
     params = params.replace(**known) if known else params
-    free = default_free(recordings, known) if free is None else tuple(free)
+    free = default_free(recordings, known, params) if free is None else tuple(free)
     clash = sorted(set(free) & set(known))
     if clash:
         raise FitError(f"{', '.join(clash)}: given as known, so not fitted; drop them from free")
@@ -326,7 +334,12 @@ def identify(
     fixed = [r for r in recordings if r.experiment == "fixed_body"]
     stepping = [r for r in recordings if r.experiment == "stepping"]
     has_drive = all(bool(r.drive) for r in recordings)
-    candidates = [drive] if drive != "auto" else (["held", "drive"] if has_drive else ["held"])
+    # a slow record (the quasi-static rig) shows the half sample by which a hold delays
+    # the command: there the V column may be a monitor of the PE's voltage, not the DA
+    # converter's staircase, and its linear interpolation is screened too
+    slow = all(rig_form(r, params) == "quasi_static" for r in recordings)
+    auto = ["held", "drive"] if has_drive else (["held", "linear"] if slow else ["held"])
+    candidates = [drive] if drive != "auto" else auto
     stages: list[Stage] = []
     stage_fits: list[FitResult] = []
     n_tried = 0

@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import IDMError
+from ._split import ROLES, check_window, parse_split, window_mask
 
 SENSOR_RANGE = 25e-6  # +-25 um capacitive gap sensor (Section 4)
 V_LIMIT = 200.0  # amplifier output range +-200 V
@@ -73,6 +74,7 @@ DRIVE_SOURCES = ("auto", "drive", "held", "linear")
 #: nothing, an unknown constant zero, or an unknown zero that drifts linearly in time.
 SENSOR_OFFSETS = ("none", "constant", "drift")
 REQUIRED = ("t", "V", "x")
+RIG_FORMS = ("auto", "dynamic", "quasi_static")
 LIMIT_KEYS = ("V_max", "x_max")  # case.json "limits": the amplifier's |V|, the sensor's |x|
 
 
@@ -105,6 +107,20 @@ class Recording:
     #: ``"drift"`` (c0 + c1 t): nuisance parameters solved in closed form in every fit
     #: (projected out of the residual), never reported as physics
     sensor_offset: str = "none"
+    #: ``"fit"`` (fitted in its fit window) or ``"validate"`` (never fitted, only
+    #: predicted): case.json's ``role``
+    role: str = "fit"
+    #: (t0, t1) [s] on the recording's time axis: the samples a fit weighs (None: all)
+    fit_window: tuple[float, float] | None = None
+    #: (t0, t1) [s]: the samples a held-out error is measured on (None: none, or the
+    #: whole record for ``role="validate"``)
+    validate_window: tuple[float, float] | None = None
+    #: constants of this run (model symbols) that replace the case's for this recording
+    parameters: dict[str, float] = dataclasses.field(default_factory=dict)
+    #: the fixed-body rig's form in a simulation: ``"auto"`` (:func:`idm_jax.rig_form`
+    #: decides from the drive's bandwidth and the PE's resonance), ``"dynamic"``
+    #: (eq. 6) or ``"quasi_static"`` (:class:`idm_jax.QuasiStatic`)
+    rig: str = "auto"
 
     def __post_init__(self):
         if self.sensor_offset not in SENSOR_OFFSETS:
@@ -112,6 +128,21 @@ class Recording:
                 f"{self.name}: sensor_offset {self.sensor_offset!r} is unknown: use one of "
                 f"{SENSOR_OFFSETS}"
             )
+
+    def fit_weights(self) -> np.ndarray:
+        """Per-sample weights of a fit: 1 in the fit window (everywhere without one), 0
+        elsewhere and everywhere for ``role="validate"``."""
+        if self.role == "validate":
+            return np.zeros(len(self))
+        if self.fit_window is None:
+            return np.ones(len(self))
+        return window_mask(self.t, self.fit_window).astype(float)
+
+    def validate_mask(self) -> np.ndarray:
+        """The samples a held-out error is measured on (see :attr:`validate_window`)."""
+        if self.validate_window is not None:
+            return window_mask(self.t, self.validate_window)
+        return np.full(len(self), self.role == "validate")
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -148,7 +179,8 @@ class Recording:
 
     def period(self) -> float:
         """The drive's period T [s]: the `drive` object's (3 ms, Table 1, if it gives
-        none), else the lag of the first maximum of V's autocorrelation past 0.2 ms."""
+        none), else the lag of the largest maximum of V's autocorrelation past 0.2 ms
+        and past its first negative lobe."""
         if self.drive:
             return float(self.drive.get("T", 3e-3))
         V = self.V - np.mean(self.V)
@@ -157,6 +189,10 @@ class Recording:
         lo = max(int(2e-4 / self.dt), 2)
         if n // 2 + 1 <= lo:
             return float(self.t[-1] - self.t[0])
+        # past the first negative lobe: an oversampled slow drive's autocorrelation
+        # falls from its first lags, which would otherwise be the maximum
+        neg = np.flatnonzero(ac[lo : n // 2 + 1] < 0)
+        lo = lo + int(neg[0]) if neg.size else lo
         return float((lo + int(np.argmax(ac[lo : n // 2 + 1]))) * self.dt)
 
     def cycles(self, source: str = "auto") -> int:
@@ -449,6 +485,39 @@ def _read_limits(cj: Path, meta: dict) -> dict[str, float]:
     return {k: float(v) for k, v in limits.items()}
 
 
+def _read_entry_extras(cj: Path, j: int, item: dict, rec: Recording, case_split: dict):
+    """A recording entry's ``role``, ``fit_split``, ``parameters`` and ``rig``."""
+    from ._params import PARAMETER_TABLE
+
+    where = f"{cj}: recordings[{j}]"
+    role = item.get("role", "fit")
+    if role not in ROLES:
+        raise DataError(f"{where}.role is {role!r}; use 'fit' or 'validate'")
+    rig = item.get("rig", "auto")
+    if rig not in RIG_FORMS:
+        raise DataError(f"{where}.rig is {rig!r}; use one of {', '.join(map(repr, RIG_FORMS))}")
+    own = parse_split(f"{where}", item.get("fit_split"), DataError)
+    # a validation-only record is predicted whole unless its own entry says otherwise
+    split = own if (own or role == "validate") else case_split
+    params = item.get("parameters", {}) or {}
+    if not isinstance(params, dict):
+        raise DataError(f"{where}.parameters must be an object of symbol: value")
+    unknown = [k for k in params if k not in PARAMETER_TABLE]
+    if unknown:
+        raise DataError(f"{where}.parameters: unknown symbol(s) {unknown}; use the model's")
+    bad = [k for k, v in params.items() if not _number(v)]
+    if bad:
+        raise DataError(f"{where}.parameters: {bad} must be finite numbers")
+    rec.role, rec.rig = role, rig
+    rec.parameters = {k: float(v) for k, v in params.items()}
+    if role == "fit" and "fit" in split:
+        check_window(f"{where} ({rec.name})", rec.t, "fit", split["fit"], DataError)
+        rec.fit_window = split["fit"]
+    if "validate" in split:
+        check_window(f"{where} ({rec.name})", rec.t, "validate", split["validate"], DataError)
+        rec.validate_window = split["validate"]
+
+
 def read_case(path) -> Case:
     """Read and validate a case folder (``case.json`` plus its recordings).
 
@@ -489,6 +558,7 @@ def read_case(path) -> Case:
             f"{cj}: parameter(s) {bad} must be finite numbers, got {[params[k] for k in bad]}"
         )
     limits = _read_limits(cj, meta)
+    case_split = parse_split(str(cj), meta.get("fit_split"), DataError)
     v_limit, sensor_range = limits.get("V_max", V_LIMIT), limits.get("x_max", SENSOR_RANGE)
     root = path.resolve()
     out: list[Recording] = []
@@ -542,6 +612,9 @@ def read_case(path) -> Case:
         )
         out[-1].name = name
         out[-1].sensor_offset = offset
+        _read_entry_extras(cj, j, item, out[-1], case_split)
+    if all(r.role == "validate" for r in out):
+        raise DataError(f'{cj}: every recording has role "validate": nothing is left to fit')
     return Case(
         path=path,
         description=str(meta.get("description", "")),
@@ -581,6 +654,19 @@ def write_case(
             item["drive"] = rec.drive
         if rec.sensor_offset != "none":
             item["sensor_offset"] = rec.sensor_offset
+        if rec.role != "fit":
+            item["role"] = rec.role
+        if rec.rig != "auto":
+            item["rig"] = rec.rig
+        if rec.parameters:
+            item["parameters"] = dict(rec.parameters)
+        split = {
+            k: list(w)
+            for k, w in (("fit", rec.fit_window), ("validate", rec.validate_window))
+            if w is not None
+        }
+        if split:
+            item["fit_split"] = split
         items.append(item)
     meta: dict[str, Any] = {
         "description": description,

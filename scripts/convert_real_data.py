@@ -11,14 +11,16 @@ sense: x is the actuator's own displacement, there is no sliding body.
   3.0 s (the drive starts at 3.257 s; 0.25 s of rest stay in the record), decimated
   by 5 to 1 kHz (every 5th sample; the drive is a 1 Hz sine, the displacement is smooth
   at this scale). x: micrometres -> metres, unchanged otherwise (its -1.7 um rest
-  offset is kept: the fit has an offset parameter x0).
+  offset is kept: the fits solve for the sensor's zero). The time axis is the source's,
+  and ``fit_split`` is the source model's protocol: fit 7-9 s, validate 9-10 s.
 - piezo_micromanipulator_dbo: Model_Vi_Do.csv (identification record) and
   Test_Vi_Do_Di.csv (a second record with an inverse-compensated drive), 200 Hz, kept
   whole. V is the amplifier *input* (0..3.6 V; the gain to the piezo is not
   documented), so a fitted d33 is in metres per input volt. x: the capacitive sensor
   (um) minus the mid-range of the identification record (-98.35 um; the sensor reads an
   absolute gap), in metres, so that the record sits inside +-25 um. The record starts
-  mid-sine with an unknown hysteresis state, so the fit part begins at 2 s.
+  mid-sine with an unknown hysteresis state, so the fit part begins at 2 s. The second
+  record (an inverse-compensated drive) has ``role: validate``: never fitted.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ def convert_sindy(src: Path, out: Path, force: bool):
     keep = t >= 3.0
     t, x_um, V = t[keep][::5], x_um[keep][::5], V[keep][::5]
     rec = Recording(
-        t=t - t[0],
+        t=t,
         V=V,
         x=x_um * 1e-6,
         name="actuator_150V_1Hz.csv",
@@ -50,7 +52,7 @@ def convert_sindy(src: Path, out: Path, force: bool):
             "source: github.com/chandratue/SmartHysteresis @ e7672dab, "
             "Data/hysteresis_v_150_1hz.csv (MIT); see PROVENANCE.md",
             "converted by scripts/convert_real_data.py: t >= 3.0 s, every 5th sample "
-            "(5 kHz -> 1 kHz), t shifted to start at 0, x um -> m",
+            "(5 kHz -> 1 kHz), t on the source's axis, x um -> m",
         ],
     )
     write_case(
@@ -62,7 +64,8 @@ def convert_sindy(src: Path, out: Path, force: bool):
         "record with no mechanism around it.",
         extra_meta={
             "source": "../shared/data/real/piezo_actuator_150V_1Hz_sindy",
-            "fit_split": {"fit": [0.0, 3.25], "validate": [3.25, 7.0]},
+            # the protocol of the source's own model (Chandra et al., Exp6_Real_Piezo.py)
+            "fit_split": {"fit": [7.0, 9.0], "validate": [9.0, 10.0]},
         },
     )
     return [rec]
@@ -92,6 +95,7 @@ def convert_dbo(src: Path, out: Path, force: bool):
                 ],
             )
         )
+    recs[1].role = "validate"  # the compensated drive: predicted with the model's values
     write_case(
         out,
         recs,

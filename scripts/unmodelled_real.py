@@ -37,9 +37,11 @@ def main(argv=None):
         split = meta.get("fit_split", {})
         case = io.read_case(case_dir)
         for rec in case.recordings:
-            t = rec.t - rec.t[0]
-            fw = tuple(split.get("fit", (0.0, 0.5 * float(t[-1]))))
-            vw = tuple(split.get("validate", (fw[1], float(t[-1]) + 1)))
+            # fit_split is on the recording's own time axis; close_gap_rig's windows
+            # are from the recording's start
+            t, t0 = rec.t - rec.t[0], float(rec.t[0])
+            fw = tuple(v - t0 for v in split.get("fit", (t0, t0 + 0.5 * float(t[-1]))))
+            vw = tuple(v - t0 for v in split.get("validate", (fw[1] + t0, t0 + float(t[-1]) + 1)))
             t0 = time.perf_counter()
             out = close_gap_rig(rec, fw, validate_window=vw, max_steps=args.max_steps)
             L = out["learned"]

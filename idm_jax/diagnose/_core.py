@@ -15,6 +15,7 @@ from .. import effects as E
 from .._model import IDM
 from .._multistart import IDENTIFY_CONFIG
 from .._params import IDMParams
+from .._rig import drive_bandwidth, pe_resonance, rig_form
 from .._simulate import SimulationError
 from ..fit import FitError, fit
 from ..fit._specs import as_idm
@@ -26,11 +27,13 @@ from ._name import (
     Score,
     bic,
     fit_fields,
+    fitted_mask,
     loo_ssr,
     probe_columns,
     scan_start,
     score_tests,
 )
+from ._validate import has_validation, validate_rmse
 
 # ---- the decision rule (calibrated on the concealed cases, see docs/diagnosis.md)
 #: a fit "explains the data" when its rmse is within this factor of the noise floor
@@ -93,6 +96,11 @@ class Diagnosis:
     timings: dict
     # the learned term's description when unmodelled (idm_jax.neural.close_gap)
     learned: dict | None = None
+    # held-out RMS errors [m] over the validate windows and recordings (fit_split,
+    # role): {"baseline": ..., "final": ...}; None when the case validates nothing
+    validate: dict | None = None
+    # how each fixed-body recording's rig is simulated (idm_jax.rig_form)
+    rig: dict = dataclasses.field(default_factory=dict)
 
     def report(self) -> dict:
         """The diagnosis report (docs/data-formats.md), exactly its keys."""
@@ -117,6 +125,25 @@ def _offset_mode(mode: str, rec) -> str:
     if mode == "auto":
         return "drift" if rec.experiment == "fixed_body" else "constant"
     return mode
+
+
+def _seen(recs, res):
+    """(recordings, residuals, predictions) cut to the samples the fits see (fit_split,
+    role): what :func:`locate` is given."""
+    out, r, p = [], {}, {}
+    for rec in recs:
+        m = rec.fit_weights() > 0
+        if not m.any():
+            continue
+        out.append(dataclasses.replace(rec, t=rec.t[m], V=rec.V[m], x=rec.x[m]))
+        r[rec.name], p[rec.name] = res.residuals[rec.name][m], res.predictions[rec.name][m]
+    return out, r, p
+
+
+def _noise(res, recs) -> float:
+    """The noise floor of a fit's residual on the samples it saw."""
+    seen = [(r, r.fit_weights() > 0) for r in recs]
+    return noise_floor([res.residuals[r.name][m] for r, m in seen if m.any()])
 
 
 def _rho(res, sigma):
@@ -296,13 +323,23 @@ def diagnose(
     case = dataclasses.replace(case, recordings=recs)
     candidates = tuple(E.VOCABULARY if candidates is None else candidates)
     params = IDMParams(**case.parameters)
+    rig = {r.name: rig_form(r, params) for r in recs if r.experiment == "fixed_body"}
+    for r in recs:
+        if rig.get(r.name) == "quasi_static":
+            _log(
+                progress,
+                f"{r.name}: drive bandwidth {drive_bandwidth(r.t, r.V):.3g} Hz, the PE's mode "
+                f"at {pe_resonance(params):.3g} Hz: the quasi-static rig (x_p = d33 V - h)",
+                t0,
+            )
+    validating = has_validation(recs)
     stepping = any(r.experiment == "stepping" for r in recs)
     if not stepping:  # the rig has no friction
         candidates = tuple(c for c in candidates if E.get_effect(c).acts_on_fixed_body)
-    n = sum(len(r) for r in recs)
+    n = int(fitted_mask(recs).sum())  # the samples the fits see (fit_split, role)
 
     # 1. the paper's model, every parameter the recordings excite (no start values)
-    free = default_free(recs, case.parameters) if free is None else tuple(free)
+    free = default_free(recs, case.parameters, params) if free is None else tuple(free)
     if not free:
         raise FitError("every baseline parameter is fixed by the case: nothing to fit")
     _log(
@@ -324,7 +361,7 @@ def diagnose(
     base = dataclasses.replace(ident.fit, model=as_idm(ident.fit.model))
     _log(progress, f"the command is modelled as {ident.drive!r}", t0)
     timings["baseline_fit"] = time.perf_counter() - t0
-    sigma = noise_floor(list(base.residuals.values()))
+    sigma = _noise(base, recs)
     _log(
         progress,
         f"baseline rmse {base.rmse_total:.3g} m, noise floor {sigma:.3g} m "
@@ -332,8 +369,13 @@ def diagnose(
         t0,
     )
 
+    v_cur = validate_rmse(base.model, recs) if validating else None
+    v_base = v_cur
+    if validating:
+        _log(progress, f"baseline held-out rmse {v_base:.3g} m (the validate samples)", t0)
+
     # 2. locate
-    loc = locate(recs, base.residuals, base.predictions, noise=sigma)
+    loc = locate(*_seen(recs, base), noise=sigma)
     _log(progress, loc.headline(), t0)
 
     # 3. name, greedily
@@ -378,7 +420,7 @@ def diagnose(
         todo += [s for s in sig[len(todo) : TOP_CLOSE_MAX] if s.lm >= TOP_CLOSE * todo[0].lm]
         fits = []
         ssr0 = current.cost
-        loo0 = loo_ssr(current, recs)
+        loo0 = 0.0 if validating else loo_ssr(current, recs)
         for s in todo:
             if (
                 fits
@@ -421,26 +463,34 @@ def diagnose(
             if np.isfinite(res.cost):
                 fits.append((s.effect, res))
                 # a better fit gives a less biased noise estimate
-                sigma = min(sigma, noise_floor(list(res.residuals.values())))
+                sigma = min(sigma, _noise(res, recs))
         if fits:  # the best refit stopped short of the noise: a local minimum? restart it
             i_best = min(range(len(fits)), key=lambda i: fits[i][1].cost)
             name, res = fits[i_best]
             if _rho(res, sigma) > RHO_OK:
                 res = _restart(name, res, recs, rtol, atol, refit_steps, progress, t0, sigma)
                 fits[i_best] = (name, res)
-                sigma = min(sigma, noise_floor(list(res.residuals.values())))
+                sigma = min(sigma, _noise(res, recs))
         excess0 = max(ssr0 - n * sigma**2, 1e-300)
         tried = []
         for name, res in fits:
             k0, k1 = len(current.names), len(res.names)
             dbic = bic(res.cost, n, k1) - bic(ssr0, n, k0)
             explained = (ssr0 - res.cost) / excess0
-            loo_ratio = loo_ssr(res, recs) / max(loo0, 1e-300)
             # practical significance: the removed energy matters against the noise's
             practical = (ssr0 - res.cost) / max(n * sigma**2, 1e-300)
             # the held-out veto, always: a fit that explains the recordings it saw but
-            # not the device is not an effect of the device
-            loo_ok = loo_ratio < LOO_MAX
+            # not the device is not an effect of the device. With validate samples
+            # (fit_split, role) the prediction error there must drop; else the
+            # leave-one-recording-out error must not grow by LOO_MAX
+            v_new = validate_rmse(res.model, recs) if validating else None
+            if validating:
+                loo_ratio = (v_new / max(v_cur, 1e-300)) ** 2 if v_new is not None else math.inf
+                loo_ok = loo_ratio < 1.0
+                _log(progress, f"  {name}: held-out rmse {v_cur:.3g} -> {v_new:.3g} m", t0)
+            else:
+                loo_ratio = loo_ssr(res, recs) / max(loo0, 1e-300)
+                loo_ok = loo_ratio < LOO_MAX
             ok = (
                 dbic < -DBIC_MIN
                 and explained >= EXPLAIN_MIN
@@ -473,6 +523,7 @@ def diagnose(
         best = min(good, key=lambda st: st.delta_bic)
         accepted.append(best)
         current = best.fit
+        v_cur = validate_rmse(current.model, recs) if validating else None
         cur_free = list(best.fit.names)
         remaining.remove(best.effect)
 
@@ -509,6 +560,9 @@ def diagnose(
             case, current.model, noise=sigma, progress=progress, **(learn_options or {})
         )
         timings["learned"] = time.perf_counter() - tl
+    validate = None
+    if validating:
+        validate = {"baseline": v_base, "final": validate_rmse(current.model, recs)}
     timings["total"] = time.perf_counter() - t0
     _log(progress, f"done in {timings['total']:.0f} s", t0)
     return Diagnosis(
@@ -525,4 +579,6 @@ def diagnose(
         time_s=timings["total"],
         timings=timings,
         learned=learned,
+        validate=validate,
+        rig=rig,
     )

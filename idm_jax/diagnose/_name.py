@@ -56,6 +56,11 @@ def _with_effect(sup: IDM, model: IDM, candidates, name: str, values: dict) -> I
     return eqx.tree_at(lambda mm: mm.effects[j], sup, eff)
 
 
+def fitted_mask(recordings) -> np.ndarray:
+    """The samples the fits see (:meth:`~idm_jax.io.Recording.fit_weights`), stacked."""
+    return np.concatenate([r.fit_weights() > 0 for r in recordings])
+
+
 def prediction_ssr(model: IDM, recordings) -> float:
     """Sum of squared residuals [m^2] of the model's predictions (inf if a solve fails),
     each recording's unknown sensor zero (`Recording.sensor_offset`) solved for as the
@@ -65,8 +70,9 @@ def prediction_ssr(model: IDM, recordings) -> float:
         return math.inf
     v = 0.0
     for p, rec in zip(pred, recordings):
-        r = np.asarray(p - rec.x, float)
-        N = offset_columns([rec])
+        seen = rec.fit_weights() > 0  # the samples a fit sees (fit_split, role)
+        r = np.asarray(p - rec.x, float)[seen]
+        N = offset_columns([rec])[seen]
         if N.shape[1] and np.all(np.isfinite(r)):
             r = r - N @ np.linalg.lstsq(N, r, rcond=None)[0]
         v += float(np.sum(r**2))
@@ -81,7 +87,8 @@ def probe_columns(model: IDM, candidates, recordings, progress=None, config=None
     base = predict(sup, recordings, config)
     if base is None:
         raise SimulationError("the current model cannot be simulated for the score tests")
-    base = np.concatenate(base)
+    seen = fitted_mask(recordings)
+    base = np.concatenate(base)[seen]
     cols = {}
     for c in candidates:
         cls = E.get_effect(c)
@@ -91,7 +98,7 @@ def probe_columns(model: IDM, candidates, recordings, progress=None, config=None
             if p is None:
                 continue
             fields.append(field)
-            J.append((np.concatenate(p) - base) / float(val))
+            J.append((np.concatenate(p)[seen] - base) / float(val))
         if fields:
             cols[c] = (tuple(fields), np.stack(J, axis=1))
         if progress:
@@ -126,10 +133,11 @@ class Score:
 
 def score_tests(fitres, recordings, cols: dict, sigma: float) -> list[Score]:
     """Score test of every candidate (module docstring), best first."""
-    r = np.concatenate([fitres.residuals[rec.name] for rec in recordings])
+    seen = fitted_mask(recordings)  # the Jacobian's and the columns' rows
+    r = np.concatenate([fitres.residuals[rec.name] for rec in recordings])[seen]
     n = r.size
     # the baseline's directions: its parameters' and the sensor offsets' it solved for
-    Q = _orth(np.hstack([np.asarray(fitres.jacobian), offset_columns(recordings)]))
+    Q = _orth(np.hstack([np.asarray(fitres.jacobian), offset_columns(recordings)[seen]]))
     excess = max(float(r @ r) - n * sigma**2, 1e-300)  # share at most 1 below the noise
     out = []
     for c, (fields, Je) in cols.items():
@@ -182,6 +190,9 @@ def start_effect(name: str, step: dict):
 #: (linear parameters: both signs; log parameters: a factor 3 apart)
 SCAN_LINEAR = (-10.0, -3.0, -1.0, -0.3, 0.3, 1.0, 3.0, 10.0)
 SCAN_LOG = (0.1, 0.3, 1.0, 3.0, 10.0)
+#: multiples of the typical scale scanned for an effect's shape parameters (a time
+#: constant: 2 ms to 2 s for creep's typical 20 ms)
+SCAN_SHAPE = (0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
 
 
 def scan_start(model: IDM, candidates, name: str, step: dict, recordings):
@@ -205,13 +216,26 @@ def scan_start(model: IDM, candidates, name: str, step: dict, recordings):
 
     base = {f: float(getattr(gn, f)) for f in fields}
     best, best_ssr = base, ssr(base)
+
+    def scan(field, multiples):
+        nonlocal best, best_ssr
+        typical = cls.param_info.get(field, ("linear", 1.0))[1]
+        for m in multiples:
+            vals = dict(best, **{field: m * typical})
+            s = ssr(vals)
+            if s < best_ssr:
+                best, best_ssr = vals, s
+
     main = fields[0]
-    transform, typical = cls.param_info.get(main, ("linear", 1.0))
-    for m in SCAN_LOG if transform == "log" else SCAN_LINEAR:
-        vals = dict(base, **{main: m * typical})
-        s = ssr(vals)
-        if s < best_ssr:
-            best, best_ssr = vals, s
+    main_scan = SCAN_LOG if cls.param_info.get(main, ("linear",))[0] == "log" else SCAN_LINEAR
+    scan(main, main_scan)
+    # a time constant or another shape parameter of the effect (creep's tau_c): over
+    # decades, then the strength again at the best one (the GN step knows neither)
+    shapes = [f for f in fields[1:] if cls.param_info.get(f, ("linear",))[0] == "log"]
+    for f in shapes:
+        scan(f, SCAN_SHAPE)
+    if shapes:
+        scan(main, main_scan)
     kw = {f: float(getattr(gn, f)) for f in step}
     kw.update(best)
     return cls(**kw)

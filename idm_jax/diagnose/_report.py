@@ -8,6 +8,8 @@ from ._locate import trend_phrases
 
 
 def _clean(v):
+    if v is None:
+        return None
     v = float(v)
     return v if math.isfinite(v) else None
 
@@ -21,11 +23,18 @@ def effect_params(fitres, name) -> dict:
 
 
 def make_report(d) -> dict:
-    """Exactly the report's keys (docs/data-formats.md): baseline, located, detected,
-    unmodelled, final."""
+    """The report's keys (docs/data-formats.md): baseline, located, detected,
+    unmodelled, final; ``validate_rmse`` in baseline and final when the case has
+    validate samples, ``rig`` when a fixed-body record is simulated quasi-statically,
+    ``learned`` when a learned term was fitted."""
+    held = d.validate or {}
+    extra_b = {"validate_rmse": _clean(held["baseline"])} if d.validate else {}
+    extra_f = {"validate_rmse": _clean(held["final"])} if d.validate else {}
+    rig = {"rig": dict(d.rig)} if "quasi_static" in d.rig.values() else {}
     return {
         "baseline": {
             "rmse": float(d.baseline.rmse_total),
+            **extra_b,
             "params": {k: float(v) for k, v in d.baseline.values.items()},
         },
         "located": [
@@ -50,7 +59,8 @@ def make_report(d) -> dict:
             for st in d.detected
         ],
         "unmodelled": bool(d.unmodelled),
-        "final": {"rmse": float(d.final.rmse_total)},
+        "final": {"rmse": float(d.final.rmse_total), **extra_f},
+        **rig,
         **_learned(d),
     }
 
@@ -78,11 +88,33 @@ def _fmt_param(fitres, name, field, value):
     return f"{field} = {value:.3g}"
 
 
+def _physics(name: str, ps: dict) -> str:
+    """What an effect's fitted values say, in a physicist's words ('' if nothing more
+    than its parameters)."""
+    if name == "piezo_creep" and ps.get("tau_c") and ps.get("k_c") is not None:
+        return (
+            f"the response creeps: a first-order lag of tau = {ps['tau_c']:.3g} s carries "
+            f"{100 * abs(ps['k_c']) / (1 + abs(ps['k_c'])):.0f} % of the static stroke"
+        )
+    if name == "rate_dependent_hysteresis" and ps.get("k_r") is not None:
+        return f"the loop is rate dependent: the hysteresis grows by k_r = {ps['k_r']:.3g}"
+    if name == "sensor_lowpass" and ps.get("tau"):
+        return f"the sensor lags: a first-order lag of tau = {ps['tau']:.3g} s"
+    if name == "amplifier_bandwidth" and ps.get("tau"):
+        return f"the PE sees the command through a lag of tau = {ps['tau']:.3g} s"
+    return ""
+
+
 def verdict(d) -> str:
     """A few sentences a person understands."""
     nm = lambda x: f"{x * 1e9:.3g} nm"  # noqa: E731
     lines = []
     b, f = d.baseline, d.final
+    if "quasi_static" in d.rig.values():
+        lines.append(
+            "The fixed-body records are slow against the PE's mode: simulated "
+            "quasi-statically (x_p = d33 V - h, no inertia)."
+        )
     lines.append(
         f"The paper's model fits with an RMS error of {nm(b.rmse_total)} "
         f"(noise floor {nm(d.noise)}, {b.rmse_total / d.noise:.1f}x)."
@@ -98,13 +130,20 @@ def verdict(d) -> str:
         ps = effect_params(d.final, st.effect)
         shown = [k for k in ps if k not in ("tau", "k_t")] or list(ps)
         pp = ", ".join(_fmt_param(d.final, st.effect, k, ps[k]) for k in shown if ps[k] is not None)
+        phys = _physics(st.effect, ps)
         lines.append(
-            f"Explained by {st.effect.replace('_', ' ')} ({pp}; delta BIC {st.delta_bic:.0f})."
+            f"Explained by {st.effect.replace('_', ' ')} ({pp}; delta BIC {st.delta_bic:.0f})"
+            + (f": {phys}." if phys else ".")
         )
     if d.detected:
         lines.append(
             f"RMS error {nm(b.rmse_total)} -> {nm(f.rmse_total)}"
             + (" (the noise floor)." if f.rmse_total <= 1.15 * d.noise else ".")
+        )
+    if d.validate and d.validate["baseline"] is not None and d.validate["final"] is not None:
+        lines.append(
+            f"Held-out error (the validate samples, never fitted): "
+            f"{nm(d.validate['baseline'])} -> {nm(d.validate['final'])}."
         )
     if d.unmodelled:
         rej = ", ".join(sorted({st.effect for st in d.steps if not st.accepted}))

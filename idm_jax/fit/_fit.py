@@ -145,7 +145,7 @@ def _result(
             "parameters?); the fit is not trustworthy"
         )
         status = ODE_FAILED
-    if all(k == "fixed_body" for k in problem.recording_kinds) and any(
+    if all(k in ("fixed_body", "quasi_static") for k in problem.recording_kinds) and any(
         not e.acts_on_fixed_body for e in problem.model.effects
     ):
         warn.append("effects of the main body or the track are ignored for fixed_body recordings")
@@ -341,7 +341,7 @@ def fit_batch(
         if len(floor) != B:
             raise FitError(f"floor has {len(floor)} entries for {B} fits")
         fl = np.array(
-            [(float(f) / RESIDUAL_SCALE) ** 2 * p.n_data for f, p in zip(floor, problems)]
+            [(float(f) / RESIDUAL_SCALE) ** 2 * p.n_fitted for f, p in zip(floor, problems)]
         )
     batched = stack(problems)
     t0 = time.perf_counter()

@@ -26,7 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._fold import with_folds
-from .._model import IDM, FixedBody
+from .._model import IDM, FixedBody, QuasiStatic
+from .._rig import rig_form
 from .._simulate import (
     SimulationError,
     SolverConfig,
@@ -36,6 +37,7 @@ from .._simulate import (
     simulate_fixed_body,
     step_budget,
 )
+from .._simulate_qs import _simulate_quasi_static_jit, simulate_quasi_static
 from ..io import DRIVE_SOURCES, EXPERIMENTS, Recording
 from ._specs import FitError, Spec, as_idm, from_idm, make_specs
 
@@ -71,6 +73,12 @@ class AbstractProblem(eqx.Module):
     @abc.abstractmethod
     def n_data(self) -> int:
         """The length of the residual vector."""
+
+    @property
+    def n_fitted(self) -> int:
+        """How many residuals carry weight (the residual variance's count): `n_data`
+        unless samples are only simulated (a validation window)."""
+        return self.n_data
 
 
 def offset_basis(wt, ts, mode: str):
@@ -135,6 +143,8 @@ class Problem(AbstractProblem):
     order: tuple = eqx.field(static=True)  # per recording: (group, index)
     config: SolverConfig = eqx.field(static=True)
     offsets: tuple = eqx.field(static=True)  # per group: a SENSOR_OFFSETS mode
+    # per group: ((symbol, value), ...) constants of those runs (a recording's parameters)
+    constants: tuple = eqx.field(static=True, default=())
 
     def to_model(self, y) -> IDM:
         # log-space values are kept within e^+-LOG_BOUND of their scale (no under- or
@@ -153,12 +163,19 @@ class Problem(AbstractProblem):
 
     def predict_groups(self, y) -> tuple:
         """The sensor reading of every group, (m, n) each."""
-        m = self.to_model(y)
+        m0 = self.to_model(y)
         out = []
-        for kind, w, cyc, ts, ms in zip(
-            self.kinds, self.waveforms, self.cycles, self.ts, self.max_steps
+        constants = self.constants or ((),) * len(self.kinds)
+        for kind, w, cyc, ts, ms, const in zip(
+            self.kinds, self.waveforms, self.cycles, self.ts, self.max_steps, constants
         ):
-            if kind == "fixed_body":
+            m = IDM(m0.params.replace(**dict(const)), m0.effects) if const else m0
+            if kind == "quasi_static":
+                qs = QuasiStatic(m.params, m.effects)
+
+                def one(w_, ts_, qs=qs, cyc=cyc, ms=ms):
+                    return _simulate_quasi_static_jit(qs, w_, cyc, ts_, self.config, ms).x
+            elif kind == "fixed_body":
                 # effects of the PE, the amplifier and the sensor act in the rig too
                 rig = FixedBody(m.params, m.effects)
 
@@ -208,6 +225,10 @@ class Problem(AbstractProblem):
         return int(sum(x.shape[-1] * x.shape[-2] for x in self.xs))
 
     @property
+    def n_fitted(self) -> int:
+        return int(sum(int(np.sum(np.asarray(w) > 0)) for w in self.weights))
+
+    @property
     def recording_kinds(self) -> tuple:
         return tuple(self.kinds[g] for g, _ in self.order)
 
@@ -232,6 +253,10 @@ class Subspace(AbstractProblem):
     @property
     def n_data(self) -> int:
         return self.inner.n_data
+
+    @property
+    def n_fitted(self) -> int:
+        return self.inner.n_fitted
 
 
 def residual(y, problem: AbstractProblem):
@@ -299,18 +324,20 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
     for r in recordings:
         w = r.waveform(drive)
         c = int(r.cycles(drive))
-        wt = np.ones(len(r)) if r.name not in weights else np.asarray(weights[r.name], float)
+        wt = r.fit_weights() if r.name not in weights else np.asarray(weights[r.name], float)
         if wt.shape != (len(r),):
             raise FitError(f"weights of {r.name}: expected {len(r)} values, got {wt.shape}")
         arrays, static = eqx.partition(w, eqx.is_array)
+        kind = "quasi_static" if rig_form(r, idm.params) == "quasi_static" else r.experiment
         key = (
-            r.experiment,
+            kind,
             r.sensor_offset,
             len(r),
             c,
             jax.tree.structure(arrays),
             static,
             tuple(np.shape(a) for a in jax.tree.leaves(arrays)),
+            tuple(sorted(r.parameters.items())),
         )
         per.append((key, w, c, r, wt))
     groups: dict = {}
@@ -319,7 +346,7 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
         g = groups.setdefault(key, [])
         order.append((list(groups).index(key), len(g)))
         g.append((w, c, r, wt))
-    ws, ts, xs, wts, cyc, ms, kinds, offs = [], [], [], [], [], [], [], []
+    ws, ts, xs, wts, cyc, ms, kinds, offs, consts = [], [], [], [], [], [], [], [], []
     for key, members in groups.items():
         stacked_w = jax.tree.map(
             lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *[m[0] for m in members]
@@ -332,6 +359,7 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
         ms.append(max(step_budget(m[0], key[3], cfg) for m in members))
         kinds.append(key[0])
         offs.append(key[1])
+        consts.append(key[-1])
     # exact exponents (p of the drives, n unless fitted) compiled into the solves
     cfg = with_folds(cfg, idm, [p[1] for p in per], exclude=tuple(sp.name for sp in specs))
     structural = tuple(dataclasses.replace(sp, scale=1.0) for sp in specs)
@@ -350,6 +378,7 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
         order=tuple(order),
         config=cfg,
         offsets=tuple(offs),
+        constants=tuple(consts) if any(consts) else (),
     )
     y0 = jnp.asarray([sp.to_y(sp.get(idm)) for sp in specs], dtype=float)
     return problem, y0, recordings, specs
@@ -402,12 +431,15 @@ def predict(model: IDM, recordings, config=None) -> list[np.ndarray] | None:
     for rec in recordings:
         ts = rec.t - rec.t[0]
         w, cyc = rec.waveform(), rec.cycles()
+        m = IDM(model.params.replace(**rec.parameters), model.effects)
         try:
-            if rec.experiment == "fixed_body":
-                rig = FixedBody(model.params, model.effects)
+            if rig_form(rec, m.params) == "quasi_static":
+                tr = simulate_quasi_static(QuasiStatic(m.params, m.effects), w, cyc, ts=ts, **kw)
+            elif rec.experiment == "fixed_body":
+                rig = FixedBody(m.params, m.effects)
                 tr = simulate_fixed_body(rig, w, cyc, ts=ts, **kw)
             else:
-                tr = simulate(model, w, cyc, ts=ts, **kw)
+                tr = simulate(m, w, cyc, ts=ts, **kw)
         except SimulationError:
             return None
         out.append(np.asarray(tr.x))

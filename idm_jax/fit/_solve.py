@@ -237,7 +237,7 @@ def solve_batch(
     acc_prev = np.zeros(n, dtype=int)
     cost_acc = np.full(n, np.inf)  # cost at the last accepted step
     since = np.zeros(n, dtype=int)  # steps since the last accepted one
-    n_data = lane0.n_data
+    n_data = lane0.n_fitted
     gate = (
         decrement_tol is not None
         and chi2_tol is not None
@@ -288,7 +288,7 @@ def solve_batch(
             i = int(np.argmin(last[:B]))
             acc = int(np.asarray(accepted)[i])
             c = float(last[i])
-            progress.step(k, acc, float(np.sqrt(max(c, 0.0) / lane0.n_data)) * 1e-6)
+            progress.step(k, acc, float(np.sqrt(max(c, 0.0) / n_data)) * 1e-6)
     _SEEN.add(id(holder))
     code = np.where(done & ~stalled, np.where(at_floor, 0, code), MAX_STEPS_CODE)
     # a Gauss-Newton-family state holds r and J at its last accepted point (its first
@@ -404,7 +404,7 @@ def solve_along(
             batch,
             solver,
             max_steps=min(RESCALE_EVERY, max_steps - steps),
-            chi2_tol=rtol * problem.n_data,
+            chi2_tol=rtol * problem.n_fitted,
             stall=8,
             progress=progress,
         )

@@ -235,8 +235,11 @@ def loo_ssr(fitres, recordings) -> float:
     A = Jn.T @ Jn
     total, i = 0.0, 0
     for rec in recordings:
-        m = len(rec)
-        Ji, ri = Jn[i : i + m], np.asarray(fitres.residuals[rec.name])
+        seen = rec.fit_weights() > 0  # the Jacobian has rows for the fitted samples only
+        m = int(seen.sum())
+        if m == 0:
+            continue
+        Ji, ri = Jn[i : i + m], np.asarray(fitres.residuals[rec.name])[seen]
         Ai = A - Ji.T @ Ji
         d = np.linalg.pinv(Ai, rcond=1e-10) @ (Ji.T @ ri)
         e = ri + Ji @ d
