@@ -17,9 +17,11 @@ error on the validate window of
 - ``refit_sindy``: the same five-term form refitted by their method (least squares of
   a smoothed dy/dt on the five terms, fit window only);
 - ``refit_simulation``: the five coefficients refitted by simulation error on the fit
-  window (scipy least_squares; a stronger peer than their own regression).
+  window (scipy least_squares from the regression's coefficients; a stronger peer than
+  their own regression).
 
-The best of the three is the peer the README's real-data table compares with.
+``peer_um`` is the best of the three; on a window other than the published one's (7-9
+s) only the two refits are fitted on the same data as the model they are compared with.
 """
 
 from __future__ import annotations
@@ -94,8 +96,8 @@ def run(folder: Path, fit_window, validate_window) -> dict:
         p = simulate(c, tf, Vf, dVf, yf[0])
         return np.where(np.isfinite(p), p - yf, 1e3)
 
-    best = min((c_sindy, PUBLISHED), key=lambda c: float(np.sum(res(c) ** 2)))
-    c_sim = least_squares(res, best, x_scale="jac", max_nfev=200).x
+    # from the regression's coefficients: the published ones were fitted on other data
+    c_sim = least_squares(res, c_sindy, x_scale="jac", max_nfev=200).x
     out["refit_simulation"] = {"coefficients": c_sim.tolist(), "validate_rmse_um": rmse(c_sim)}
     out["window"] = {"fit": [f0, f1], "validate": [v0, v1]}
     out["peer_um"] = min(v["validate_rmse_um"] for k, v in out.items() if k != "window")

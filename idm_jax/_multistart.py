@@ -35,14 +35,29 @@ SEARCH_BOX = {
     "v_s": ("log", 1e-4, 1e-2),
 }
 
+#: The drive span [V] that :data:`SEARCH_BOX`'s beta and gamma are set for (the paper's)
+V_REFERENCE = 100.0
+
 #: The ODE solves of an identification: Tsit5 at rtol = atol = 1e-7 on the scaled state
 #: (within 0.1 nm of an independent scipy integration over 15 held-drive cycles at
 #: 100 kHz, tests/test_identify_independent.py; 1.4x fewer steps than 1e-8).
 IDENTIFY_CONFIG = SolverConfig(rtol=1e-7, atol=1e-7, adjoint=diffrax.ForwardMode())
 
 
-def draw(names, n, rng, base: dict) -> list[dict]:
-    """`n` Latin-hypercube points of `names` over :data:`SEARCH_BOX` (others: `base`)."""
+def voltage_scale(recordings) -> dict[str, float]:
+    r"""Factors on :data:`SEARCH_BOX`'s Bouc-Wen `beta` and `gamma` [1/V] for drives far
+    from the paper's 100 V: $\beta V$ and $\gamma V$ are what shape the loop, so a rig
+    driven over a span of 3.6 V (an amplifier's input) needs a box 28 times higher.
+    Spans of 33-300 V keep the box."""
+    span = max((float(np.ptp(r.V)) for r in recordings), default=0.0)
+    f = V_REFERENCE / span if span > 0 else 1.0
+    return {} if 1.0 / 3.0 <= f <= 3.0 else {"beta": f, "gamma": f}
+
+
+def draw(names, n, rng, base: dict, scale: dict | None = None) -> list[dict]:
+    """`n` Latin-hypercube points of `names` over :data:`SEARCH_BOX` (others: `base`),
+    each box's bounds times `scale`'s factor for that name (:func:`voltage_scale`)."""
+    scale = scale or {}
     boxed = [nm for nm in names if nm in SEARCH_BOX]
     u = np.empty((n, len(boxed)))
     for j in range(len(boxed)):
@@ -52,6 +67,7 @@ def draw(names, n, rng, base: dict) -> list[dict]:
         d = dict(base)
         for j, nm in enumerate(boxed):
             kind, lo, hi = SEARCH_BOX[nm]
+            lo, hi = lo * scale.get(nm, 1.0), hi * scale.get(nm, 1.0)
             if kind == "linear":
                 d[nm] = lo + (hi - lo) * u[i, j]
             elif kind == "log":

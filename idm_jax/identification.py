@@ -53,6 +53,7 @@ from ._multistart import (
     draw,
     screen,
     shorten,
+    voltage_scale,
     warm_jobs,
     with_extra,
 )
@@ -316,9 +317,10 @@ def identify(
         if joint_solver is None
         else check_solver(joint_solver)
     )
-    recordings = list(recordings)
+    # a validation-only record (role: validate) is never fitted: it is left out
+    recordings = [r for r in recordings if r.fit_weights().any()]
     if not recordings:
-        raise FitError("identify needs at least one recording")
+        raise FitError("identify needs at least one recording to fit (not role: validate)")
     known = dict(known or {})
     params = IDMParams() if params is None else params
     params = params.replace(**known) if known else params
@@ -351,11 +353,16 @@ def identify(
     stage2_free = fric if hyst_stage else hyst + fric
     step_stage = bool(stepping and stage2_free)
     short = [shorten(r, screen_cycles) for r in stepping]
-    starts1 = with_extra(draw(hyst, n_starts, rng, base), extra_starts, hyst) if hyst_stage else []
+    vscale = voltage_scale(recordings)
+    starts1 = (
+        with_extra(draw(hyst, n_starts, rng, base, vscale), extra_starts, hyst)
+        if hyst_stage
+        else []
+    )
     # the shapes of the stepping stage's starts (their values come after the first stage)
     n2 = n_starts * (2 if len(stage2_free) > 6 else 1)
     shape2 = with_extra(
-        draw(stage2_free, n2, np.random.default_rng(0), base), extra_starts, stage2_free
+        draw(stage2_free, n2, np.random.default_rng(0), base, vscale), extra_starts, stage2_free
     )
     name2 = "friction" if hyst_stage else "joint-screen"
     first_drive = Pending()  # the source the first stage's screen ranks first
@@ -407,7 +414,9 @@ def identify(
             candidates = [chosen]
         if step_stage:
             starts = with_extra(
-                draw(stage2_free, n2, rng, current.to_floats()), extra_starts, stage2_free
+                draw(stage2_free, n2, rng, current.to_floats(), vscale),
+                extra_starts,
+                stage2_free,
             )
             top, st = _stage(
                 name2,

@@ -33,7 +33,7 @@ from ._name import (
     scan_start,
     score_tests,
 )
-from ._validate import has_validation, validate_rmse
+from ._validate import has_validation, validate_by_recording, validate_rmse
 
 # ---- the decision rule (calibrated on the concealed cases, see docs/diagnosis.md)
 #: a fit "explains the data" when its rmse is within this factor of the noise floor
@@ -333,6 +333,10 @@ def diagnose(
                 t0,
             )
     validating = has_validation(recs)
+    # a validation-only record (role: validate) is predicted, never part of a fit
+    held_out = [r for r in recs if not r.fit_weights().any()]
+    recs = [r for r in recs if r.fit_weights().any()]
+    case = dataclasses.replace(case, recordings=recs)
     stepping = any(r.experiment == "stepping" for r in recs)
     if not stepping:  # the rig has no friction
         candidates = tuple(c for c in candidates if E.get_effect(c).acts_on_fixed_body)
@@ -357,6 +361,8 @@ def diagnose(
     )
     # every later simulation replays the command the way the identification found it
     recs = [dataclasses.replace(r, drive_source=ident.drive) for r in recs]
+    held_out = [dataclasses.replace(r, drive_source=ident.drive) for r in held_out]
+    everything = recs + held_out
     case = dataclasses.replace(case, recordings=recs)
     base = dataclasses.replace(ident.fit, model=as_idm(ident.fit.model))
     _log(progress, f"the command is modelled as {ident.drive!r}", t0)
@@ -369,7 +375,7 @@ def diagnose(
         t0,
     )
 
-    v_cur = validate_rmse(base.model, recs) if validating else None
+    v_cur = validate_rmse(base.model, everything) if validating else None
     v_base = v_cur
     if validating:
         _log(progress, f"baseline held-out rmse {v_base:.3g} m (the validate samples)", t0)
@@ -483,7 +489,7 @@ def diagnose(
             # not the device is not an effect of the device. With validate samples
             # (fit_split, role) the prediction error there must drop; else the
             # leave-one-recording-out error must not grow by LOO_MAX
-            v_new = validate_rmse(res.model, recs) if validating else None
+            v_new = validate_rmse(res.model, everything) if validating else None
             if validating:
                 loo_ratio = (v_new / max(v_cur, 1e-300)) ** 2 if v_new is not None else math.inf
                 loo_ok = loo_ratio < 1.0
@@ -523,7 +529,7 @@ def diagnose(
         best = min(good, key=lambda st: st.delta_bic)
         accepted.append(best)
         current = best.fit
-        v_cur = validate_rmse(current.model, recs) if validating else None
+        v_cur = validate_rmse(current.model, everything) if validating else None
         cur_free = list(best.fit.names)
         remaining.remove(best.effect)
 
@@ -562,7 +568,12 @@ def diagnose(
         timings["learned"] = time.perf_counter() - tl
     validate = None
     if validating:
-        validate = {"baseline": v_base, "final": validate_rmse(current.model, recs)}
+        validate = {
+            "baseline": v_base,
+            "final": validate_rmse(current.model, everything),
+            "baseline_by_recording": validate_by_recording(base.model, everything),
+            "final_by_recording": validate_by_recording(current.model, everything),
+        }
     timings["total"] = time.perf_counter() - t0
     _log(progress, f"done in {timings['total']:.0f} s", t0)
     return Diagnosis(

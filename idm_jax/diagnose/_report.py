@@ -28,8 +28,13 @@ def make_report(d) -> dict:
     validate samples, ``rig`` when a fixed-body record is simulated quasi-statically,
     ``learned`` when a learned term was fitted."""
     held = d.validate or {}
-    extra_b = {"validate_rmse": _clean(held["baseline"])} if d.validate else {}
-    extra_f = {"validate_rmse": _clean(held["final"])} if d.validate else {}
+    extra_b, extra_f = {}, {}
+    if d.validate:
+        for out, k in ((extra_b, "baseline"), (extra_f, "final")):
+            out["validate_rmse"] = _clean(held[k])
+            out["validate_rmse_by_recording"] = {
+                n: _clean(v) for n, v in held.get(f"{k}_by_recording", {}).items()
+            }
     rig = {"rig": dict(d.rig)} if "quasi_static" in d.rig.values() else {}
     return {
         "baseline": {
@@ -98,6 +103,12 @@ def _physics(name: str, ps: dict) -> str:
         )
     if name == "rate_dependent_hysteresis" and ps.get("k_r") is not None:
         return f"the loop is rate dependent: the hysteresis grows by k_r = {ps['k_r']:.3g}"
+    if name == "sensor_gain" and ps.get("c2") is not None and ps.get("g") is not None:
+        return (
+            f"the reading is not linear in the stroke (gain error {100 * ps['g']:.2g} %, "
+            f"quadratic c2 = {ps['c2']:.3g}); on a fixed-body record with no second sensor "
+            "a d33 that changes along the stroke looks the same"
+        )
     if name == "sensor_lowpass" and ps.get("tau"):
         return f"the sensor lags: a first-order lag of tau = {ps['tau']:.3g} s"
     if name == "amplifier_bandwidth" and ps.get("tau"):

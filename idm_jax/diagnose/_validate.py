@@ -48,3 +48,9 @@ def validate_rmse(model, recordings, config=IDENTIFY_CONFIG) -> float | None:
         return None
     e = np.concatenate(list(errs.values()))
     return float(np.sqrt(np.mean(e**2)))
+
+
+def validate_by_recording(model, recordings, config=IDENTIFY_CONFIG) -> dict[str, float]:
+    """RMS prediction error [m] of every recording that has validate samples."""
+    errs = validation_errors(model, recordings, config) or {}
+    return {k: float(np.sqrt(np.mean(e**2))) for k, e in errs.items()}
