@@ -45,6 +45,13 @@ def main(argv=None) -> int:
                 1e9 * (rep["baseline"].get("validate_rmse") or float("nan")),
                 1e9 * (rep["final"].get("validate_rmse") or float("nan")),
             ],
+            "validate_by_recording_nm": {
+                k: [
+                    1e9 * (v or float("nan")),
+                    1e9 * (rep["final"]["validate_rmse_by_recording"].get(k) or float("nan")),
+                ]
+                for k, v in rep["baseline"].get("validate_rmse_by_recording", {}).items()
+            },
             "noise_nm": 1e9 * d.noise,
             "detected": rep["detected"],
             "unmodelled": rep["unmodelled"],
@@ -72,6 +79,10 @@ def main(argv=None) -> int:
             f"validate {row['validate_nm'][0]:.1f} -> {row['validate_nm'][1]:.1f} nm, "
             f"noise {row['noise_nm']:.1f} nm; named: {named}; "
             + (f"peer {row['peer_nm']}; " if "peer_nm" in row else "")
+            + "".join(
+                f"{k}: {a:.1f} -> {b:.1f} nm; "
+                for k, (a, b) in row["validate_by_recording_nm"].items()
+            )
             + f"{row['time_s']:.0f} s",
             flush=True,
         )

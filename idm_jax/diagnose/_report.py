@@ -157,7 +157,8 @@ def verdict(d) -> str:
             f"{nm(d.validate['baseline'])} -> {nm(d.validate['final'])}."
         )
     if d.unmodelled:
-        rej = ", ".join(sorted({st.effect for st in d.steps if not st.accepted}))
+        named = {st.effect for st in d.detected}
+        rej = ", ".join(sorted({st.effect for st in d.steps if st.effect not in named}))
         lines.append(
             "A significant residual remains that no effect of the library explains "
             f"({f.rmse_total / d.noise:.1f}x the noise)"

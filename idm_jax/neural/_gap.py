@@ -247,8 +247,9 @@ def close_gap_any(
     case: Case, baseline=None, *, noise=None, fit_fraction: float = 0.5, **kw
 ) -> dict:
     """:func:`close_gap` for a case with stepping recordings; for a fixed-body-only case,
-    :func:`idm_jax.neural.close_gap_rig` on each record (fit on the first
-    `fit_fraction` of its duration, validate on the rest). Never raises for a case it
+    :func:`idm_jax.neural.close_gap_rig` on each record (fit on its ``fit_split``
+    windows, else on the first `fit_fraction` of its duration and validate on the
+    rest). Never raises for a case it
     cannot handle: returns ``{"error": message}`` instead (the diagnosis goes on)."""
     try:
         if any(r.experiment == "stepping" for r in case.recordings):
@@ -257,8 +258,18 @@ def close_gap_any(
 
         out = {"placement": "stroke", "records": {}}
         for rec in case.recordings:
-            t = rec.t - rec.t[0]
-            res = close_gap_rig(rec, (0.0, fit_fraction * float(t[-1])))
+            # the record's own fit_split if it has one (windows from its start here)
+            t0, span = float(rec.t[0]), float(rec.t[-1] - rec.t[0])
+            fw = (0.0, fit_fraction * span)
+            if rec.fit_window is not None:
+                fw = (rec.fit_window[0] - t0, rec.fit_window[1] - t0)
+            extra = {}
+            if rec.validate_window is not None:
+                extra["validate_window"] = (
+                    rec.validate_window[0] - t0,
+                    rec.validate_window[1] - t0,
+                )
+            res = close_gap_rig(rec, fw, **extra)
             out["records"][rec.name] = res["learned"]
         first = next(iter(out["records"].values()))
         out.update(
