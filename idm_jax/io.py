@@ -30,6 +30,9 @@ and the fix):
 - an unknown `experiment`, an unknown parameter, a bad `drive` object: `DataError`;
 - a parameter or a limit that is not a finite number, an unknown key in `limits`:
   `DataError`;
+- a `fit_split` that is not ``{"fit": [t0, t1], "validate": [t1, t2]}`` with increasing
+  times, a window that holds fewer than 10 samples of its recording, an unknown
+  `role` or `rig`, every recording ``role: validate``: `DataError` naming the fix;
 - writing onto an existing file or an input file: `DataError` "refusing to
   overwrite" / "refusing to write over an input file".
 

@@ -7,18 +7,24 @@ For every case: the diagnosis (:func:`idm_jax.diagnose.diagnose`, its defaults, 
 learned term) with the case's ``fit_split`` and ``role``; the RMS error of the paper's
 model and of the final one on the fit windows and on the validate samples; the noise
 floor; the effects named. For the actuator the peer (benchmarks/peer_chandra.py:
-published coefficients, and refitted on the same windows) is run on the same split.
+published coefficients, and refitted on the same windows) is run on the same split,
+and once more on a split whose fit window starts with the drive switched on from rest
+(:data:`FROM_REST`).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the actuator again, on a split whose fit window starts at rest (the drive is switched
+#: on at 3.257 s): (fit, validate) [s]
+FROM_REST = ((3.0, 6.0), (6.0, 10.0))
 sys.path.insert(0, str(ROOT))
 
 
@@ -33,13 +39,28 @@ def main(argv=None) -> int:
     from idm_jax.diagnose import diagnose, plot
 
     rows = []
+    runs = []
     for case_dir in sorted(p for p in args.data.iterdir() if (p / "case.json").is_file()):
         case = io.read_case(case_dir)
+        runs.append((case_dir.name, case_dir, case))
+        if case_dir.name == "piezo_actuator_150V_1Hz_sindy":  # a window from rest
+            recs = [
+                dataclasses.replace(r, fit_window=FROM_REST[0], validate_window=FROM_REST[1])
+                for r in case.recordings
+            ]
+            runs.append(
+                (
+                    case_dir.name + " (from rest)",
+                    case_dir,
+                    dataclasses.replace(case, recordings=recs),
+                )
+            )
+    for label, case_dir, case in runs:
         t0 = time.perf_counter()
         d = diagnose(case, learn=False)
         rep = d.report()
         row = {
-            "case": case_dir.name,
+            "case": label,
             "fit_nm": [1e9 * rep["baseline"]["rmse"], 1e9 * rep["final"]["rmse"]],
             "validate_nm": [
                 1e9 * (rep["baseline"].get("validate_rmse") or float("nan")),
@@ -89,7 +110,7 @@ def main(argv=None) -> int:
         if args.plots:
             args.plots.mkdir(parents=True, exist_ok=True)
             for name, fig in plot(d).items():
-                fig.savefig(args.plots / f"{case_dir.name}_{name}", dpi=110)
+                fig.savefig(args.plots / f"{label.replace(' ', '_')}_{name}", dpi=110)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
     return 0

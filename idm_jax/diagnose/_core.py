@@ -376,6 +376,9 @@ def diagnose(
     )
 
     v_cur = validate_rmse(base.model, everything) if validating else None
+    if validating and v_cur is None:  # the baseline cannot be replayed there
+        _log(progress, "the baseline cannot be simulated on the validate samples", t0)
+        validating = False
     v_base = v_cur
     if validating:
         _log(progress, f"baseline held-out rmse {v_base:.3g} m (the validate samples)", t0)
@@ -493,7 +496,8 @@ def diagnose(
             if validating:
                 loo_ratio = (v_new / max(v_cur, 1e-300)) ** 2 if v_new is not None else math.inf
                 loo_ok = loo_ratio < 1.0
-                _log(progress, f"  {name}: held-out rmse {v_cur:.3g} -> {v_new:.3g} m", t0)
+                shown = "unsimulable" if v_new is None else f"{v_new:.3g} m"
+                _log(progress, f"  {name}: held-out rmse {v_cur:.3g} m -> {shown}", t0)
             else:
                 loo_ratio = loo_ssr(res, recs) / max(loo0, 1e-300)
                 loo_ok = loo_ratio < LOO_MAX

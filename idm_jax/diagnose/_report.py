@@ -183,32 +183,51 @@ def plot(d) -> dict:
     Returns ``{file name: matplotlib.figure.Figure}`` (the names of :data:`PLOT_FILES`);
     the figures are not registered with pyplot: save them with ``fig.savefig(path)``.
     """
+    import numpy as np
     from matplotlib.figure import Figure
+
+    from ._validate import validation_errors
 
     figs = {}
     recs = d.case.recordings
     nr = len(recs)
     fig = Figure(figsize=(12, 2.6 * nr), layout="tight")
     axes = fig.subplots(nr, 2, squeeze=False)
+    slow = max(float(r.t[-1] - r.t[0]) for r in recs) > 1.0  # seconds, not ms
+    unit, scale = ("s", 1.0) if slow else ("ms", 1e3)
+    models = [("paper's model", d.baseline, "-")]
+    if d.final is not d.baseline:
+        models.append(("final model", d.final, "--"))
+    held = {name: validation_errors(res.model, recs) or {} for name, res, _ in models}
     for i, rec in enumerate(recs):
-        t = (rec.t - rec.t[0]) * 1e3
+        t = (rec.t - rec.t[0]) * scale
+        seen = rec.fit_weights() > 0
         ax = axes[i, 0]
         ax.plot(t, rec.x * 1e6, ".", ms=1.5, color="0.5", label="measured")
-        ax.plot(t, d.baseline.predictions[rec.name] * 1e6, lw=1, label="paper's model")
-        if d.final is not d.baseline:
-            ax.plot(t, d.final.predictions[rec.name] * 1e6, lw=1, ls="--", label="final model")
+        for name, res, ls in models:
+            ax.plot(t[seen], res.predictions[rec.name][seen] * 1e6, lw=1, ls=ls, label=name)
         ax.set_ylabel("x [um]")
         ax.set_title(f"{rec.name} ({rec.experiment})", fontsize=9)
         ax.legend(fontsize=7, loc="best")
         ax = axes[i, 1]
-        ax.plot(t, d.baseline.residuals[rec.name] * 1e9, lw=0.7, label="paper's model")
-        if d.final is not d.baseline:
-            ax.plot(t, d.final.residuals[rec.name] * 1e9, lw=0.7, label="final model")
+        for j, (name, res, _) in enumerate(models):
+            r = np.where(seen, res.residuals[rec.name], np.nan)
+            ax.plot(t, r * 1e9, lw=0.7, color=f"C{j}", label=f"{name} (fitted)")
+            if rec.name in held[name]:  # the samples no fit saw
+                m = rec.validate_mask()
+                ax.plot(
+                    t[m],
+                    held[name][rec.name] * 1e9,
+                    lw=0.7,
+                    color=f"C{j}",
+                    alpha=0.45,
+                    label=f"{name} (held out)",
+                )
         ax.axhspan(-d.noise * 1e9, d.noise * 1e9, color="0.85", label="noise floor")
         ax.set_ylabel("residual [nm]")
         ax.legend(fontsize=7, loc="best")
     for ax in axes[-1]:
-        ax.set_xlabel("t [ms]")
+        ax.set_xlabel(f"t [{unit}] from the record's start")
     figs[PLOT_FILES[0]] = fig
 
     fig = Figure(figsize=(12, 3.6), layout="tight")
