@@ -9,7 +9,6 @@ One layer under identification, diagnosis and the learned term:
   stepped from the host, batched over lanes;
 - :mod:`._stats` — standard errors and identifiability, the noise floor, BIC;
 - :mod:`._fit` — :func:`fit`, :func:`fit_batch`, :class:`FitResult`;
-- :mod:`._quasi_static` — the quasi-static Bouc-Wen model of a slowly driven PE.
 
 Positive constants are fitted as $\log(\theta/\theta_{ref})$, the signed Bouc-Wen
 parameters linearly; residuals are in micrometres inside the solver.
@@ -34,11 +33,6 @@ from ._problem import (
     build_problem as build_problem,
     residual_function as residual_function,
 )
-from ._quasi_static import (
-    QS_PARAMS as QS_PARAMS,
-    fit_quasi_static as fit_quasi_static,
-    quasi_static_bouc_wen as quasi_static_bouc_wen,
-)
 from ._solvers import GaussNewtonArmijo as GaussNewtonArmijo
 from ._specs import FitError as FitError
 from ._stats import bic as bic, noise_floor as noise_floor, uncertainty as uncertainty
@@ -53,8 +47,6 @@ __all__ = [
     "bic",
     "fit",
     "fit_batch",
-    "fit_quasi_static",
     "noise_floor",
-    "quasi_static_bouc_wen",
     "residual_function",
 ]
