@@ -1,23 +1,38 @@
 """Simulation benchmark (issue 7 item 1, issue 2 item 11).
 
 Forward ellipse drive, 10 and 100 cycles (1000 with --long): idm_jax against scipy
-solve_ivp (LSODA, Radau; Python right-hand side, tests/reference.py) and a fixed-step
-RK4 written in C (rk4_floor.c, compiled here with `cc`), all at the same final-x1
-accuracy: the C RK4 and scipy walk a ladder of settings from loose to tight and are timed
-at the first one whose final-x1 error against the reference is within --target-nm;
-idm_jax runs every candidate (Tsit5, Dopri5 and Dopri8 unrolled, several tolerances)
-and is timed at the fastest within the target. Also:
-idm_jax at its default tolerances, `simulate` with 100 samples per cycle, compile time
-of each entry point (first call and warm) and of the CLI with a cold and a warm
+solve_ivp (LSODA, Radau) and a fixed-step RK4 written in C (rk4_floor.c, compiled here
+with `cc`), all at the same final-x1 accuracy: the C RK4 and scipy walk a ladder of
+settings from loose to tight and are timed at the first one whose final-x1 error against
+the reference is within --target-nm; idm_jax runs every candidate (Tsit5, Dopri5 and
+Dopri8 unrolled, several tolerances) and is timed at the fastest within the target.
+
+The scipy peer is the fastest right-hand side a careful user writes in Python: the same
+equations and drive handling as tests/reference.py (ellipse drive integrated in theta on
+its quarter ellipse, Leuven friction with the Stribeck curve, Bouc-Wen hysteresis,
+the same scaled state and tolerances) in plain Python floats: the `math` module, the
+state unpacked with ``tolist()``, constants bound once, a list returned, no numpy inside
+the call. It returns the same numbers as tests/reference.py's numpy right-hand side (the
+peer of earlier runs, checked at start-up on random states; --reference-rhs times it
+beside) in a fraction of the time per call, so that solve_ivp's own per-step work is most
+of the solve. It walks the same accuracy ladder against the same reference, and the
+ratios are printed against it.
+numba is not installed in this project's environment (nor a dependency), so the peer is
+not JIT-compiled: what a user gets from scipy without another compiler.
+
+Also: idm_jax at its default tolerances, `simulate` with 100 samples per cycle, compile
+time of each entry point (first call and warm) and of the CLI with a cold and a warm
 persistent compilation cache. (The vmapped batch of 1024 parameter sets of issue 2
 item 11 is in bench_batch.py.)
 
     python benchmarks/bench_simulate.py [--long] [--target-nm 1.0] [--alpha 0]
+        [--reference-rhs] [--repeats 3] [--no-compile]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import subprocess
 import sys
@@ -40,6 +55,7 @@ from _common import (
     time_min,
     timeit,
 )
+from scipy.integrate import solve_ivp
 
 _U = I.UnrolledTsit5()  # diffrax's Tsit5 with its stages unrolled (idm_jax._unrolled)
 _PI = dict(pcoeff=0.4, icoeff=0.3)
@@ -82,6 +98,102 @@ C_LADDER = [
 ]
 
 
+# -- the scipy peer: plain-Python right-hand side -------------------------------------
+
+_SCALE = (1e-6, 1e-3, 1e-6, 1e-3, 1e-6, 1e-6)  # tests/reference.py's scaled state
+
+
+def plain_field(p: I.IDMParams):
+    """The stepping model's right-hand side in plain Python floats (tests/reference.py's
+    ``rhs_stepping`` on the scaled state, term for term): ``f(u, V, dV, dt)``, `u` the
+    scaled state (a list of floats), dV = dV/dvar and dt = dt/dvar."""
+    f = p.to_floats()
+    c_p, d33, k_p, m1, m2 = f["c_p"], f["d33"], f["k_p"], f["m1"], f["m2"]
+    Fs, Fc = f["mu_s"] * f["N"], f["mu_k"] * f["N"]
+    n, v_s, sigma0, sigma1, sigma2 = f["n"], f["v_s"], f["sigma0"], f["sigma1"], f["sigma2"]
+    alpha, beta, gamma = f["alpha"], f["beta"], f["gamma"]
+    s0, s1, s2, s3, s4, s5 = _SCALE
+    exp = math.exp
+
+    def field(u, V, dV, dt):
+        x1, v1, x2, v2, h, z = u[0] * s0, u[1] * s1, u[2] * s2, u[3] * s3, u[4] * s4, u[5] * s5
+        av1 = abs(v1)
+        g = Fc + (Fs - Fc) * exp(-((av1 / v_s) ** 2))
+        Fh = sigma0 * z
+        sgn = (Fh > 0.0) - (Fh < 0.0)
+        zdot = v1 - av1 * sgn * abs(Fh / g) ** n
+        Ff = Fh + sigma1 * zdot + sigma2 * v1
+        Fp = k_p * d33 * V
+        inner = -c_p * (v1 - v2) - k_p * (x1 - x2) + (Fp - k_p * h)
+        a1 = (inner - Ff) / m1
+        a2 = -inner / m2
+        dh = alpha * d33 * dV - beta * abs(dV) * h - gamma * dV * abs(h)
+        return [
+            v1 * dt / s0,
+            a1 * dt / s1,
+            v2 * dt / s2,
+            a2 * dt / s3,
+            dh / s4,
+            zdot * dt / s5,
+        ]
+
+    return field
+
+
+def scipy_plain_x1(p: I.IDMParams, cycles: int, method: str, rtol: float) -> float:
+    """Final x1 [m] under the forward ellipse drive (100 V, T = 3 ms, t_r = 0.5 ms):
+    solve_ivp per drive segment as tests/reference.py integrates it (the linear rise in
+    t, the quarter ellipse in theta with t = t0 + a sin theta, V = V_max cos theta),
+    rtol = atol on the scaled state, with :func:`plain_field`."""
+    field = plain_field(p)
+    V_max, T, t_r = 100.0, 3e-3, 5e-4
+    a = T - t_r
+    slope = V_max / t_r
+    cos, sin = math.cos, math.sin
+
+    def rise(t, u, t0=0.0):
+        return field(u.tolist(), slope * (t - t0), slope, 1.0)
+
+    def fall(th, u):
+        return field(u.tolist(), V_max * cos(th), -V_max * sin(th), a * cos(th))
+
+    u = np.zeros(6)
+    for k in range(cycles):
+        t0 = k * T
+        for fun, span in (
+            (lambda t, u, t0=t0: rise(t, u, t0), (t0, t0 + t_r)),
+            (fall, (0.0, math.pi / 2)),
+        ):
+            sol = solve_ivp(fun, span, u, method=method, rtol=rtol, atol=rtol)
+            if not sol.success:
+                raise RuntimeError(sol.message)
+            u = sol.y[:, -1]
+    return float(u[0] * _SCALE[0])
+
+
+def check_plain_rhs(p: I.IDMParams, n_points: int = 2000, seed: int = 0) -> float:
+    """Largest relative difference between :func:`plain_field` and tests/reference.py's
+    numpy right-hand side over random states and drive values (the same equations:
+    rounding only)."""
+    from reference import DEFAULTS, rhs_stepping
+
+    P = {**DEFAULTS, **{k: v for k, v in p.to_floats().items() if k in DEFAULTS}}
+    field = plain_field(p)
+    scale = np.asarray(_SCALE)
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for _ in range(n_points):
+        u = rng.normal(size=6) * np.array([50, 200, 50, 200, 20, 1e-2])
+        V, dV, dt = rng.uniform(0, 100), rng.normal() * 2e5, rng.uniform(0, 3e-3)
+        ref = rhs_stepping(u * scale, V, dV, P, dt=dt) / scale
+        got = np.asarray(field(u.tolist(), V, dV, dt))
+        worst = max(worst, float(np.max(np.abs(got - ref) / (np.abs(ref) + 1e-300))))
+    return worst
+
+
+PLAIN = "scipy LSODA, plain-Python right-hand side"
+
+
 def walk(ladder, run, ref, target, start=0):
     """First ladder entry (from `start`) whose |x1 - ref| <= target: (index, err, tries)."""
     tries = []
@@ -94,7 +206,7 @@ def walk(ladder, run, ref, target, start=0):
     return len(ladder) - 1, err, tries
 
 
-def bench_cycles(p, cycles, target, repeats, radau, start):
+def bench_cycles(p, cycles, target, repeats, radau, start, reference_rhs=False):
     w = W.ellipse()
     ref = reference_x1(p, "ellipse", cycles)
     rows, res = [], {}
@@ -230,36 +342,51 @@ def bench_cycles(p, cycles, target, repeats, radau, start):
         )
         start["c"] = ic
 
-    # scipy, Python right-hand side
-    for method in ("LSODA", "Radau"):
+    # scipy: the plain-Python right-hand side (the peer), and with --reference-rhs the
+    # numpy one of tests/reference.py; each walks the ladder against the same reference
+    peers = [("LSODA", "plain"), ("Radau", "plain")]
+    if reference_rhs:
+        peers.append(("LSODA", "reference"))
+    for method, rhs in peers:
         if method == "Radau" and not radau:
             continue
+        key = method if rhs == "plain" else f"{method}_reference_rhs"
         t_of = {}
 
-        def run_sp(rtol, method=method):
+        def x1_of(rtol, method=method, rhs=rhs):
+            if rhs == "plain":
+                return scipy_plain_x1(p, cycles, method, rtol)
+            return scipy_x1(p, "ellipse", cycles, method, rtol)
+
+        def run_sp(rtol, x1_of=x1_of):
             t0 = time.perf_counter()
-            x = scipy_x1(p, "ellipse", cycles, method, rtol)
+            x = x1_of(rtol)
             t_of[rtol] = time.perf_counter() - t0
             return x
 
-        isp, errs, _ = walk(SCIPY_LADDER, run_sp, ref, target, start.get(method, 0))
+        isp, errs, _ = walk(SCIPY_LADDER, run_sp, ref, target, start.get(key, 0))
         rtol = SCIPY_LADDER[isp]
         bsp = t_of[rtol]
         if repeats > 1 and bsp < 20:
-            b2, _ = time_min(lambda: scipy_x1(p, "ellipse", cycles, method, rtol), 1)
+            b2, _ = time_min(lambda: x1_of(rtol), 1)
             bsp = min(bsp, b2)
-        res[method] = dict(rtol=rtol, s=bsp, err_nm=errs * 1e9)
+        res[key] = dict(rtol=rtol, s=bsp, err_nm=errs * 1e9, rhs=rhs)
+        label = (
+            f"scipy {method}, plain-Python right-hand side"
+            if rhs == "plain"
+            else f"scipy {method}, numpy right-hand side of tests/reference.py"
+        )
         rows.append(
             [
-                f"scipy solve_ivp {method}",
+                f"**{label}**" if key == "LSODA" else label,
                 f"rtol=atol={rtol:g} (scaled state)",
                 f"{bsp:.3f}",
                 f"{bsp / cycles * 1e3:.3f}",
                 f"{errs * 1e9:.3f}",
-                "",
+                "the peer of the ratios" if key == "LSODA" else "",
             ]
         )
-        start[method] = isp
+        start[key] = isp
     return rows, res
 
 
@@ -316,19 +443,32 @@ def main(argv=None):
     ap.add_argument("--alpha", type=float, default=0.0, help="Bouc-Wen alpha (default 0: off)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-compile", action="store_true", help="skip the compile-time section")
+    ap.add_argument(
+        "--reference-rhs",
+        action="store_true",
+        help="also time scipy LSODA with the numpy right-hand side of tests/reference.py "
+        "(the slower peer of earlier runs)",
+    )
     a = ap.parse_args(argv)
     p = I.IDMParams(alpha=a.alpha)
     print(f"# bench_simulate on {machine()}")
     print(
         f"forward ellipse, alpha={a.alpha}, accuracy target {a.target_nm} nm on final x1; "
-        f"times are the min of {a.repeats} runs (seconds)\n"
+        f"times are the min of {a.repeats} runs (seconds)"
     )
+    drift = check_plain_rhs(p)
+    print(
+        f"the peer ({PLAIN}) evaluates tests/reference.py's equations: largest relative "
+        f"difference {drift:.1e} over 2000 random states\n"
+    )
+    if drift > 1e-12:
+        raise SystemExit("the plain-Python right-hand side disagrees with tests/reference.py")
     cycles_list = [10, 100] + ([1000] if a.long else [])
     target = a.target_nm * 1e-9
     all_res, start, ratios = {}, {}, []
     for cycles in cycles_list:
         radau = cycles <= 10 or (a.long and cycles <= 100)
-        rows, res = bench_cycles(p, cycles, target, a.repeats, radau, start)
+        rows, res = bench_cycles(p, cycles, target, a.repeats, radau, start, a.reference_rhs)
         all_res[cycles] = res
         print(f"## {cycles} cycles")
         print(table(rows, ["method", "setting", "time [s]", "ms/cycle", "err [nm]", "note"]))
@@ -337,30 +477,40 @@ def main(argv=None):
         sp = {m: res[m]["s"] for m in ("LSODA", "Radau") if m in res}
         best_sp = min(sp.values())
         c = res.get("c_rk4", {}).get("s", np.nan)
+        ref_rhs = res.get("LSODA_reference_rhs", {}).get("s")
         ratios.append(
             [
                 cycles,
                 f"{t / cycles * 1e3:.3f}",
-                *(f"{sp[m] / t:.1f}x" if m in sp else "-" for m in ("LSODA", "Radau")),
-                f"{best_sp / t:.1f}x (target >= 20x)",
+                f"{sp['LSODA'] / t:.1f}x (target >= 20x)",
+                f"{sp['Radau'] / t:.1f}x" if "Radau" in sp else "-",
+                f"{best_sp / t:.1f}x",
+                *([f"{ref_rhs / t:.1f}x"] if a.reference_rhs else []),
                 f"{t / c:.2f}x (target <= 2x)",
             ]
         )
-    print("## ratios (same run, same accuracy)")
+    print(f"## ratios (same run, same accuracy; the peer: {PLAIN})")
     print(
         table(
             ratios,
             [
                 "cycles",
                 "idm_jax ms/cycle",
-                "LSODA / idm_jax",
-                "Radau / idm_jax",
+                f"{PLAIN} / idm_jax",
+                "Radau (plain) / idm_jax",
                 "faster scipy / idm_jax",
+                *(["LSODA, tests/reference.py rhs / idm_jax"] if a.reference_rhs else []),
                 "idm_jax / C RK4",
             ],
         )
     )
-    out = {"simulate": all_res, "target_nm": a.target_nm, "alpha": a.alpha}
+    out = {
+        "simulate": all_res,
+        "target_nm": a.target_nm,
+        "alpha": a.alpha,
+        "scipy_peer": PLAIN,
+        "peer_rhs_max_rel_diff": drift,
+    }
     if not a.no_compile:
         rows, ct = compile_times()
         print("\n## compile time: first call (trace+compile+run) and warm call [s]")

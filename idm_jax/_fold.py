@@ -32,6 +32,8 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from ._params import IDMParams
+
 # IDM_JAX_FOLD=0 (or idm_jax._fold.ENABLED = False at run time) compiles the general
 # formulas everywhere: for benchmarks of the gain, and to rule the fold out when debugging
 ENABLED = os.environ.get("IDM_JAX_FOLD", "1") != "0"
@@ -71,7 +73,7 @@ def folds_for(model, waveforms, exclude=()) -> tuple[tuple[str, float], ...]:
         return ()
     out = []
     params = getattr(model, "params", None)
-    if "n" not in exclude and params is not None and hasattr(params, "n"):
+    if "n" not in exclude and isinstance(params, IDMParams):
         v = _single([_concrete(params.n)], FOLDABLE["n"])
         if v is not None:
             out.append(("n", v))

@@ -14,8 +14,9 @@ On one CPU this is plain ``jit(vmap(...))``. To see several devices:
 - several hosts: start the same program on every host and call
   :func:`initialize_distributed` (a thin wrapper of :func:`jax.distributed.initialize`)
   before anything else touches JAX; :func:`batch_mesh` then spans the devices of all
-  hosts (``jax.devices()`` is global), each host feeding and reading its own shards.
-  See docs/performance.md for the launch commands.
+  hosts (``jax.devices()`` is global), each host feeding and reading its own shards
+  (:func:`fetch` collects a whole result on every host). See docs/performance.md for
+  the launch commands.
 """
 
 from __future__ import annotations
@@ -51,6 +52,25 @@ def initialize_distributed(**kwargs) -> None:
             val = os.environ[var]
             kwargs[key] = int(val) if key != "coordinator_address" else val
     jax.distributed.initialize(**kwargs)
+
+
+def fetch(tree):
+    """NumPy copies of the array leaves of `tree`, whole, on every process.
+
+    In one process this is ``np.asarray``. In a multi-host job a sharded result spans
+    other hosts' devices and cannot be read directly; its shards are collected with
+    :func:`jax.experimental.multihost_utils.process_allgather`, a collective: every
+    process must call :func:`fetch` on the same result.
+    """
+
+    def get(x):
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            from jax.experimental import multihost_utils
+
+            return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+        return np.asarray(x)
+
+    return jax.tree.map(lambda x: get(x) if eqx.is_array(x) else x, tree)
 
 
 def batch_mesh(devices: Sequence[jax.Device] | None = None) -> Mesh:
@@ -244,12 +264,12 @@ def simulate_batch(
     else:
         traj = sharded_vmap(_lane_w, (waveforms,), (params, ts_arr), statics, mesh=mesh)
     if check:
-        res = np.asarray(traj.result._value)
+        res = fetch(traj.result._value)
         bad = np.flatnonzero(res != 0)
         if bad.size:
             raise SimulationError(
                 f"{bad.size} of {n} simulations failed (first: lane {bad[0]}, steps "
-                f"{int(np.asarray(traj.num_steps)[bad[0]])}): raise max_steps_per_ms in "
+                f"{int(fetch(traj.num_steps)[bad[0]])}): raise max_steps_per_ms in "
                 f"SolverConfig or check those parameters; pass check=False to keep the rest"
             )
     return traj
@@ -286,6 +306,7 @@ def _longest(waveforms):
 __all__ = [
     "BATCH_AXIS",
     "batch_mesh",
+    "fetch",
     "initialize_distributed",
     "shard_batch",
     "sharded_vmap",

@@ -3,7 +3,9 @@
 The solver works in phase time (see :mod:`idm_jax.waveforms`) on the state divided by
 its typical magnitude (``state_scale``), so one relative/absolute tolerance pair means
 the same thing for nanometre positions and mm/s velocities. It steps onto every corner
-of the waveform (``ClipStepSizeController(jump_ts=...)``). The defaults were chosen by
+of the waveform (``ClipStepSizeController(jump_ts=...)``); that set-up and
+:class:`SolverConfig` live in :mod:`idm_jax._ode`, shared with the design objective and
+the compensator. The defaults were chosen by
 measurement against an independent Radau integration (see ``benchmarks/`` and the
 README): Tsit5 with rtol = atol = 1e-8 on the scaled state keeps x1 within 1 nm of the
 reference after 10 cycles. ``SolverConfig(solver=idm_jax.UnrolledTsit5())`` (diffrax's
@@ -22,12 +24,18 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._clip import corner_clip
 from ._config import require_x64
 from ._errors import IDMError
-from ._fold import fold_args, guard, with_folds
+from ._fold import guard, with_folds
 from ._friction import leuven_bristle_rate
 from ._model import IDM, FixedBody, QuasiStatic
+from ._ode import (
+    DEFAULT_SOLVER as DEFAULT_SOLVER,
+    FAST_SOLVER as FAST_SOLVER,
+    SolverConfig as SolverConfig,
+    model_rates,
+    solve_scaled,
+)
 from ._params import IDMParams
 from .waveforms import AbstractWaveform
 
@@ -83,60 +91,6 @@ class FixedBodyTrajectory(eqx.Module):
         return {k: np.asarray(getattr(self, k)) for k in ("t", "V", "xp", "vp", "h")}
 
 
-class SolverConfig(eqx.Module):
-    """Solver, tolerances (on the scaled state) and step budget for a simulation."""
-
-    # diffrax.Tsit5 by default. UnrolledTsit5() (idm_jax._unrolled: the same tableau, stages
-    # unrolled) gives the same solution to rounding at 1.4-2x less time per step, but
-    # ~40 % more compile time (the field is inlined seven times): worth it for long
-    # simulations, large batches and sweeps, not for the many short compiles of a fit
-    solver: diffrax.AbstractSolver = diffrax.Tsit5()
-    rtol: float = 1e-8
-    atol: float = 1e-8
-    max_steps_per_ms: int = eqx.field(static=True, default=2000)
-    max_steps: int | None = eqx.field(static=True, default=None)
-    # None = automatic: diffrax.ForwardMode (a plain while loop: the fastest primal, and
-    # exact forward-mode sensitivities for jvp/jacfwd/Levenberg-Marquardt); under
-    # jax.grad/vjp the reverse-mode rule is assembled from forward-mode sensitivities
-    # (`_reverse_via_forward`). diffrax's reverse-mode adjoints are NOT used by default:
-    # with diffrax 0.7.2, Tsit5 and a PID controller, RecursiveCheckpointAdjoint
-    # gradients of this model disagree with forward mode and with finite differences
-    # (d x1/d t_r after one triangle cycle: wrong sign at rtol 1e-8, 40 % off at 1e-10)
-    # and change with the checkpoint layout; storing every step fixes them, which points
-    # at the recomputation of recursive checkpointing. Related upstream report, open:
-    # patrick-kidger/diffrax#499 ("Incorrect gradient in toy adaptive ODE"). Reproducer:
-    # scripts/diffrax_adaptive_grad.py; tests/test_upstream_diffrax.py's xfail test
-    # passes once upstream is fixed, and then this workaround can go. Set an adjoint
-    # explicitly to override.
-    adjoint: diffrax.AbstractAdjoint | None = None
-    # PID step-size control (diffrax.PIDController's coefficients; the default, pure
-    # integral control, took the fewest steps at rtol = atol = 1e-8: see benchmarks/).
-    pcoeff: float = 0.0
-    icoeff: float = 1.0
-    dtmax: float | None = None  # largest step, in phase time (cycles for a superellipse)
-    # structural constants compiled into the solve ((name, value) pairs: the drive's p
-    # = 1 or 2, the friction exponent n = 1): set by the entry points from concrete
-    # values (idm_jax._fold.with_folds), not by hand
-    fold: tuple = eqx.field(static=True, default=())
-
-    def controller(self, waveform: AbstractWaveform, cycles: int):
-        """The step-size controller: PID on the scaled state, stepping onto the corners."""
-        # diffrax.ClipStepSizeController(jump_ts=...) takes the same steps, but compares
-        # every corner after every step (idm_jax._clip): O(cycles) per step
-        pid = diffrax.PIDController(
-            rtol=self.rtol, atol=self.atol, pcoeff=self.pcoeff, icoeff=self.icoeff, dtmax=self.dtmax
-        )
-        return corner_clip(pid, waveform, cycles)
-
-
-DEFAULT_SOLVER = SolverConfig()
-# About 2.5x fewer steps than DEFAULT_SOLVER. x1 after 10 cycles within 0.5 nm of the
-# scipy references for alpha = 0 and 0.1 (ellipse/triangle, forward/backward), but 1.3-2.2
-# nm on the literal alpha = 10 runs (94-141 um of travel): for sweeps and batches where
-# ~1 nm is enough (benchmarks/RESULTS.md). DEFAULT_SOLVER: within 0.06 nm on all twelve.
-FAST_SOLVER = SolverConfig(rtol=1e-6, atol=1e-6, pcoeff=0.4, icoeff=0.3)
-
-
 def _save_times(waveform, cycles, ts, dt_save, n_per_cycle):
     t1 = waveform.duration(cycles)
     if ts is not None:
@@ -172,41 +126,31 @@ def _solve(
     max_steps: int,
     final_only: bool = False,
 ):
-    scale = model.state_scale
     fold = config.fold
-
-    def field(tau, u, args):
-        m, w = fold_args(fold, *args)  # exact exponents as compile-time constants
-        return m.rates(tau, u * scale, w.drive(tau)) / scale
-
     t1 = waveform.tau_span(cycles)
     if final_only:
         # Only the end points: no per-step save loop (about 40 % less time per step than
         # SaveAt(ts=...) here) and memory independent of the number of cycles.
         taus = jnp.stack([jnp.zeros_like(t1), t1]).astype(float)
-        saveat = diffrax.SaveAt(t0=True, t1=True)
+        save = None
     else:
-        taus = waveform.tau_of_t(ts)
-        taus = jnp.clip(taus, 0.0, t1)
-        saveat = diffrax.SaveAt(ts=taus)
-    controller = config.controller(waveform, cycles)
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(field),
-        config.solver,
-        t0=0.0,
+        taus = jnp.clip(waveform.tau_of_t(ts), 0.0, t1)
+        save = taus
+    ys, num_steps, result = solve_scaled(
+        model_rates(fold),  # exact exponents as compile-time constants
+        model.initial_state(),
+        model.state_scale,
+        config,
+        waveform,
+        cycles,
         t1=t1,
-        dt0=None,
-        y0=model.initial_state() / scale,
-        args=(model, waveform),
-        saveat=saveat,
-        stepsize_controller=controller,
+        ts=save,
         max_steps=max_steps,
-        adjoint=config.adjoint,
-        throw=False,
+        args=(model, waveform),
     )
-    ys = sol.ys * scale * guard(fold, model, waveform)
+    ys = ys * guard(fold, model, waveform)
     ys = jnp.where(jnp.isfinite(ys), ys, jnp.nan)
-    return ys, taus, sol.stats["num_steps"], sol.result
+    return ys, taus, num_steps, result
 
 
 def _check(result, num_steps, cycles, ys):
@@ -222,7 +166,7 @@ def _check(result, num_steps, cycles, ys):
         return eqx.error_if(ys, bad, msg.format(what="see diffrax's RESULTS", cycles=cycles))
     res = np.asarray(result._value)
     if int(res) != 0:
-        what = diffrax.RESULTS[result] if hasattr(diffrax.RESULTS, "__getitem__") else str(res)
+        what = diffrax.RESULTS[result]  # the message of diffrax's RESULTS enumeration
         if result == diffrax.RESULTS.max_steps_reached:
             what = f"it hit its step limit after {int(num_steps)} steps"
         raise SimulationError(msg.format(what=what, cycles=cycles))

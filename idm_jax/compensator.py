@@ -39,12 +39,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._clip import corner_clip
 from ._config import require_x64
 from ._errors import IDMError
 from ._hysteresis import bouc_wen_rate
+from ._ode import SolverConfig, solve_scaled
 from ._params import IDMParams
-from .waveforms import V_AMPLIFIER, AbstractWaveform, Drive, WaveformError
+from .waveforms import V_AMPLIFIER, AbstractWaveform, Drive, Held, WaveformError
 
 
 class CompensatorClipWarning(IDMError, UserWarning):
@@ -163,28 +163,25 @@ def _knots(desired: AbstractWaveform, cycles: int, n_per_cycle: int) -> np.ndarr
 
 @eqx.filter_jit
 def _integrate(params, desired, knots, v_lo, v_hi, rtol, max_steps, cycles):
-    scale = 1e-6
+    def rates(tau, h, args):
+        dh, *_ = _compensated_rates(h, desired.drive(tau), params, v_lo, v_hi)
+        return dh
 
-    def field(tau, u, args):
-        d = desired.drive(tau)
-        dh, *_ = _compensated_rates(u * scale, d, params, v_lo, v_hi)
-        return dh / scale
-
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(field),
-        diffrax.Tsit5(),
+    # Tsit5 and PIDController(rtol, atol=rtol) (pure integral control) stepping onto the
+    # desired drive's corners
+    config = SolverConfig(solver=diffrax.Tsit5(), rtol=rtol, atol=rtol, pcoeff=0.0, icoeff=1.0)
+    h, _, result = solve_scaled(
+        rates,
+        jnp.asarray(0.0),
+        1e-6,  # h's scale [m]
+        config,
+        desired,
+        cycles,
         t0=knots[0],
         t1=knots[-1],
-        dt0=None,
-        y0=jnp.asarray(0.0),
-        saveat=diffrax.SaveAt(ts=knots),
-        stepsize_controller=corner_clip(
-            diffrax.PIDController(rtol=rtol, atol=rtol), desired, cycles
-        ),
+        ts=knots,
         max_steps=max_steps,
-        throw=False,
     )
-    h = sol.ys * scale
     L = knots[1:] - knots[:-1]
     eps = 1e-7 * L
 
@@ -195,7 +192,7 @@ def _integrate(params, desired, knots, v_lo, v_hi, rtol, max_steps, cycles):
 
     sr, inv_r, clip_r = jax.vmap(slope)(knots[:-1] + eps, h[:-1])
     sl, _, _ = jax.vmap(slope)(knots[1:] - eps, h[1:])
-    return h, sr, sl, inv_r, clip_r, sol.result
+    return h, sr, sl, inv_r, clip_r, result
 
 
 def compensate(
@@ -222,7 +219,8 @@ def compensate(
     """
     require_x64()
     params = IDMParams() if params is None else params
-    if not hasattr(desired, "period"):
+    if not isinstance(desired, AbstractWaveform) or isinstance(desired, Held):
+        # a held record has no period to repeat
         raise WaveformError("the desired waveform needs a period (a periodic drive)")
     if isinstance(cycles, bool) or not isinstance(cycles, (int, np.integer)) or cycles < 1:
         raise ValueError(f"cycles must be a positive integer, got {cycles!r}")

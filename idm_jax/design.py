@@ -54,6 +54,7 @@ from ._design_family import (
 )
 from ._errors import DesignError as DesignError
 from ._model import IDM
+from ._ode import model_rates, solve_scaled
 from ._params import IDMParams
 from ._simulate import DEFAULT_SOLVER, FAST_SOLVER, SimulationError, SolverConfig, _run
 from .waveforms import AbstractWaveform
@@ -89,35 +90,26 @@ def _model(params) -> IDM:
 def _boundary_x1(model: IDM, waveform, cycles: int, ts, config: SolverConfig, max_steps: int):
     # (the signature of the core's jitted solves, so that `_simulate._run` can choose
     # how it is differentiated; `ts` is unused: we save at the period boundaries)
-    scale = model.state_scale
     taus = jnp.stack([jnp.asarray(_tau_span(waveform, k), dtype=float) for k in range(cycles + 1)])
-
-    def field_(tau, u, args):
-        m, w = args
-        return m.rates(tau, u * scale, w.drive(tau)) / scale
-
-    controller = config.controller(waveform, cycles)
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(field_),
-        config.solver,
-        t0=0.0,
+    ys, num_steps, result = solve_scaled(
+        model_rates(),  # the general formulas: config.fold is not compiled in here
+        model.initial_state(),
+        model.state_scale,
+        config,
+        waveform,
+        cycles,
         t1=taus[-1],
-        dt0=None,
-        y0=model.initial_state() / scale,
-        args=(model, waveform),
-        saveat=diffrax.SaveAt(ts=taus),
-        stepsize_controller=controller,
+        ts=taus,
         max_steps=max_steps,
-        adjoint=config.adjoint if config.adjoint is not None else diffrax.ForwardMode(),
-        throw=False,
+        args=(model, waveform),
     )
-    x1 = sol.ys[:, 0] * scale[0]
+    x1 = ys[:, 0]
     # success as a float (1/0): a boolean output of the core's custom reverse rule
     # would need a derivative of jnp.all under vmap, which JAX does not define
-    ok = jnp.where(sol.result == diffrax.RESULTS.successful, 1.0, 0.0) * jnp.min(
+    ok = jnp.where(result == diffrax.RESULTS.successful, 1.0, 0.0) * jnp.min(
         jnp.where(jnp.isfinite(x1), 1.0, 0.0)
     )
-    return x1, ok, sol.stats["num_steps"]
+    return x1, ok, num_steps
 
 
 def boundary_positions(

@@ -30,61 +30,35 @@ Entry points: :func:`run_reproduction` (numbers and trajectories),
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 import importlib.util
 import json
-import math
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from . import waveforms
-from ._params import LITERAL_BOUC_WEN, IDMParams
+from ._params import LITERAL_BOUC_WEN as LITERAL_BOUC_WEN, IDMParams
+from ._reproduce_figures import (
+    FIGURES as FIGURES,
+    figures as figures,
+    make_figures as make_figures,
+)
+from ._reproduce_report import _clean, _json_default, _markdown
+from ._reproduce_setup import (
+    PAPER_COMPENSATED_LOSS_PERCENT as PAPER_COMPENSATED_LOSS_PERCENT,
+    PAPER_LOSS_PERCENT as PAPER_LOSS_PERCENT,
+    WAVEFORM_KEYS as WAVEFORM_KEYS,
+    Reproduction as Reproduction,
+    bouc_wen_scaled as bouc_wen_scaled,
+    drive as drive,
+    step_per_cycle as step_per_cycle,
+)
 from ._simulate import Trajectory, simulate
 
-PAPER_LOSS_PERCENT = 9.4
-PAPER_COMPENSATED_LOSS_PERCENT = 0.15
-WAVEFORM_KEYS = ("ellipse_forward", "triangle_forward", "ellipse_backward", "triangle_backward")
-FIGURES = {
-    "fig8a_voltage.png": "Fig. 8a: the designed (ellipse) input voltage",
-    "fig8b_displacement_hysteresis.png": "Fig. 8b: x1 with and without hysteresis",
-    "fig8c_hysteresis_loop.png": "Fig. 8c: piezoelectric force vs voltage (hysteresis loop)",
-    "fig8d_friction_force.png": "Fig. 8d: Leuven friction force",
-    "fig9a_forward_voltages.png": "Fig. 9a: forward ellipse and triangle voltages",
-    "fig9b_forward_displacements.png": "Fig. 9b: forward displacements",
-    "fig9c_backward_voltages.png": "Fig. 9c: backward ellipse and triangle voltages",
-    "fig9d_backward_displacements.png": "Fig. 9d: backward displacements",
-    "defect3_literal_bouc_wen.png": "Defect 3: x1 with the literal Bouc-Wen values",
-}
 OUTPUT_FILES = tuple(FIGURES) + ("reproduction.json", "reproduction.md")
 # written by idm_jax.compensator.reproduction_entry, when that module is installed
 COMPENSATOR_FILES = ("fig10_compensator.png",)
-
-
-def drive(key: str, **kw) -> waveforms.Superellipse:
-    """The paper's drive for a key such as ``"ellipse_forward"`` (100 V, 3 ms, 0.5 ms)."""
-    shape, direction = key.split("_")
-    return {"ellipse": waveforms.ellipse, "triangle": waveforms.triangle}[shape](
-        direction=direction, **kw
-    )
-
-
-def bouc_wen_scaled(scale: float, base: IDMParams | None = None) -> IDMParams:
-    """Parameters with `(alpha, beta, gamma) = scale * (10, 0.06, -0.06)`."""
-    base = IDMParams() if base is None else base
-    return base.replace(**{k: scale * v for k, v in LITERAL_BOUC_WEN.items()})
-
-
-def step_per_cycle(traj: Trajectory, cycles: int, last: int | None = None) -> float:
-    """Mean advance of x1 per period over the `last` cycles (default: last half) [m]."""
-    last = max(1, cycles // 2) if last is None else last
-    t, x1 = np.asarray(traj.t), np.asarray(traj.x1)
-    T = (t[-1] - t[0]) / cycles
-    x_end = np.interp(t[-1], t, x1)
-    x_start = np.interp(t[-1] - last * T, t, x1)
-    return float((x_end - x_start) / last)
 
 
 class _Runner:
@@ -131,16 +105,6 @@ def _secant_search(f, lo: float, hi: float, target: float, tol: float = 1e-3, ma
                 fhi /= 2
             side = 1
     return x, fx + target
-
-
-@dataclasses.dataclass
-class Reproduction:
-    """Numbers (``summary``, the reproduction.json content) and the trajectories behind them."""
-
-    summary: dict
-    trajectories: dict  # (label, waveform key) -> Trajectory
-    params: dict  # label -> IDMParams ("none", "chosen", "literal")
-    cycles: int
 
 
 def _quiet(message: str) -> None:
@@ -301,211 +265,6 @@ def run_reproduction(
         params={"none": p_none, "chosen": p_chosen, "literal": p_lit},
         cycles=cycles,
     )
-
-
-# Figures -------------------------------------------------------------------------
-
-
-def _figure(nrows: int = 1, ncols: int = 1, figsize=(5, 3.4)):
-    """A standalone :class:`matplotlib.figure.Figure` (no pyplot, no backend switch)."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize, layout="tight")
-    return fig, fig.subplots(nrows, ncols)
-
-
-def figures(rep: Reproduction) -> dict:
-    """The figures of :data:`FIGURES` as ``{file name: matplotlib.figure.Figure}``.
-
-    The figures are not registered with pyplot (display one in a notebook by leaving it
-    last in a cell, or save it with ``fig.savefig``); :func:`make_figures` writes them.
-    """
-    tr = rep.trajectories
-    ms, um = 1e3, 1e6
-    figs: dict = {}
-
-    def save(fig, name):
-        figs[name] = fig
-
-    ef = tr[("chosen", "ellipse_forward")]
-    t = np.asarray(ef.t)
-    T = float(t[-1]) / rep.cycles
-    one = t <= T * (1 + 1e-9)
-
-    fig, ax = _figure()
-    ax.plot(t[one] * ms, np.asarray(ef.V)[one], "b-")
-    ax.plot([0.5], [0.0], "ko")
-    ax.annotate("ellipse centre (0.5 ms, 0 V)", (0.5, 0), (0.8, 8))
-    ax.set(xlabel="t [ms]", ylabel="V [V]", title="Fig. 8a: input voltage (ellipse)")
-    ax.grid(alpha=0.3)
-    save(fig, "fig8a_voltage.png")
-
-    fig, ax = _figure()
-    e0 = tr[("none", "ellipse_forward")]
-    ax.plot(np.asarray(e0.t) * ms, np.asarray(e0.x1) * um, "k-", label="without hysteresis")
-    ax.plot(t * ms, np.asarray(ef.x1) * um, "r--", label="with hysteresis")
-    loss = rep.summary["hysteresis_displacement_loss_percent"]
-    ax.set(xlabel="t [ms]", ylabel="x1 [um]", title=f"Fig. 8b: main body ({loss:.1f} % loss)")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    save(fig, "fig8b_displacement_hysteresis.png")
-
-    p = rep.params["chosen"]
-    last2 = t >= t[-1] - 2 * T - 1e-12
-    V = np.asarray(ef.V)
-    Fp_eff = np.asarray(ef.F_p) - float(p.k_p) * np.asarray(ef.h)
-    fig, (ax, ax2) = _figure(1, 2, figsize=(8, 3.4))
-    ax.plot(V[last2], np.asarray(ef.F_p)[last2], "k:", label=r"$F_p = k_p d_{33} V$")
-    ax.plot(V[last2], Fp_eff[last2], "r-", label=r"$F_p - k_p h$")
-    ax.set(xlabel="V [V]", ylabel="force [N]", title="Fig. 8c: PE force vs voltage")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    ax2.plot(V[last2], float(p.k_p) * np.asarray(ef.h)[last2], "r-")
-    ax2.set(xlabel="V [V]", ylabel=r"$k_p h$ [N]", title="the force lost to hysteresis")
-    ax2.grid(alpha=0.3)
-    save(fig, "fig8c_hysteresis_loop.png")
-
-    fig, ax = _figure()
-    ax.plot(t[last2] * ms, np.asarray(ef.F_f)[last2], "b-", lw=0.8)
-    ax.axhline(float(p.F_s), color="k", ls=":", lw=0.8)
-    ax.axhline(-float(p.F_s), color="k", ls=":", lw=0.8, label=r"$\pm F_s$")
-    ax.set(xlabel="t [ms]", ylabel="F_f [N]", title="Fig. 8d: Leuven friction force")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    save(fig, "fig8d_friction_force.png")
-
-    for direction, (fa, fb) in {"forward": ("9a", "9b"), "backward": ("9c", "9d")}.items():
-        e = tr[("chosen", f"ellipse_{direction}")]
-        r = tr[("chosen", f"triangle_{direction}")]
-        te = np.asarray(e.t)
-        fig, ax = _figure()
-        ax.plot(te[one] * ms, np.asarray(e.V)[one], "b-", label="ellipse")
-        ax.plot(te[one] * ms, np.asarray(r.V)[one], "g--", label="triangle")
-        ax.set(xlabel="t [ms]", ylabel="V [V]", title=f"Fig. {fa}: {direction} drives")
-        ax.legend()
-        ax.grid(alpha=0.3)
-        save(fig, f"fig{fa}_{direction}_voltages.png")
-
-        fig, ax = _figure()
-        se = rep.summary["step_per_cycle_um"][f"ellipse_{direction}"]
-        sr = rep.summary["step_per_cycle_um"][f"triangle_{direction}"]
-        ax.plot(te * ms, np.asarray(e.x1) * um, "b-", label=f"ellipse ({se:+.3f} um/cycle)")
-        ax.plot(te * ms, np.asarray(r.x1) * um, "g--", label=f"triangle ({sr:+.3f} um/cycle)")
-        ax.set(xlabel="t [ms]", ylabel="x1 [um]", title=f"Fig. {fb}: {direction} displacements")
-        ax.legend()
-        ax.grid(alpha=0.3)
-        save(fig, f"fig{fb}_{direction}_displacements.png")
-
-    fig, ax = _figure()
-    tl = tr[("literal", "ellipse_forward")]
-    ax.plot(np.asarray(e0.t) * ms, np.asarray(e0.x1) * um, "k-", label="no hysteresis")
-    ax.plot(t * ms, np.asarray(ef.x1) * um, "r--", label="chosen (9.4 % loss)")
-    ax.plot(
-        np.asarray(tl.t) * ms,
-        np.asarray(tl.x1) * um,
-        "m-.",
-        label="literal alpha=10, beta=-gamma=0.06",
-    )
-    ax.set(xlabel="t [ms]", ylabel="x1 [um]", title="Defect 3: literal Bouc-Wen values")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    save(fig, "defect3_literal_bouc_wen.png")
-    return figs
-
-
-def make_figures(rep: Reproduction, out_dir) -> list[Path]:
-    """Write the PNGs of :data:`FIGURES` into `out_dir`; returns their paths."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, fig in figures(rep).items():
-        path = out_dir / name
-        fig.savefig(path, dpi=110)
-        written.append(path)
-    return written
-
-
-# Report --------------------------------------------------------------------------
-
-
-def _markdown(summary: dict) -> str:
-    s, s0 = summary["step_per_cycle_um"], summary["step_per_cycle_um_no_hysteresis"]
-    lit, ch = summary["literal"], summary["chosen"]
-    lines = [
-        "# Reproduction of Section 6 (Figs. 8 and 9)",
-        "",
-        f"Model: docs/model.md with the chosen Bouc-Wen values alpha = {ch['alpha']:.5g}, "
-        f"beta = {ch['beta']:.4g} 1/V, gamma = {ch['gamma']:.4g} 1/V; drive 100 V, T = 3 ms, "
-        f"t_r = 0.5 ms; {summary['method']['cycles']} cycles, step per cycle = "
-        f"{summary['method']['step_per_cycle']}.",
-        "",
-        "| drive | step per cycle, no hysteresis [um] | with hysteresis (chosen) [um] | "
-        "literal alpha=10 [um] |",
-        "|---|---|---|---|",
-    ]
-    for k in WAVEFORM_KEYS:
-        lines.append(
-            f"| {k.replace('_', ' ')} | {s0[k]:+.4f} | {s[k]:+.4f} | "
-            f"{lit['step_per_cycle_um'][k]:+.3f} |"
-        )
-    lines += ["", "## The paper's claims", ""]
-    for c in summary["claims"]:
-        verdict = "**confirmed**" if c["confirmed"] else "**refuted**"
-        lines.append(f"- {c['claim']}: {verdict}. {c['evidence']}.")
-    lines += [
-        "",
-        "## Defect 3: the literal Bouc-Wen values",
-        "",
-        f"Read literally (h in m, V in V), alpha = 10, beta = 0.06, gamma = -0.06 make "
-        f"max k_p h = {lit['max_kp_h_over_max_Fp']:.2f} x max F_p (so F_p - k_p h is about -9 F_p "
-        f"on the rise): the effective stroke "
-        f"d33 V - h reverses, and the forward ellipse drive moves the body "
-        f"{lit['step_per_cycle_um']['ellipse_forward']:+.2f} um per cycle (a "
-        f'{lit["hysteresis_displacement_loss_percent"]:.0f} % "loss"), not the paper\'s '
-        f"9.4 % loss.",
-        "",
-        f"Chosen: {ch['rule']}. The search gives scale = {ch['scale_of_literal']:.6g}, i.e. "
-        f"alpha = {ch['alpha']:.5g}, beta = {ch['beta']:.4g}, gamma = {ch['gamma']:.4g}, and a "
-        f"loss of {ch['hysteresis_displacement_loss_percent']:.3f} %. Why: defect 2 of "
-        f"docs/model.md "
-        f"shows the paper's identification cannot have used the SI regressor, and a common "
-        f"factor on the regressor rescales all three identified values together, so the "
-        f"paper's ratios are kept and one number is fitted to the one number the paper gives.",
-        "",
-        f"Cross-check (not used): scaling alpha alone with the literal beta, gamma gives "
-        f"9.4 % at alpha = {summary['alternative_alpha_only']['alpha']:.5g}; then h "
-        f"saturates within ~8 V of each voltage reversal (a nearly rectangular loop).",
-    ]
-    if "compensated_displacement_loss_percent" in summary:
-        lines += [
-            "",
-            "## Compensator",
-            "",
-            f"With the feedforward compensator the loss is "
-            f"{summary['compensated_displacement_loss_percent']:.3f} % (paper: 0.15 %).",
-        ]
-    lines += ["", "Regenerate: `idm reproduce --out DIR` (see `idm reproduce --help`).", ""]
-    return "\n".join(lines)
-
-
-def _json_default(x):
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if hasattr(x, "item"):
-        return x.item()
-    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
-
-
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def compensator_entry(params: IDMParams, out_dir) -> dict | None:

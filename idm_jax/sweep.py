@@ -143,7 +143,7 @@ def run_sweep(grid, *, mesh=None) -> list[dict]:
     """Simulate every grid point (sharded batches) and return one row dict per point."""
     from . import waveforms as W
     from ._model import IDM
-    from ._sharding import simulate_batch, stack
+    from ._sharding import fetch, simulate_batch, stack
     from ._simulate import DEFAULT_SOLVER
 
     grid = load_grid(grid)
@@ -182,10 +182,9 @@ def run_sweep(grid, *, mesh=None) -> list[dict]:
             mesh=mesh,
             check=False,
         )
-        x1 = np.asarray(tr.x1)
-        h = np.asarray(tr.h)
-        steps = np.asarray(tr.num_steps)
-        ok = np.asarray(tr.result._value) == 0
+        # the whole batch on every process (a multi-host batch spans other hosts' devices)
+        x1, h, steps, res = fetch((tr.x1, tr.h, tr.num_steps, tr.result._value))
+        ok = res == 0
         for j, i in enumerate(idx):
             net = x1[j, -1] - x1[j, 0]
             T = drives[i][1].T

@@ -30,6 +30,14 @@ def add_parser(sub):
         "and the command line)",
     )
     p.add_argument("--force", action="store_true", help="overwrite --out/--report if they exist")
+    p.add_argument(
+        "--distributed",
+        action="store_true",
+        help="join a multi-host JAX job first (idm_jax.initialize_distributed: the "
+        "cluster from SLURM or Open MPI, or JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES "
+        "and JAX_PROCESS_ID); run the same command on every host: the batch is split "
+        "over the devices of all of them and process 0 writes --out and --report",
+    )
     p.set_defaults(run=run_sweep_cmd)
 
 
@@ -48,10 +56,12 @@ def run_sweep_cmd(args):
     try:
         grid = load_grid(args.grid)
         n = len(grid_points(grid))
-        print(
-            f"simulating {n} grid points x {grid['cycles']} cycles (the first batch compiles)",
-            flush=True,
-        )
+        leader = _join(args) if args.distributed else True
+        if leader:
+            print(
+                f"simulating {n} grid points x {grid['cycles']} cycles (the first batch compiles)",
+                flush=True,
+            )
         start_work(args)
         t0 = time.perf_counter()
         rows = run_sweep(grid)
@@ -59,6 +69,8 @@ def run_sweep_cmd(args):
         raise CLIError(str(exc)) from None
     import jax
 
+    if not leader:  # every process holds the whole result; process 0 writes it
+        return 0
     out.parent.mkdir(parents=True, exist_ok=True)
     write_rows(out, rows)
     bad = sum(not r["success"] for r in rows)
@@ -82,3 +94,19 @@ def run_sweep_cmd(args):
         )
     print(f"wrote {out}" + (f" and {report}" if report else ""))
     return 0
+
+
+def _join(args) -> bool:
+    """``initialize_distributed()``; True on process 0 (the one that writes)."""
+    from . import CLIFailure
+
+    start_work(args)
+    from .._sharding import initialize_distributed
+
+    try:
+        initialize_distributed()
+    except Exception as exc:  # no coordinator, a wrong process count, ...
+        raise CLIFailure(f"--distributed: could not join the JAX job ({exc})") from None
+    import jax
+
+    return jax.process_index() == 0

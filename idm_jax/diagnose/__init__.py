@@ -3,9 +3,10 @@
 ``diagnose(io.read_case(folder))`` identifies the paper's model from all recordings of a
 case (:func:`idm_jax.identify`),
 says where the residual lives (:mod:`._locate`), ranks the effects of
-:mod:`idm_jax.effects` by a score test and refits the best (:mod:`._name`), and decides
-by BIC, practical significance, held-out error and the noise floor (:mod:`._core`). The
-result's ``report()`` is the diagnosis report of docs/data-formats.md.
+:mod:`idm_jax.effects` by a score test and refits the best (:mod:`._name`,
+:mod:`._refit`), and decides by BIC, practical significance, held-out error and the noise
+floor (:mod:`._rule`, :mod:`._core`). The result's ``report()`` is the diagnosis report
+of docs/data-formats.md.
 """
 
 from ._core import (

@@ -3,78 +3,45 @@
 from __future__ import annotations
 
 import dataclasses
-import math
-import sys
 import time
 
-import equinox as eqx
-import jax.numpy as jnp
-import numpy as np
-
 from .. import effects as E
-from .._model import IDM
 from .._multistart import IDENTIFY_CONFIG
 from .._params import IDMParams
 from .._rig import drive_bandwidth, pe_resonance, rig_form
 from .._simulate import SimulationError
-from ..fit import FitError, fit
+from ..fit import FitError
 from ..fit._specs import as_idm
 from ..identification import default_free, identify
 from ..io import Case
 from ._drive import infer_drive
-from ._locate import Location, locate, noise_floor
-from ._name import (
-    Score,
-    bic,
-    fit_fields,
-    fitted_mask,
-    loo_ssr,
-    probe_columns,
-    scan_start,
-    score_tests,
+from ._locate import Location, locate
+from ._name import Score, fitted_mask, loo_ssr, probe_columns, score_tests
+from ._progress import _log as _log
+from ._refit import (
+    RESTART_LINEAR as RESTART_LINEAR,
+    RESTART_LOG as RESTART_LOG,
+    _eliminate as _eliminate,
+    _refit_candidates,
+    _restart as _restart,
+)
+from ._rule import (
+    DBIC_MIN as DBIC_MIN,
+    EXPLAIN_MIN as EXPLAIN_MIN,
+    EXPLAIN_TOTAL_MIN as EXPLAIN_TOTAL_MIN,
+    LOO_MAX as LOO_MAX,
+    PRACTICAL_MIN as PRACTICAL_MIN,
+    RHO_DONE as RHO_DONE,
+    RHO_OK as RHO_OK,
+    TOP_CLOSE as TOP_CLOSE,
+    TOP_CLOSE_MAX as TOP_CLOSE_MAX,
+    Z_MIN as Z_MIN,
+    Step as Step,
+    _judge,
+    _noise as _noise,
+    _rho as _rho,
 )
 from ._validate import has_validation, validate_by_recording, validate_rmse
-
-# ---- the decision rule (calibrated on the concealed cases, see docs/diagnosis.md)
-#: a fit "explains the data" when its rmse is within this factor of the noise floor
-RHO_OK = 1.15
-#: BIC improvement an effect must bring (strong evidence on Kass & Raftery's scale)
-DBIC_MIN = 10.0
-#: share of the current excess residual energy (above the noise) an effect must remove
-EXPLAIN_MIN = 0.25
-#: practical significance: the energy a refit removes, as a share of the noise energy
-#: n sigma^2 (0.1: the RMS residual drops by at least ~5 % of the noise floor). With
-#: 10^4 samples BIC alone calls a 1 % drop of the squared residual strong evidence; a
-#: model at 1.01x the noise has nothing left that matters to remove
-PRACTICAL_MIN = 0.1
-#: share of the baseline's excess energy the accepted effects must explain together when
-#: a significant residual remains; below it they are withdrawn (never name the least bad)
-EXPLAIN_TOTAL_MIN = 0.8
-#: score test: a candidate is refitted only if its normal score exceeds this (p < 3e-7)
-Z_MIN = 5.0
-#: a refit whose held-out error (leave one recording out) exceeds the current model's
-#: by more than this factor is rejected: it fits the recordings it saw, not the device
-LOO_MAX = 1.5
-#: a candidate whose LM statistic is within this factor of the best one's is refitted
-#: too (up to TOP_CLOSE_MAX candidates a round)
-TOP_CLOSE = 0.5
-TOP_CLOSE_MAX = 3
-#: a refit within this factor of the noise floor that removes 98 % of the excess ends the
-#: round's refits (the remaining candidates cannot do measurably better)
-RHO_DONE = 1.02
-
-
-@dataclasses.dataclass
-class Step:
-    """One accepted or rejected refit."""
-
-    effect: str
-    fit: object  # FitResult
-    delta_bic: float
-    loo_ratio: float  # held-out SSR of the extended model / of the current one
-    explained: float  # share of the current excess energy removed
-    accepted: bool
-    reason: str
 
 
 @dataclasses.dataclass
@@ -114,12 +81,6 @@ class Diagnosis:
         return verdict(self)
 
 
-def _log(progress, msg, t0):
-    if progress:
-        sys.stderr.write(f"[diagnose {time.perf_counter() - t0:6.1f} s] {msg}\n")
-        sys.stderr.flush()
-
-
 def _offset_mode(mode: str, rec) -> str:
     """The sensor-offset mode of `rec` for the diagnosis's `sensor_offset` `mode`."""
     if mode == "auto":
@@ -138,121 +99,6 @@ def _seen(recs, res):
         out.append(dataclasses.replace(rec, t=rec.t[m], V=rec.V[m], x=rec.x[m]))
         r[rec.name], p[rec.name] = res.residuals[rec.name][m], res.predictions[rec.name][m]
     return out, r, p
-
-
-def _noise(res, recs) -> float:
-    """The noise floor of a fit's residual on the samples it saw."""
-    seen = [(r, r.fit_weights() > 0) for r in recs]
-    return noise_floor([res.residuals[r.name][m] for r, m in seen if m.any()])
-
-
-def _rho(res, sigma):
-    return res.rmse_total / sigma if sigma > 0 else float("inf")
-
-
-#: factors applied to an effect's fitted parameters to restart a refit that stopped in a
-#: local minimum (linear parameters; log parameters get RESTART_LOG)
-RESTART_LINEAR = (2.0, 0.5)
-RESTART_LOG = (3.0, 1.0 / 3.0)
-
-
-def _restart(name, res, recs, rtol, atol, max_steps, progress, t0, sigma):
-    """Refit from the effect's fitted values scaled by :data:`RESTART_LINEAR` (the
-    baseline parameters at the refit's values); keep the best. A nonlinear effect
-    confounded with friction (``normal_force_modulation``) can stop at about half its
-    strength with the friction parameters compensating."""
-    cls = E.get_effect(name)
-    eff = next(e for e in res.model.effects if e.name == name)
-    best = res
-    for k in range(len(RESTART_LINEAR)):
-        kw = {}
-        for f in fit_fields(cls):
-            transform = cls.param_info.get(f, ("linear", 1.0))[0]
-            fac = (RESTART_LOG if transform == "log" else RESTART_LINEAR)[k]
-            kw[f] = jnp.asarray(float(getattr(eff, f)) * fac, dtype=float)
-        new = eqx.tree_at(lambda e: tuple(getattr(e, f) for f in kw), eff, tuple(kw.values()))
-        effs = tuple(new if e.name == name else e for e in res.model.effects)
-        model = IDM(res.model.params, effs)
-        _log(
-            progress,
-            f"restart {name} from " + ", ".join(f"{f}={float(v):.3g}" for f, v in kw.items()),
-            t0,
-        )
-        try:
-            r2 = fit(
-                model,
-                recs,
-                list(res.names),
-                max_steps=max_steps,
-                rtol=rtol,
-                atol=atol,
-                progress=progress,
-                throw=False,
-            )
-        except FitError:
-            continue
-        _log(progress, f"  rmse {r2.rmse_total:.3g} m (was {best.rmse_total:.3g} m)", t0)
-        if np.isfinite(r2.cost) and r2.cost < best.cost:
-            best = r2
-        if _rho(best, sigma) <= RHO_OK:
-            break
-    return best
-
-
-def _eliminate(base, current, accepted, recs, n, rtol, atol, max_steps, progress, t0):
-    """Refit the selected model without each accepted effect in turn (from the selected
-    fit's values); drop the one whose removal costs least if that costs less than
-    :data:`DBIC_MIN` in BIC. The survivors are ordered by what removing them costs
-    (most needed first)."""
-    k_full = len(current.names)
-    b_full = bic(current.cost, n, k_full)
-    cost_of = {}
-    reduced = {}
-    for st in accepted:
-        effs = tuple(e for e in current.model.effects if e.name != st.effect)
-        model = IDM(current.model.params, effs)
-        free = [f for f in current.names if not f.startswith(st.effect + ".")]
-        try:
-            res = fit(
-                model,
-                recs,
-                free,
-                max_steps=max_steps,
-                rtol=rtol,
-                atol=atol,
-                progress=progress,
-                throw=False,
-            )
-        except FitError:
-            continue
-        if not np.isfinite(res.cost):
-            continue
-        cost_of[st.effect] = bic(res.cost, n, len(res.names)) - b_full
-        reduced[st.effect] = res
-        _log(
-            progress,
-            f"without {st.effect}: rmse {res.rmse_total:.3g} m, BIC +{cost_of[st.effect]:.1f}",
-            t0,
-        )
-    if cost_of:
-        weakest = min(cost_of, key=cost_of.get)
-        if cost_of[weakest] < DBIC_MIN:
-            _log(progress, f"{weakest} is not needed once the others are in: dropped", t0)
-            for st in accepted:
-                if st.effect == weakest:
-                    st.accepted = False
-                    st.reason = "dropped: redundant once the other effect(s) are in"
-            accepted = [st for st in accepted if st.effect != weakest]
-            current = reduced[weakest]
-            if len(accepted) == 1:  # its fit is now the selected one, against the baseline
-                st = accepted[0]
-                st.fit = current
-                st.delta_bic = bic(current.cost, n, len(current.names)) - bic(
-                    base.cost, n, len(base.names)
-                )
-            cost_of.pop(weakest)
-    accepted.sort(key=lambda st: -cost_of.get(st.effect, math.inf))
-    return current, accepted
 
 
 def diagnose(
@@ -427,105 +273,26 @@ def diagnose(
         # confounded candidates (close statistics) are all refitted, up to TOP_CLOSE_MAX:
         # the linearisation at a poor fit can rank the right one third
         todo += [s for s in sig[len(todo) : TOP_CLOSE_MAX] if s.lm >= TOP_CLOSE * todo[0].lm]
-        fits = []
-        ssr0 = current.cost
         loo0 = 0.0 if validating else loo_ssr(current, recs)
-        for s in todo:
-            if (
-                fits
-                and _rho(fits[-1][1], sigma) <= RHO_DONE
-                and (ssr0 - fits[-1][1].cost) >= 0.98 * (ssr0 - n * sigma**2)
-            ):
-                _log(
-                    progress,
-                    f"{fits[-1][0]} explains the case to the noise: the other "
-                    f"candidates are not refitted",
-                    t0,
-                )
-                break
-            tr = time.perf_counter()
-            eff = scan_start(current.model, remaining, s.effect, s.step, recs)
-            model = IDM(current.model.params, tuple(current.model.effects) + (eff,))
-            efree = [f"{s.effect}.{f}" for f in fit_fields(type(eff))]
-            _log(
-                progress,
-                f"refit with {s.effect} (start "
-                + ", ".join(f"{f}={float(getattr(eff, f)):.3g}" for f in fit_fields(type(eff)))
-                + ")",
-                t0,
-            )
-            try:
-                res = fit(
-                    model,
-                    recs,
-                    cur_free + efree,
-                    max_steps=refit_steps,
-                    rtol=rtol,
-                    atol=atol,
-                    progress=progress,
-                    throw=False,
-                )
-            except FitError as exc:
-                _log(progress, f"refit with {s.effect} failed: {exc}", t0)
-                continue
-            timings[f"refit_{rnd + 1}_{s.effect}"] = time.perf_counter() - tr
-            if np.isfinite(res.cost):
-                fits.append((s.effect, res))
-                # a better fit gives a less biased noise estimate
-                sigma = min(sigma, _noise(res, recs))
-        if fits:  # the best refit stopped short of the noise: a local minimum? restart it
-            i_best = min(range(len(fits)), key=lambda i: fits[i][1].cost)
-            name, res = fits[i_best]
-            if _rho(res, sigma) > RHO_OK:
-                res = _restart(name, res, recs, rtol, atol, refit_steps, progress, t0, sigma)
-                fits[i_best] = (name, res)
-                sigma = min(sigma, _noise(res, recs))
-        excess0 = max(ssr0 - n * sigma**2, 1e-300)
-        tried = []
-        for name, res in fits:
-            k0, k1 = len(current.names), len(res.names)
-            dbic = bic(res.cost, n, k1) - bic(ssr0, n, k0)
-            explained = (ssr0 - res.cost) / excess0
-            # practical significance: the removed energy matters against the noise's
-            practical = (ssr0 - res.cost) / max(n * sigma**2, 1e-300)
-            # the held-out veto, always: a fit that explains the recordings it saw but
-            # not the device is not an effect of the device. With validate samples
-            # (fit_split, role) the prediction error there must drop; else the
-            # leave-one-recording-out error must not grow by LOO_MAX
-            v_new = validate_rmse(res.model, everything) if validating else None
-            if validating:
-                loo_ratio = (v_new / max(v_cur, 1e-300)) ** 2 if v_new is not None else math.inf
-                loo_ok = loo_ratio < 1.0
-                shown = "unsimulable" if v_new is None else f"{v_new:.3g} m"
-                _log(progress, f"  {name}: held-out rmse {v_cur:.3g} m -> {shown}", t0)
-            else:
-                loo_ratio = loo_ssr(res, recs) / max(loo0, 1e-300)
-                loo_ok = loo_ratio < LOO_MAX
-            ok = (
-                dbic < -DBIC_MIN
-                and explained >= EXPLAIN_MIN
-                and practical >= PRACTICAL_MIN
-                and loo_ok
-            )
-            reason = (
-                "accepted"
-                if ok
-                else "BIC does not improve enough"
-                if dbic >= -DBIC_MIN
-                else "explains too little of the residual"
-                if explained < EXPLAIN_MIN
-                else "removes too little energy against the noise's to matter"
-                if practical < PRACTICAL_MIN
-                else "does not improve the held-out error"
-            )
-            _log(
-                progress,
-                f"  {name}: rmse {res.rmse_total:.3g} m, dBIC {dbic:.1f}, "
-                f"explains {100 * explained:.0f} % of the excess, held-out ratio "
-                f"{loo_ratio:.2f} -> {reason}",
-                t0,
-            )
-            tried.append(Step(name, res, dbic, loo_ratio, explained, ok, reason))
+        fits, sigma = _refit_candidates(
+            current,
+            cur_free,
+            todo,
+            remaining,
+            recs,
+            n,
+            sigma,
+            rtol,
+            atol,
+            refit_steps,
+            progress,
+            t0,
+            timings,
+            rnd,
+        )
+        tried = _judge(
+            fits, current, recs, everything, n, sigma, loo0, validating, v_cur, progress, t0
+        )
         steps.extend(tried)
         good = [st for st in tried if st.accepted]
         if not good:

@@ -1,0 +1,133 @@
+"""The one ``diffrax.diffeqsolve`` set-up of the package: :func:`solve_scaled`.
+
+Every integration of a drive — :func:`idm_jax.simulate` and the rig's
+:func:`idm_jax.simulate_fixed_body` (:mod:`idm_jax._simulate`), the design objective's
+period-boundary positions (:mod:`idm_jax.design`) and the compensator's hysteresis
+state (:mod:`idm_jax.compensator`) — solves in the drive's phase time, on the state
+divided by its typical magnitude (so one tolerance pair means the same thing for every
+component), with the :class:`SolverConfig`'s solver and a PID controller that steps onto
+the waveform's corners (:func:`idm_jax._clip.corner_clip`), never raising inside the
+solve (``throw=False``: each caller turns ``result`` into its own error).
+"""
+
+from __future__ import annotations
+
+import diffrax
+import equinox as eqx
+
+from ._clip import corner_clip
+from ._fold import fold_args
+from .waveforms import AbstractWaveform
+
+
+class SolverConfig(eqx.Module):
+    """Solver, tolerances (on the scaled state) and step budget for a simulation."""
+
+    # diffrax.Tsit5 by default. UnrolledTsit5() (idm_jax._unrolled: the same tableau, stages
+    # unrolled) gives the same solution to rounding at 1.4-2x less time per step, but
+    # ~40 % more compile time (the field is inlined seven times): worth it for long
+    # simulations, large batches and sweeps, not for the many short compiles of a fit
+    solver: diffrax.AbstractSolver = diffrax.Tsit5()
+    rtol: float = 1e-8
+    atol: float = 1e-8
+    max_steps_per_ms: int = eqx.field(static=True, default=2000)
+    max_steps: int | None = eqx.field(static=True, default=None)
+    # None = automatic: diffrax.ForwardMode (a plain while loop: the fastest primal, and
+    # exact forward-mode sensitivities for jvp/jacfwd/Levenberg-Marquardt); under
+    # jax.grad/vjp the reverse-mode rule is assembled from forward-mode sensitivities
+    # (`idm_jax._simulate._reverse_via_forward`). diffrax's reverse-mode adjoints are NOT
+    # used by default: with diffrax 0.7.2, Tsit5 and a PID controller,
+    # RecursiveCheckpointAdjoint gradients of this model disagree with forward mode and
+    # with finite differences (d x1/d t_r after one triangle cycle: wrong sign at rtol
+    # 1e-8, 40 % off at 1e-10) and change with the checkpoint layout; storing every step
+    # fixes them, which points at the recomputation of recursive checkpointing. Related
+    # upstream report, open: patrick-kidger/diffrax#499 ("Incorrect gradient in toy
+    # adaptive ODE"). Reproducer: scripts/diffrax_adaptive_grad.py;
+    # tests/test_upstream_diffrax.py's xfail test passes once upstream is fixed, and then
+    # this workaround can go. Set an adjoint explicitly to override.
+    adjoint: diffrax.AbstractAdjoint | None = None
+    # PID step-size control (diffrax.PIDController's coefficients; the default, pure
+    # integral control, took the fewest steps at rtol = atol = 1e-8: see benchmarks/).
+    pcoeff: float = 0.0
+    icoeff: float = 1.0
+    dtmax: float | None = None  # largest step, in phase time (cycles for a superellipse)
+    # structural constants compiled into the solve ((name, value) pairs: the drive's p
+    # = 1 or 2, the friction exponent n = 1): set by the entry points from concrete
+    # values (idm_jax._fold.with_folds), not by hand
+    fold: tuple = eqx.field(static=True, default=())
+
+    def controller(self, waveform: AbstractWaveform, cycles: int):
+        """The step-size controller: PID on the scaled state, stepping onto the corners."""
+        # diffrax.ClipStepSizeController(jump_ts=...) takes the same steps, but compares
+        # every corner after every step (idm_jax._clip): O(cycles) per step
+        pid = diffrax.PIDController(
+            rtol=self.rtol, atol=self.atol, pcoeff=self.pcoeff, icoeff=self.icoeff, dtmax=self.dtmax
+        )
+        return corner_clip(pid, waveform, cycles)
+
+
+DEFAULT_SOLVER = SolverConfig()
+# About 2.5x fewer steps than DEFAULT_SOLVER. x1 after 10 cycles within 0.5 nm of the
+# scipy references for alpha = 0 and 0.1 (ellipse/triangle, forward/backward), but 1.3-2.2
+# nm on the literal alpha = 10 runs (94-141 um of travel): for sweeps and batches where
+# ~1 nm is enough (benchmarks/RESULTS.md). DEFAULT_SOLVER: within 0.06 nm on all twelve.
+FAST_SOLVER = SolverConfig(rtol=1e-6, atol=1e-6, pcoeff=0.4, icoeff=0.3)
+
+
+def model_rates(fold: tuple = ()):
+    """``rates(tau, y, (model, waveform))``: a model's (:class:`idm_jax.IDM`,
+    :class:`idm_jax.FixedBody`) state rates in phase time under the waveform's drive,
+    with the exact exponents in `fold` compiled in (:func:`idm_jax._fold.fold_args`)."""
+
+    def rates(tau, y, args):
+        m, w = fold_args(fold, *args)
+        return m.rates(tau, y, w.drive(tau))
+
+    return rates
+
+
+def solve_scaled(
+    rates,
+    y0,
+    scale,
+    config: SolverConfig,
+    waveform: AbstractWaveform,
+    cycles: int,
+    *,
+    t1,
+    max_steps: int,
+    t0=0.0,
+    ts=None,
+    args=None,
+):
+    """Integrate ``dy/dtau = rates(tau, y, args)`` from `t0` to `t1` (phase time).
+
+    The solver sees ``y / scale``; `config` gives the solver, the PID controller
+    stepping onto the corners of `waveform` over `cycles` periods, and the adjoint
+    (``None``: :class:`diffrax.ForwardMode`, see :class:`SolverConfig`). Saves at the
+    phase times `ts`, or at `t0` and `t1` only when `ts` is None (no per-step save
+    loop, memory independent of the length). Does not raise.
+
+    **Returns:** ``(ys, num_steps, result)``, `ys` in the units of `y0`.
+    """
+
+    def field(tau, u, a):
+        return rates(tau, u * scale, a) / scale
+
+    saveat = diffrax.SaveAt(t0=True, t1=True) if ts is None else diffrax.SaveAt(ts=ts)
+    adjoint = diffrax.ForwardMode() if config.adjoint is None else config.adjoint
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(field),
+        config.solver,
+        t0=t0,
+        t1=t1,
+        dt0=None,
+        y0=y0 / scale,
+        args=args,
+        saveat=saveat,
+        stepsize_controller=config.controller(waveform, cycles),
+        max_steps=max_steps,
+        adjoint=adjoint,
+        throw=False,
+    )
+    return sol.ys * scale, sol.stats["num_steps"], sol.result

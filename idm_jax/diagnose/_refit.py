@@ -1,0 +1,198 @@
+"""The candidate refits: each candidate from its scanned start, a restart out of a local
+minimum, and the backward elimination of an effect redundant once the others are in."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from .. import effects as E
+from .._model import IDM
+from ..fit import FitError, fit
+from ._name import bic, fit_fields, scan_start
+from ._progress import _log
+from ._rule import DBIC_MIN, RHO_DONE, RHO_OK, _noise, _rho
+
+
+def _refit_candidates(
+    current,
+    cur_free,
+    todo,
+    remaining,
+    recs,
+    n,
+    sigma,
+    rtol,
+    atol,
+    refit_steps,
+    progress,
+    t0,
+    timings,
+    rnd,
+):
+    """Refit the `current` model extended by each score-test candidate of `todo` (from
+    its scanned start); restart the best refit if it stopped short of the noise. Returns
+    the finite refits, (effect, FitResult) pairs, and the noise floor `sigma` lowered by
+    the better fits' residuals."""
+    fits = []
+    ssr0 = current.cost
+    for s in todo:
+        if (
+            fits
+            and _rho(fits[-1][1], sigma) <= RHO_DONE
+            and (ssr0 - fits[-1][1].cost) >= 0.98 * (ssr0 - n * sigma**2)
+        ):
+            _log(
+                progress,
+                f"{fits[-1][0]} explains the case to the noise: the other "
+                f"candidates are not refitted",
+                t0,
+            )
+            break
+        tr = time.perf_counter()
+        eff = scan_start(current.model, remaining, s.effect, s.step, recs)
+        model = IDM(current.model.params, tuple(current.model.effects) + (eff,))
+        efree = [f"{s.effect}.{f}" for f in fit_fields(type(eff))]
+        _log(
+            progress,
+            f"refit with {s.effect} (start "
+            + ", ".join(f"{f}={float(getattr(eff, f)):.3g}" for f in fit_fields(type(eff)))
+            + ")",
+            t0,
+        )
+        try:
+            res = fit(
+                model,
+                recs,
+                cur_free + efree,
+                max_steps=refit_steps,
+                rtol=rtol,
+                atol=atol,
+                progress=progress,
+                throw=False,
+            )
+        except FitError as exc:
+            _log(progress, f"refit with {s.effect} failed: {exc}", t0)
+            continue
+        timings[f"refit_{rnd + 1}_{s.effect}"] = time.perf_counter() - tr
+        if np.isfinite(res.cost):
+            fits.append((s.effect, res))
+            # a better fit gives a less biased noise estimate
+            sigma = min(sigma, _noise(res, recs))
+    if fits:  # the best refit stopped short of the noise: a local minimum? restart it
+        i_best = min(range(len(fits)), key=lambda i: fits[i][1].cost)
+        name, res = fits[i_best]
+        if _rho(res, sigma) > RHO_OK:
+            res = _restart(name, res, recs, rtol, atol, refit_steps, progress, t0, sigma)
+            fits[i_best] = (name, res)
+            sigma = min(sigma, _noise(res, recs))
+    return fits, sigma
+
+
+#: factors applied to an effect's fitted parameters to restart a refit that stopped in a
+#: local minimum (linear parameters; log parameters get RESTART_LOG)
+RESTART_LINEAR = (2.0, 0.5)
+RESTART_LOG = (3.0, 1.0 / 3.0)
+
+
+def _restart(name, res, recs, rtol, atol, max_steps, progress, t0, sigma):
+    """Refit from the effect's fitted values scaled by :data:`RESTART_LINEAR` (the
+    baseline parameters at the refit's values); keep the best. A nonlinear effect
+    confounded with friction (``normal_force_modulation``) can stop at about half its
+    strength with the friction parameters compensating."""
+    cls = E.get_effect(name)
+    eff = next(e for e in res.model.effects if e.name == name)
+    best = res
+    for k in range(len(RESTART_LINEAR)):
+        kw = {}
+        for f in fit_fields(cls):
+            transform = cls.param_info.get(f, ("linear", 1.0))[0]
+            fac = (RESTART_LOG if transform == "log" else RESTART_LINEAR)[k]
+            kw[f] = jnp.asarray(float(getattr(eff, f)) * fac, dtype=float)
+        new = eqx.tree_at(lambda e: tuple(getattr(e, f) for f in kw), eff, tuple(kw.values()))
+        effs = tuple(new if e.name == name else e for e in res.model.effects)
+        model = IDM(res.model.params, effs)
+        _log(
+            progress,
+            f"restart {name} from " + ", ".join(f"{f}={float(v):.3g}" for f, v in kw.items()),
+            t0,
+        )
+        try:
+            r2 = fit(
+                model,
+                recs,
+                list(res.names),
+                max_steps=max_steps,
+                rtol=rtol,
+                atol=atol,
+                progress=progress,
+                throw=False,
+            )
+        except FitError:
+            continue
+        _log(progress, f"  rmse {r2.rmse_total:.3g} m (was {best.rmse_total:.3g} m)", t0)
+        if np.isfinite(r2.cost) and r2.cost < best.cost:
+            best = r2
+        if _rho(best, sigma) <= RHO_OK:
+            break
+    return best
+
+
+def _eliminate(base, current, accepted, recs, n, rtol, atol, max_steps, progress, t0):
+    """Refit the selected model without each accepted effect in turn (from the selected
+    fit's values); drop the one whose removal costs least if that costs less than
+    :data:`DBIC_MIN` in BIC. The survivors are ordered by what removing them costs
+    (most needed first)."""
+    k_full = len(current.names)
+    b_full = bic(current.cost, n, k_full)
+    cost_of = {}
+    reduced = {}
+    for st in accepted:
+        effs = tuple(e for e in current.model.effects if e.name != st.effect)
+        model = IDM(current.model.params, effs)
+        free = [f for f in current.names if not f.startswith(st.effect + ".")]
+        try:
+            res = fit(
+                model,
+                recs,
+                free,
+                max_steps=max_steps,
+                rtol=rtol,
+                atol=atol,
+                progress=progress,
+                throw=False,
+            )
+        except FitError:
+            continue
+        if not np.isfinite(res.cost):
+            continue
+        cost_of[st.effect] = bic(res.cost, n, len(res.names)) - b_full
+        reduced[st.effect] = res
+        _log(
+            progress,
+            f"without {st.effect}: rmse {res.rmse_total:.3g} m, BIC +{cost_of[st.effect]:.1f}",
+            t0,
+        )
+    if cost_of:
+        weakest = min(cost_of, key=cost_of.get)
+        if cost_of[weakest] < DBIC_MIN:
+            _log(progress, f"{weakest} is not needed once the others are in: dropped", t0)
+            for st in accepted:
+                if st.effect == weakest:
+                    st.accepted = False
+                    st.reason = "dropped: redundant once the other effect(s) are in"
+            accepted = [st for st in accepted if st.effect != weakest]
+            current = reduced[weakest]
+            if len(accepted) == 1:  # its fit is now the selected one, against the baseline
+                st = accepted[0]
+                st.fit = current
+                st.delta_bic = bic(current.cost, n, len(current.names)) - bic(
+                    base.cost, n, len(base.names)
+                )
+            cost_of.pop(weakest)
+    accepted.sort(key=lambda st: -cost_of.get(st.effect, math.inf))
+    return current, accepted
