@@ -34,15 +34,15 @@ def main(argv=None):
     ap.add_argument("--cycles", type=int, default=2)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 256, 1024])
     ap.add_argument("--long", action="store_true", help="add the 4096-lane batch")
-    ap.add_argument("--fast", action="store_true", help="FAST_SOLVER instead of DEFAULT_SOLVER")
+    ap.add_argument("--fast", action="store_true", help="FAST_SOLVER instead of TSIT5_SOLVER")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument(
         "--diffrax",
         action="store_true",
-        help="diffrax.Tsit5 (the package default) instead of idm_jax.UnrolledTsit5",
+        help="diffrax.Tsit5 (TSIT5_SOLVER) instead of idm_jax.UnrolledTsit5",
     )
     a = ap.parse_args(argv)
-    cfg = I.FAST_SOLVER if a.fast else I.DEFAULT_SOLVER
+    cfg = I.FAST_SOLVER if a.fast else I.TSIT5_SOLVER
     if not a.diffrax:  # the same tolerances, the unrolled Tsit5 (RESULTS.md's table)
         import equinox as eqx
 

@@ -9,7 +9,8 @@ per recording). Ways to fit the same N recordings from the same start:
 1. ``idm_jax.fit_batch`` on one device: one jitted, vmapped Levenberg-Marquardt call
    (optimistix), forward-mode Jacobians through the ODE solve; and the same with
    ``solver=optimistix.Dogleg(rtol=1e-8, atol=1e-4)``, and with the ODE solves'
-   stages unrolled (``config=SolverConfig(solver=UnrolledTsit5(), adjoint=ForwardMode())``);
+   stages unrolled (``config=SolverConfig(solver=UnrolledTsit5(), rtol=1e-8, atol=1e-8,
+   pcoeff=0, icoeff=1, adjoint=ForwardMode())``);
 2. with ``--devices D`` (D > 1): the same call sharded over D host CPU devices
    (``XLA_FLAGS=--xla_force_host_platform_device_count=D``, set by this script before
    JAX starts; the batch mesh of :func:`idm_jax.batch_mesh`), so that the D cores
@@ -148,7 +149,14 @@ def main(argv=None):
     import diffrax
 
     # and the ODE solves with their stages unrolled: lanes pay in a batch
-    unrolled = I.SolverConfig(solver=I.UnrolledTsit5(), adjoint=diffrax.ForwardMode())
+    unrolled = I.SolverConfig(
+        solver=I.UnrolledTsit5(),
+        rtol=1e-8,
+        atol=1e-8,
+        pcoeff=0.0,
+        icoeff=1.0,
+        adjoint=diffrax.ForwardMode(),
+    )
     batches = [
         ("fit_batch, 1 device", one_dev, None, None),
         ("fit_batch, 1 device, Dogleg", one_dev, dogleg, None),

@@ -1,6 +1,6 @@
 """Gradient cost: d(final x1)/d(parameters) for 1, 5 and 20 parameters, with forward
 mode and with the reverse-mode adjoints diffrax offers, as a ratio to one forward solve
-(issue 7 item 1). Forward ellipse, no hysteresis, DEFAULT_SOLVER tolerances.
+(issue 7 item 1). Forward ellipse, no hysteresis, TSIT5_SOLVER (diffrax's Tsit5 at 1e-8).
 
 Modes:
 - `jax.grad`, automatic (the project default, SolverConfig(adjoint=None)): reverse mode
@@ -47,6 +47,13 @@ ORDER = [
 ]
 
 
+def _cfg(adjoint=None):
+    """TSIT5_SOLVER (diffrax's Tsit5, 1e-8, integral control) with `adjoint`."""
+    return I.SolverConfig(
+        solver=diffrax.Tsit5(), rtol=1e-8, atol=1e-8, pcoeff=0.0, icoeff=1.0, adjoint=adjoint
+    )
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -66,24 +73,24 @@ def main(argv=None):
         p = base.replace(**dict(zip(names, theta)))
         return I.simulate_final(p, w, cyc, config=cfg).x1[-1]
 
-    _, t_fwd, _ = timeit(lambda: I.simulate_final(base, w, cyc).x1, a.repeats)
+    _, t_fwd, _ = timeit(lambda: I.simulate_final(base, w, cyc, config=_cfg()).x1, a.repeats)
     print(f"one forward solve: {t_fwd:.4f} s\n")
     modes = [
-        ("jax.grad, automatic (default)", "rev", I.SolverConfig()),
-        ("jax.jacfwd, ForwardMode", "fwd", I.SolverConfig(adjoint=diffrax.ForwardMode())),
+        ("jax.grad, automatic (the package's rule)", "rev", _cfg()),
+        ("jax.jacfwd, ForwardMode", "fwd", _cfg(adjoint=diffrax.ForwardMode())),
         (
             "jax.grad, RecursiveCheckpointAdjoint",
             "rev",
-            I.SolverConfig(adjoint=diffrax.RecursiveCheckpointAdjoint()),
+            _cfg(adjoint=diffrax.RecursiveCheckpointAdjoint()),
         ),
-        ("jax.grad, DirectAdjoint", "rev", I.SolverConfig(adjoint=diffrax.DirectAdjoint())),
+        ("jax.grad, DirectAdjoint", "rev", _cfg(adjoint=diffrax.DirectAdjoint())),
     ]
     if not a.no_backsolve:
         modes.append(
             (
                 "jax.grad, BacksolveAdjoint",
                 "rev",
-                I.SolverConfig(adjoint=diffrax.BacksolveAdjoint()),
+                _cfg(adjoint=diffrax.BacksolveAdjoint()),
             )
         )
     rows, res = [], {"forward_solve_s": t_fwd}

@@ -62,21 +62,31 @@ _PI = dict(pcoeff=0.4, icoeff=0.3)
 # every candidate is run; the fastest within the accuracy target is timed against the
 # peers (the C RK4 and scipy walk their ladders to the first setting within it)
 JAX_LADDER = [
-    # "Tsit5" = idm_jax.UnrolledTsit5 here (the package's default solver is
-    # diffrax.Tsit5, timed below as "defaults" and "diffrax.Tsit5")
+    # "Tsit5" = idm_jax.UnrolledTsit5 here; the package's default (SolverConfig(): the
+    # unrolled Dopri8 at 1e-6 with PI control) is timed below as "defaults"
     (
         "FAST_SOLVER tolerances (Tsit5, rtol=atol=1e-6, PI 0.4/0.3)",
         I.SolverConfig(solver=_U, rtol=1e-6, atol=1e-6, **_PI),
     ),
     ("Tsit5, rtol=atol=3e-7, PI 0.4/0.3", I.SolverConfig(solver=_U, rtol=3e-7, atol=3e-7, **_PI)),
     ("Tsit5, rtol=atol=1e-7, PI 0.4/0.3", I.SolverConfig(solver=_U, rtol=1e-7, atol=1e-7, **_PI)),
-    ("DEFAULT_SOLVER tolerances (Tsit5, rtol=atol=1e-8, I)", I.SolverConfig(solver=_U)),
+    (
+        "Tsit5, rtol=atol=1e-8, I",
+        I.SolverConfig(solver=_U, rtol=1e-8, atol=1e-8, pcoeff=0.0, icoeff=1.0),
+    ),
     (
         "Dopri5, rtol=atol=1e-6, PI 0.4/0.3",
         I.SolverConfig(solver=I.UnrolledDopri5(), rtol=1e-6, atol=1e-6, **_PI),
     ),
-    ("Dopri8, rtol=atol=3e-6, I", I.SolverConfig(solver=I.UnrolledDopri8(), rtol=3e-6, atol=3e-6)),
-    ("Dopri8, rtol=atol=1e-6, I", I.SolverConfig(solver=I.UnrolledDopri8(), rtol=1e-6, atol=1e-6)),
+    (
+        "Dopri8, rtol=atol=3e-6, I",
+        I.SolverConfig(solver=I.UnrolledDopri8(), rtol=3e-6, atol=3e-6, pcoeff=0.0, icoeff=1.0),
+    ),
+    (
+        "Dopri8, rtol=atol=1e-6, I",
+        I.SolverConfig(solver=I.UnrolledDopri8(), rtol=1e-6, atol=1e-6, pcoeff=0.0, icoeff=1.0),
+    ),
+    ("Dopri8, rtol=atol=1e-6, PI 0.4/0.3 (the default)", I.SolverConfig()),
 ]
 SCIPY_LADDER = [1e-6, 3e-7, 1e-7, 3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e-10, 1e-11]
 C_LADDER = [
@@ -211,6 +221,21 @@ def bench_cycles(p, cycles, target, repeats, radau, start, reference_rhs=False):
     ref = reference_x1(p, "ellipse", cycles)
     rows, res = [], {}
 
+    # the call a user writes: simulate(params, waveform, cycles), every default
+    _, bu, tru = timeit(lambda: I.simulate(p, w, cycles).x1, repeats)
+    erru = abs(float(tru[-1]) - ref)
+    res["jax_user_default"] = dict(s=bu, err_nm=erru * 1e9)
+    rows.append(
+        [
+            "**idm_jax simulate(p, w, cycles): the user's default path**",
+            "SolverConfig(), 100 samples/cycle",
+            f"{bu:.4f}",
+            f"{bu / cycles * 1e3:.3f}",
+            f"{erru * 1e9:.3f}",
+            "",
+        ]
+    )
+
     # idm_jax: simulate_final (only the end state is kept)
     def run_jax(cfg):
         return float(I.simulate_final(p, w, cycles, config=cfg).x1[-1])
@@ -302,7 +327,7 @@ def bench_cycles(p, cycles, target, repeats, radau, start, reference_rhs=False):
     rows.append(
         [
             "idm_jax simulate_final",
-            "defaults (DEFAULT_SOLVER, diffrax.Tsit5)",
+            "defaults (SolverConfig(): Dopri8 unrolled, 1e-6, PI)",
             f"{bd:.4f}",
             f"{bd / cycles * 1e3:.3f}",
             f"{errd * 1e9:.3f}",
@@ -474,6 +499,8 @@ def main(argv=None):
         print(table(rows, ["method", "setting", "time [s]", "ms/cycle", "err [nm]", "note"]))
         print()
         t = res["jax"]["s"]
+        tu = res["jax_user_default"]["s"]
+        td = res["jax_default"]["s"]
         sp = {m: res[m]["s"] for m in ("LSODA", "Radau") if m in res}
         best_sp = min(sp.values())
         c = res.get("c_rk4", {}).get("s", np.nan)
@@ -481,12 +508,15 @@ def main(argv=None):
         ratios.append(
             [
                 cycles,
+                f"{tu / cycles * 1e3:.3f}",
+                f"{sp['LSODA'] / tu:.1f}x (target >= 25x)",
+                f"{td / c:.2f}x (target <= 2x)",
                 f"{t / cycles * 1e3:.3f}",
                 f"{sp['LSODA'] / t:.1f}x (target >= 20x)",
                 f"{sp['Radau'] / t:.1f}x" if "Radau" in sp else "-",
                 f"{best_sp / t:.1f}x",
                 *([f"{ref_rhs / t:.1f}x"] if a.reference_rhs else []),
-                f"{t / c:.2f}x (target <= 2x)",
+                f"{t / c:.2f}x (target < 1x)",
             ]
         )
     print(f"## ratios (same run, same accuracy; the peer: {PLAIN})")
@@ -495,12 +525,15 @@ def main(argv=None):
             ratios,
             [
                 "cycles",
-                "idm_jax ms/cycle",
-                f"{PLAIN} / idm_jax",
-                "Radau (plain) / idm_jax",
-                "faster scipy / idm_jax",
+                "default simulate ms/cycle",
+                f"{PLAIN} / default simulate",
+                "default simulate_final / C RK4",
+                "fastest idm_jax ms/cycle",
+                f"{PLAIN} / fastest",
+                "Radau (plain) / fastest",
+                "faster scipy / fastest",
                 *(["LSODA, tests/reference.py rhs / idm_jax"] if a.reference_rhs else []),
-                "idm_jax / C RK4",
+                "fastest idm_jax / C RK4",
             ],
         )
     )

@@ -8,7 +8,7 @@
    compile-time constant but the general formulas (XLA folds the constants, but does
    not turn exp(2 log x) into x^2).
 2. The IDM solve (forward ellipse, alpha = 0, UnrolledTsit5, rtol = atol = 1e-7, PI
-   0.4/0.3; and DEFAULT_SOLVER), interleaved, min of the repeats: ms per cycle and us
+   0.4/0.3; and TSIT5_SOLVER), interleaved, min of the repeats: ms per cycle and us
    per step, folded against general.
 3. The XLA kernels (fusions, copies, conditionals) in one step of the compiled solve's
    while loop, folded against general: on a CPU each costs ~30 ns to launch.
@@ -82,7 +82,7 @@ def step_costs(cycles, repeats):
             "UnrolledTsit5, rtol 1e-7 PI",
             I.SolverConfig(solver=I.UnrolledTsit5(), rtol=1e-7, atol=1e-7, pcoeff=0.4, icoeff=0.3),
         ),
-        ("DEFAULT_SOLVER", I.DEFAULT_SOLVER),
+        ("TSIT5_SOLVER", I.TSIT5_SOLVER),
     ]
     rows = []
     for name, cfg in cfgs:

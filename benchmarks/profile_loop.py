@@ -11,7 +11,7 @@
    (PeriodicCornerClip) and no clipping at all (wrong near the corners: a bound),
    interleaved, min of the repeats. Same steps are checked, not assumed.
 3. ``--solvers``: the IDM with diffrax.Tsit5 against UnrolledTsit5 (10 cycles,
-   DEFAULT_SOLVER's tolerances; one lane and a 64-lane batch), and the first-call
+   TSIT5_SOLVER's tolerances; one lane and a 64-lane batch), and the first-call
    (compile) time of a 5-parameter ``fit`` with each solver.
 (benchmarks/RESULTS.md, "The step loop and the corner clip".)
 """
@@ -145,6 +145,7 @@ def idm(cycles, repeats):
 
 def solvers(repeats):
     import diffrax
+    import equinox as eqx
     import numpy as np
 
     from idm_jax import synth
@@ -152,8 +153,8 @@ def solvers(repeats):
 
     m, w = I.IDM(I.IDMParams(alpha=0.1)), I.waveforms.ellipse("forward", 100.0)
     cfgs = {
-        "diffrax.Tsit5": I.SolverConfig(solver=diffrax.Tsit5()),
-        "UnrolledTsit5": I.SolverConfig(solver=I.UnrolledTsit5()),
+        "diffrax.Tsit5": I.TSIT5_SOLVER,
+        "UnrolledTsit5": eqx.tree_at(lambda c: c.solver, I.TSIT5_SOLVER, I.UnrolledTsit5()),
     }
     ps = I.stack([I.IDM(I.IDMParams(alpha=0.0, sigma0=s)) for s in np.linspace(8e5, 1.2e6, 64)])
     ws = I.stack([w] * 64)

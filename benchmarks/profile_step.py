@@ -3,7 +3,7 @@
     python benchmarks/profile_step.py [--repeats 7] [--batch 64]
     python benchmarks/profile_step.py --check     # the new drive against the old one
 
-Times `simulate_final` (10 ellipse cycles, alpha = 0.1, DEFAULT_SOLVER) in ONE process
+Times `simulate_final` (10 ellipse cycles, alpha = 0.1, TSIT5_SOLVER) in ONE process
 for variants of the superellipse drive's fall (``waveforms._fall_with_rates``), each
 compiled separately and timed interleaved (minimum over repeats), and counts the XLA
 kernels ("thunks") the compiled step loop runs per step:
@@ -264,7 +264,7 @@ def main(argv=None):
         "old + 1 ulp": (old_ulp, False),
         "cheap (bound)": (cheap_fall, False),
     }
-    cfg = S.resolve_adjoint(S.DEFAULT_SOLVER)
+    cfg = S.resolve_adjoint(S.TSIT5_SOLVER)
     wave = W.ellipse()
     if args.batch > 1:  # sigma0 spread +-20 %, 2 cycles per lane
         cyc = 2

@@ -29,6 +29,7 @@ def main(argv=None):
     plan = [
         ("bench_cli_startup", ["--repeat", "3"] if a.quick else []),
         ("bench_simulate", ["--long"] if a.long else []),
+        ("choose_default", ["--repeats", "3"] if a.quick else []),
         (
             "bench_batch",
             ["--sizes", "1", "16", "256"] if a.quick else (["--long"] if a.long else []),

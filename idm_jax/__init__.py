@@ -48,6 +48,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
         "FixedBodyTrajectory",
         "SimulationError",
         "SolverConfig",
+        "TSIT5_SOLVER",
         "Trajectory",
         "simulate",
         "simulate_fixed_body",
@@ -204,6 +205,7 @@ if TYPE_CHECKING:  # what static tools (mypy, mkdocstrings) see
     from ._simulate import (
         DEFAULT_SOLVER as DEFAULT_SOLVER,
         FAST_SOLVER as FAST_SOLVER,
+        TSIT5_SOLVER as TSIT5_SOLVER,
         FixedBodyTrajectory as FixedBodyTrajectory,
         SimulationError as SimulationError,
         SolverConfig as SolverConfig,

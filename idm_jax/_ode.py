@@ -17,19 +17,26 @@ import equinox as eqx
 
 from ._clip import corner_clip
 from ._fold import fold_args
+from ._unrolled import UnrolledDopri8
 from .waveforms import AbstractWaveform
 
 
 class SolverConfig(eqx.Module):
     """Solver, tolerances (on the scaled state) and step budget for a simulation."""
 
-    # diffrax.Tsit5 by default. UnrolledTsit5() (idm_jax._unrolled: the same tableau, stages
-    # unrolled) gives the same solution to rounding at 1.4-2x less time per step, but
-    # ~40 % more compile time (the field is inlined seven times): worth it for long
-    # simulations, large batches and sweeps, not for the many short compiles of a fit
-    solver: diffrax.AbstractSolver = diffrax.Tsit5()
-    rtol: float = 1e-8
-    atol: float = 1e-8
+    # The default: Dormand-Prince 8 with its stages unrolled (idm_jax._unrolled) at
+    # rtol = atol = 1e-6 with PI control (0.4, 0.3), chosen by
+    # benchmarks/choose_default.py: of the configurations that hold x1 within 1 nm of a
+    # tight reference after 100 cycles on all sixteen checks (ellipse and triangle,
+    # forward and backward, with and without hysteresis, at 100 V and 30 V; worst
+    # 0.27 nm) and keep jax.grad within the gradient tests' tolerances, the one with the
+    # fewest steps: 367 per cycle against diffrax.Tsit5's 1429 at 1e-8, for ~1-2 s more
+    # compile time on a first call. Fits keep Tsit5 (FIT_SOLVER, IDENTIFY_CONFIG): their
+    # Jacobian programs compile 2.4x longer with this solver, which one fit does not win
+    # back.
+    solver: diffrax.AbstractSolver = UnrolledDopri8()
+    rtol: float = 1e-6
+    atol: float = 1e-6
     max_steps_per_ms: int = eqx.field(static=True, default=2000)
     max_steps: int | None = eqx.field(static=True, default=None)
     # None = automatic: diffrax.ForwardMode (a plain while loop: the fastest primal, and
@@ -46,10 +53,10 @@ class SolverConfig(eqx.Module):
     # tests/test_upstream_diffrax.py's xfail test passes once upstream is fixed, and then
     # this workaround can go. Set an adjoint explicitly to override.
     adjoint: diffrax.AbstractAdjoint | None = None
-    # PID step-size control (diffrax.PIDController's coefficients; the default, pure
-    # integral control, took the fewest steps at rtol = atol = 1e-8: see benchmarks/).
-    pcoeff: float = 0.0
-    icoeff: float = 1.0
+    # PID step-size control (diffrax.PIDController's coefficients; pure integral control
+    # is pcoeff = 0, icoeff = 1)
+    pcoeff: float = 0.4
+    icoeff: float = 0.3
     dtmax: float | None = None  # largest step, in phase time (cycles for a superellipse)
     # structural constants compiled into the solve ((name, value) pairs: the drive's p
     # = 1 or 2, the friction exponent n = 1): set by the entry points from concrete
@@ -67,11 +74,15 @@ class SolverConfig(eqx.Module):
 
 
 DEFAULT_SOLVER = SolverConfig()
-# About 2.5x fewer steps than DEFAULT_SOLVER. x1 after 10 cycles within 0.5 nm of the
-# scipy references for alpha = 0 and 0.1 (ellipse/triangle, forward/backward), but 1.3-2.2
-# nm on the literal alpha = 10 runs (94-141 um of travel): for sweeps and batches where
-# ~1 nm is enough (benchmarks/RESULTS.md). DEFAULT_SOLVER: within 0.06 nm on all twelve.
-FAST_SOLVER = SolverConfig(rtol=1e-6, atol=1e-6, pcoeff=0.4, icoeff=0.3)
+#: diffrax's Tsit5 at rtol = atol = 1e-8, integral control: x1 within 0.07 nm of the
+#: tight reference after 100 cycles on the sixteen checks, in ~4x the default's steps.
+#: Its programs compile fastest: the fits' base (FIT_SOLVER).
+TSIT5_SOLVER = SolverConfig(solver=diffrax.Tsit5(), rtol=1e-8, atol=1e-8, pcoeff=0.0, icoeff=1.0)
+# diffrax's Tsit5 at 1e-6, PI control: x1 after 10 cycles within 0.5 nm of the scipy
+# references for alpha = 0 and 0.1 (ellipse/triangle, forward/backward), 1.3-2.2 nm on
+# the literal alpha = 10 runs (94-141 um of travel); a short compile, for the many small
+# solves of the waveform designer's inner loop.
+FAST_SOLVER = SolverConfig(solver=diffrax.Tsit5(), rtol=1e-6, atol=1e-6, pcoeff=0.4, icoeff=0.3)
 
 
 def model_rates(fold: tuple = ()):

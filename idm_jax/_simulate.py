@@ -6,11 +6,10 @@ the same thing for nanometre positions and mm/s velocities. It steps onto every 
 of the waveform (``ClipStepSizeController(jump_ts=...)``); that set-up and
 :class:`SolverConfig` live in :mod:`idm_jax._ode`, shared with the design objective and
 the compensator. The defaults were chosen by
-measurement against an independent Radau integration (see ``benchmarks/`` and the
-README): Tsit5 with rtol = atol = 1e-8 on the scaled state keeps x1 within 1 nm of the
-reference after 10 cycles. ``SolverConfig(solver=idm_jax.UnrolledTsit5())`` (diffrax's
-Tsit5 with its stages as straight-line code) takes 1.4-2x less time per step on a CPU,
-for ~40 % more compile time.
+measurement (``benchmarks/choose_default.py``): Dormand-Prince 8 with its stages unrolled
+at rtol = atol = 1e-6 on the scaled state, PI step control, keeps x1 within 1 nm of a
+tight reference after 100 cycles on sixteen drives and parameter sets, and gradients
+within the gradient tests' tolerances, in the fewest steps.
 """
 
 from __future__ import annotations
@@ -32,6 +31,7 @@ from ._model import IDM, FixedBody, QuasiStatic
 from ._ode import (
     DEFAULT_SOLVER as DEFAULT_SOLVER,
     FAST_SOLVER as FAST_SOLVER,
+    TSIT5_SOLVER as TSIT5_SOLVER,
     SolverConfig as SolverConfig,
     model_rates,
     solve_scaled,

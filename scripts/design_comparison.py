@@ -219,7 +219,7 @@ def robust_study(params, cons, n, steps):
     rob = D.optimize(fam, train, steps=steps, learning_rate=0.05)
 
     def evaluate(w):
-        v, ok = jax.vmap(lambda p: D.mean_velocity(p, w, 8, 2, I.DEFAULT_SOLVER))(test)
+        v, ok = jax.vmap(lambda p: D.mean_velocity(p, w, 8, 2, I.TSIT5_SOLVER))(test)
         v = np.asarray(v)
         return {
             "mean_mm_s": float(v.mean() * 1e3),

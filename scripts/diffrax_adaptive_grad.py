@@ -61,7 +61,9 @@ IDM_MAX_STEPS = 8000  # one 3 ms cycle takes ~1500 steps at rtol 1e-8
 
 def idm_x1(t_r, adjoint, rtol):
     """x1 [m] after one forward triangle cycle (100 V, 3 ms) with rise time t_r [s]."""
-    cfg = I.SolverConfig(rtol=rtol, atol=rtol, adjoint=adjoint, max_steps=IDM_MAX_STEPS)
+    cfg = I.SolverConfig(
+        solver=diffrax.Tsit5(), rtol=rtol, atol=rtol, adjoint=adjoint, max_steps=IDM_MAX_STEPS
+    )
     return I.simulate_final(I.IDMParams(), waveforms.triangle(t_r=t_r), 1, config=cfg).x1[-1]
 
 

@@ -61,7 +61,7 @@ def test_sampled_periodic_drive_steps_onto_every_sample():
     t = np.linspace(0.0, 3e-3, 7)
     V = 100.0 * np.array([0.0, 0.6, 1.0, 0.7, 0.4, 0.15, 0.0])
     w = I.waveforms.Sampled(t, V, periodic=True)
-    kw = dict(rtol=1e-6, atol=1e-6)
+    kw = dict(solver=diffrax.Tsit5(), rtol=1e-6, atol=1e-6, pcoeff=0.0, icoeff=1.0)
     m = I.IDM(I.IDMParams(alpha=0.1))
     a = I.simulate_final(m, w, 3, config=I.SolverConfig(**kw))
     b = I.simulate_final(m, w, 3, config=_DiffraxClip(**kw))

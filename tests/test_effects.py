@@ -85,7 +85,14 @@ def test_the_model_without_effects_is_bit_identical_to_the_vector_field():
 def baseline_runs():
     ts = np.linspace(0, 6e-3, 301)
     w = W.ellipse()
-    return ts, w, I.simulate(P, w, 2, ts=ts), I.simulate_fixed_body(P, w, 2, ts=ts)
+    # Tsit5 at 1e-8: tight enough that moved steps change x by far less than 0.01 nm
+    cfg = I.TSIT5_SOLVER
+    return (
+        ts,
+        w,
+        I.simulate(P, w, 2, ts=ts, config=cfg),
+        I.simulate_fixed_body(P, w, 2, ts=ts, config=cfg),
+    )
 
 
 def test_all_ten_null_effects_composed_simulate_the_papers_model(baseline_runs):
@@ -93,9 +100,9 @@ def test_all_ten_null_effects_composed_simulate_the_papers_model(baseline_runs):
     to within 0.01 nm (the extra states only move the solver's steps)."""
     ts, w, ref, ref_f = baseline_runs
     model = I.IDM(P, [E.null_effect(n) for n in E.VOCABULARY])
-    tr = I.simulate(model, w, 2, ts=ts)
+    tr = I.simulate(model, w, 2, ts=ts, config=I.TSIT5_SOLVER)
     assert np.max(np.abs(np.asarray(tr.x) - np.asarray(ref.x))) < 1e-11
-    trf = I.simulate_fixed_body(model, w, 2, ts=ts)
+    trf = I.simulate_fixed_body(model, w, 2, ts=ts, config=I.TSIT5_SOLVER)
     assert np.max(np.abs(np.asarray(trf.x) - np.asarray(ref_f.xp))) < 1e-11
 
 

@@ -50,9 +50,10 @@ def test_folded_solve_equals_the_general_one():
     # (the triangle's closed form is checked against the general one above)
     p = I.IDMParams(alpha=0.1, beta=0.06, gamma=-0.06)
     w = W.ellipse()
-    folded = I.simulate_final(p, w, 2)
+    cfg = I.TSIT5_SOLVER  # at 1e-8 the two programs' rounding stays below 1e-12 m
+    folded = I.simulate_final(p, w, 2, config=cfg)
     # under jit the waveform's p and the params' n are traced: the general program
-    general = jax.jit(lambda p_, w_: I.simulate_final(p_, w_, 2).x1)(p, w)
+    general = jax.jit(lambda p_, w_: I.simulate_final(p_, w_, 2, config=cfg).x1)(p, w)
     assert abs(float(folded.x1[-1]) - float(general[-1])) < 1e-12  # m: to the solver's rounding
     assert abs(float(folded.x1[-1])) > 1e-7  # it did step
 

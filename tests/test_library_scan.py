@@ -3,15 +3,17 @@ first-order drop of the residual energy, and on a problem that is linear in the
 coefficient (a sensor drift) it is exact: the refit lands on the concealed coefficient
 and removes exactly the predicted energy.
 
-"Exactly" means to the ODE solver's tolerance: the refit simulates the recordings in a
-batched solve, whose adaptive steps differ from the data's unbatched one by rounding, so
-its trajectory differs by ~1e-12 m (1e-4 of the 6 nm drift's coefficient projected)."""
+"Exactly" means to the ODE solver's tolerance: the data are simulated with the fits' own
+solver (`TSIT5_SOLVER`), and the refit simulates the recordings in a batched solve, whose
+adaptive steps differ from the data's unbatched one by rounding, so its trajectory
+differs by ~1e-12 m (1e-4 of the 6 nm drift's coefficient projected)."""
 
 import dataclasses
 
 import numpy as np
 import pytest
 
+import idm_jax as I
 from idm_jax import IDM, IDMParams, waveforms as W
 from idm_jax.neural._library import library_scan, scan_key
 from idm_jax.synth import measure
@@ -28,11 +30,27 @@ def test_library_scan_finds_a_sensor_drift_and_its_rate_exactly():
     model = IDM(P)
     train = [
         measure(
-            model, W.ellipse("forward", 100.0), 1, fs=25e3, noise=0.0, quantum=0.0, name="a.csv"
+            model,
+            W.ellipse("forward", 100.0),
+            1,
+            fs=25e3,
+            noise=0.0,
+            quantum=0.0,
+            name="a.csv",
+            config=I.TSIT5_SOLVER,
         )
     ]
     held = [
-        measure(model, W.ellipse("forward", 70.0), 1, fs=25e3, noise=0.0, quantum=0.0, name="b.csv")
+        measure(
+            model,
+            W.ellipse("forward", 70.0),
+            1,
+            fs=25e3,
+            noise=0.0,
+            quantum=0.0,
+            name="b.csv",
+            config=I.TSIT5_SOLVER,
+        )
     ]
     span = max(float(r.t[-1] - r.t[0]) for r in train + held)
     train = [_drifted(r, rate, span / 2) for r in train]
@@ -61,7 +79,14 @@ def test_library_scan_refits_given_pairs_from_given_starts():
     train = [
         _drifted(
             measure(
-                model, W.ellipse("forward", 100.0), 1, fs=25e3, noise=0.0, quantum=0.0, name="a.csv"
+                model,
+                W.ellipse("forward", 100.0),
+                1,
+                fs=25e3,
+                noise=0.0,
+                quantum=0.0,
+                name="a.csv",
+                config=I.TSIT5_SOLVER,
             ),
             rate,
             1.5e-3,
@@ -70,7 +95,14 @@ def test_library_scan_refits_given_pairs_from_given_starts():
     held = [
         _drifted(
             measure(
-                model, W.ellipse("forward", 70.0), 1, fs=25e3, noise=0.0, quantum=0.0, name="b.csv"
+                model,
+                W.ellipse("forward", 70.0),
+                1,
+                fs=25e3,
+                noise=0.0,
+                quantum=0.0,
+                name="b.csv",
+                config=I.TSIT5_SOLVER,
             ),
             rate,
             1.5e-3,

@@ -4,18 +4,20 @@ Gradient accuracy, measured on this model (2 ellipse cycles, scaled Bouc-Wen val
 relative error of jax.grad against central differences of a Dopri8 rtol = atol = 1e-12
 solve; the core builds reverse mode from forward-mode sensitivities, see SolverConfig):
 
-| rtol = atol | d x1/d sigma0 | d x1/d alpha | d x1/d t_r |
+| solver, rtol = atol | d x1/d sigma0 | d x1/d alpha | d x1/d t_r |
 |---|---|---|---|
-| 1e-8 (default) | 1.1e-3 | 5.4e-5 | 4.4e-2 |
-| 1e-10 | 2.5e-4 | 8.2e-5 | 3.6e-3 |
-| 1e-11 | 2.2e-5 | 1.2e-5 | 7.3e-4 |
+| the default (Dopri8 unrolled, 1e-6, PI) | 1.1e-3 | 1.1e-4 | 4.0e-2 |
+| diffrax.Tsit5, 1e-8, I (`TSIT5_SOLVER`) | 1.8e-3 | 3.2e-5 | 5.0e-2 |
+| diffrax.Tsit5, 1e-10 | 2.5e-4 | 8.2e-5 | 3.6e-3 |
+| diffrax.Tsit5, 1e-11 | 2.2e-5 | 1.2e-5 | 7.3e-4 |
 
-(with the default Tsit5 + integral step control; under an earlier PID setting the default
-row read 5e-4, 5e-5, 3.9e-2). The issue's 1e-3 at the default tolerances holds for alpha
-and about holds for sigma0 (a small, delicate sensitivity); the rise-time sensitivity
-converges slowly (the friction law's |v| kinks, which the sensitivity crosses at every
-stick-slip transition). The tests assert the measured levels with a margin, and that
-every error shrinks as the tolerances tighten.
+(`python benchmarks/choose_default.py` prints the first rows for every candidate
+default: near these tolerances the errors do not fall monotonically with rtol, because
+the adaptive mesh decides where the stick-slip kinks fall.) A 1e-3 relative error at
+the default tolerances holds for alpha and about holds for sigma0 (a small, delicate
+sensitivity); the rise-time sensitivity converges slowly (the friction law's |v| kinks,
+which the sensitivity crosses at every stick-slip transition). The tests assert the
+measured levels with a margin, and that every error shrinks as the tolerances tighten.
 """
 
 from __future__ import annotations
@@ -71,8 +73,8 @@ def test_grad_of_final_x1_matches_finite_differences_at_default_tolerances(
     assert np.all(np.abs(fd_gradient * X0) > 1e-10)  # > 0.1 nm per unit relative change
     err_sigma0, err_alpha, err_tr = default_errors
     assert err_sigma0 < 3e-3  # measured 1.1e-3: see the module docstring
-    assert err_alpha < 1e-3  # measured 5e-5
-    assert err_tr < 8e-2  # measured 4.4e-2
+    assert err_alpha < 1e-3  # measured 1.1e-4
+    assert err_tr < 8e-2  # measured 4.0e-2
 
 
 @pytest.mark.slow
@@ -105,15 +107,17 @@ def test_vmap_over_a_batch_of_parameters_and_waveforms_equals_the_loop():
             W.triangle(V_max=v, t_r=tr),
             2,
             n_per_cycle=20,
+            config=I.TSIT5_SOLVER,
         ).x1
 
     batched = np.asarray(jax.vmap(run)(alphas, sigma0s, amplitudes, rises))
     looped = np.stack([np.asarray(run(*args)) for args in zip(alphas, sigma0s, amplitudes, rises)])
     assert batched.shape == (4, 41)
     assert np.ptp(batched[:, -1]) > 1e-8  # the batch members really differ
-    # Equal to 0.01 nm: the batched solve rounds differently (vectorised kernels), and
-    # the adaptive controller carries that to the solver's own error level (~1e-14 m
-    # per step over ~3000 steps); the model's accuracy is ~1 nm.
+    # Equal to 0.01 nm at Tsit5's 1e-8: the batched solve rounds differently (vectorised
+    # kernels), and the adaptive controller carries that to the solver's own error level
+    # (~1e-14 m per step over ~3000 steps; at the default's looser 1e-6, ~0.03 nm); the
+    # model's accuracy budget is 1 nm.
     np.testing.assert_allclose(batched, looped, rtol=0, atol=1e-11)
 
 

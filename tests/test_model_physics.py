@@ -16,7 +16,12 @@ from idm_jax import waveforms as W
 # and the scaled ones that `idm reproduce` chooses (a thin loop).
 LITERAL = dict(alpha=10.0, beta=0.06, gamma=-0.06)
 SCALED = dict(alpha=0.0625, beta=3.75e-4, gamma=-3.75e-4)
-FIXED_CFG = I.SolverConfig(max_steps=40_000)  # one static budget: one compile for any T
+# The laws are checked to 1e-7 of their terms: diffrax's Tsit5 at 1e-8 (TSIT5_SOLVER), not
+# the default's 1 nm budget. One static step budget: one compile for any T.
+TIGHT = I.TSIT5_SOLVER
+FIXED_CFG = I.SolverConfig(
+    solver=TIGHT.solver, rtol=1e-8, atol=1e-8, pcoeff=0.0, icoeff=1.0, max_steps=40_000
+)
 
 
 class EnergyLedger(I.AbstractEffect):
@@ -57,7 +62,9 @@ def ledger_run():
 
     def run(**overrides):
         params = I.IDMParams(**{**SCALED, **overrides})
-        tr = I.simulate(I.IDM(params, effects=(EnergyLedger(),)), W.ellipse(), 2, n_per_cycle=150)
+        tr = I.simulate(
+            I.IDM(params, effects=(EnergyLedger(),)), W.ellipse(), 2, n_per_cycle=150, config=TIGHT
+        )
         return params, tr
 
     return run
@@ -237,7 +244,9 @@ def steady_steps():
     def step(key):
         shape, direction = key
         w = {"ellipse": W.ellipse, "triangle": W.triangle}[shape](direction=direction)
-        tr = I.simulate(I.IDMParams(alpha=0.0, beta=0.0, gamma=0.0), w, 6, n_per_cycle=1)
+        tr = I.simulate(
+            I.IDMParams(alpha=0.0, beta=0.0, gamma=0.0), w, 6, n_per_cycle=1, config=TIGHT
+        )
         return float(np.mean(np.diff(np.asarray(tr.x1))[-3:]))
 
     return step
@@ -267,6 +276,8 @@ def test_time_reversed_ellipse_still_steps_forward():
     w = W.ellipse()
     V_rev = np.array(w.voltage(T - t))
     V_rev[0] = V_rev[-1] = 0.0
-    tr = I.simulate(I.IDMParams(alpha=0.0), W.Sampled(t, V_rev, periodic=True), 6, n_per_cycle=1)
+    tr = I.simulate(
+        I.IDMParams(alpha=0.0), W.Sampled(t, V_rev, periodic=True), 6, n_per_cycle=1, config=TIGHT
+    )
     step = float(np.mean(np.diff(np.asarray(tr.x1))[-3:]))
     assert step > 0.05e-6

@@ -40,12 +40,12 @@ def _constant(term, value):
 
 @pytest.fixture(scope="module")
 def base():
-    return I.simulate(IDM(P), WAVE, 1, n_per_cycle=60)
+    return I.simulate(IDM(P), WAVE, 1, n_per_cycle=60, config=I.TSIT5_SOLVER)
 
 
 @pytest.mark.parametrize("placement", PLACEMENTS)
 def test_zero_initialised_term_is_the_papers_model_to_rounding(base, placement):
-    tr = I.simulate(IDM(P, [_term(placement)]), WAVE, 1, n_per_cycle=60)
+    tr = I.simulate(IDM(P, [_term(placement)]), WAVE, 1, n_per_cycle=60, config=I.TSIT5_SOLVER)
     # to rounding: the two compiled programs may contract a multiply-add differently,
     # which moves an accepted step (measured 7e-13 m); a term that acted would move
     # the trajectory by orders more
@@ -54,8 +54,10 @@ def test_zero_initialised_term_is_the_papers_model_to_rounding(base, placement):
 
 def test_constant_main_force_term_is_an_external_force():
     F = 0.05
-    a = I.simulate(IDM(P, [_constant(_term("main_force"), F)]), WAVE, 1, n_per_cycle=60)
-    b = I.simulate(IDM(P, [E.ExternalForce(F)]), WAVE, 1, n_per_cycle=60)
+    a = I.simulate(
+        IDM(P, [_constant(_term("main_force"), F)]), WAVE, 1, n_per_cycle=60, config=I.TSIT5_SOLVER
+    )
+    b = I.simulate(IDM(P, [E.ExternalForce(F)]), WAVE, 1, n_per_cycle=60, config=I.TSIT5_SOLVER)
     assert np.max(np.abs(np.asarray(a.x1 - b.x1))) < 1e-12
     assert abs(float(a.net_displacement)) > 0  # and the force did move the main body
 
@@ -71,16 +73,24 @@ class _Stroke(I.AbstractEffect):
 
 def test_constant_stroke_term_is_the_cores_extra_stroke():
     # the learned stroke pushes both ends apart by k_p S, as the core's stroke hook does
-    a = I.simulate(IDM(P, [_constant(_term("stroke"), 5e-8)]), WAVE, 1, n_per_cycle=60)
-    b = I.simulate(IDM(P, [_Stroke()]), WAVE, 1, n_per_cycle=60)
+    a = I.simulate(
+        IDM(P, [_constant(_term("stroke"), 5e-8)]), WAVE, 1, n_per_cycle=60, config=I.TSIT5_SOLVER
+    )
+    b = I.simulate(IDM(P, [_Stroke()]), WAVE, 1, n_per_cycle=60, config=I.TSIT5_SOLVER)
     # equal up to the solver's rounding (the two add the same force in another order)
     assert np.max(np.abs(np.asarray(a.x2 - b.x2))) < 1e-10
-    ref = I.simulate(IDM(P), WAVE, 1, n_per_cycle=60)
+    ref = I.simulate(IDM(P), WAVE, 1, n_per_cycle=60, config=I.TSIT5_SOLVER)
     assert np.max(np.abs(np.asarray(a.x2 - ref.x2))) > 1e-8  # it did act
 
 
 def test_constant_measurement_term_offsets_the_reading_only(base):
-    tr = I.simulate(IDM(P, [_constant(_term("measurement"), 2e-8)]), WAVE, 1, n_per_cycle=60)
+    tr = I.simulate(
+        IDM(P, [_constant(_term("measurement"), 2e-8)]),
+        WAVE,
+        1,
+        n_per_cycle=60,
+        config=I.TSIT5_SOLVER,
+    )
     np.testing.assert_allclose(np.asarray(tr.x - tr.x1), 2e-8, rtol=1e-12)
     assert np.max(np.abs(np.asarray(tr.x1 - base.x1))) == 0.0
 

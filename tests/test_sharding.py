@@ -73,12 +73,15 @@ def test_sharded_batch_equals_single_device_batch(runs):
 
 def test_batched_simulation_equals_a_loop_of_single_simulations():
     sig = [7e5, 1.3e6]
-    tr = I.simulate_batch([I.IDMParams(alpha=0.0, sigma0=s) for s in sig], W.ellipse(), 2)
+    cfg = I.TSIT5_SOLVER
+    tr = I.simulate_batch(
+        [I.IDMParams(alpha=0.0, sigma0=s) for s in sig], W.ellipse(), 2, config=cfg
+    )
     loop = [
-        float(I.simulate_final(I.IDMParams(alpha=0.0, sigma0=s), W.ellipse(), 2).x1[-1])
+        float(I.simulate_final(I.IDMParams(alpha=0.0, sigma0=s), W.ellipse(), 2, config=cfg).x1[-1])
         for s in sig
     ]
-    # vmapped lanes take their own steps; they agree to the solver's tolerance (~pm)
+    # vmapped lanes take their own steps; at Tsit5's 1e-8 they agree to ~pm
     np.testing.assert_allclose(np.asarray(tr.x1)[:, -1], loop, rtol=0, atol=2e-11)
 
 
@@ -209,9 +212,10 @@ def test_sweep_cli_writes_one_row_per_grid_point_with_step_per_cycle(tmp_path):
         assert (s > 0) == (d == "forward"), (a, p, d, s)  # backward drives step back
         if a == 60:
             assert abs(s) < abs(step[(100.0, p, d)])  # a larger amplitude steps further
-    # a row equals the single simulation of its grid point
+    # a row equals the single simulation of its grid point, to 0.1 nm (the batch rounds
+    # differently, and the default's 1e-6 tolerance carries that to ~0.02 nm)
     ref = I.simulate_final(I.IDMParams(alpha=0.0), W.superellipse(p=2.0, V_max=100.0), 2)
-    assert step[(100.0, 2.0, "forward")] == pytest.approx(float(ref.x1[-1]) / 2 * 1e6, abs=1e-5)
+    assert step[(100.0, 2.0, "forward")] == pytest.approx(float(ref.x1[-1]) / 2 * 1e6, abs=1e-4)
 
 
 def test_sweep_rejects_unknown_grid_keys_with_a_clear_message(tmp_path):

@@ -31,21 +31,29 @@ def _sym(placement, coefs, f_extra=None):
 
 def test_symbolic_drag_is_the_quadratic_drag_in_the_vector_field():
     c = 2e4
-    a = I.simulate(IDM(P, [_sym("main_force", {"v|v|": -c})]), WAVE, 2, n_per_cycle=60)
-    b = I.simulate(IDM(P, [QuadraticDrag(c_d=c)]), WAVE, 2, n_per_cycle=60)
+    a = I.simulate(
+        IDM(P, [_sym("main_force", {"v|v|": -c})]), WAVE, 2, n_per_cycle=60, config=I.TSIT5_SOLVER
+    )
+    b = I.simulate(IDM(P, [QuadraticDrag(c_d=c)]), WAVE, 2, n_per_cycle=60, config=I.TSIT5_SOLVER)
     # equal up to rounding: the two add the same force in another order, and the adaptive
     # mesh follows the last bits (0.7 pm after 2 cycles)
     assert np.max(np.abs(np.asarray(a.x1 - b.x1))) < 1e-11
-    ref = I.simulate(IDM(P), WAVE, 2, n_per_cycle=60)
+    ref = I.simulate(IDM(P), WAVE, 2, n_per_cycle=60, config=I.TSIT5_SOLVER)
     assert np.max(np.abs(np.asarray(a.x1 - ref.x1))) > 1e-9  # and it did act
 
 
 def test_symbolic_stroke_t_times_v_is_a_drift_of_d33():
     kappa = 20.0  # [1/s]: t*V's coefficient kappa*d33 [m/V/s] is a stroke kappa t d33 V
-    a = I.simulate(IDM(P, [_sym("stroke", {"t*V": kappa * P.d33})]), WAVE, 2, n_per_cycle=60)
-    b = I.simulate(IDM(P, [D33Drift(kappa=kappa)]), WAVE, 2, n_per_cycle=60)
+    a = I.simulate(
+        IDM(P, [_sym("stroke", {"t*V": kappa * P.d33})]),
+        WAVE,
+        2,
+        n_per_cycle=60,
+        config=I.TSIT5_SOLVER,
+    )
+    b = I.simulate(IDM(P, [D33Drift(kappa=kappa)]), WAVE, 2, n_per_cycle=60, config=I.TSIT5_SOLVER)
     np.testing.assert_allclose(np.asarray(a.x2), np.asarray(b.x2), rtol=0, atol=1e-11)
-    ref = I.simulate(IDM(P), WAVE, 2, n_per_cycle=60)
+    ref = I.simulate(IDM(P), WAVE, 2, n_per_cycle=60, config=I.TSIT5_SOLVER)
     assert np.max(np.abs(np.asarray(a.x2 - ref.x2))) > 1e-9
 
 
@@ -62,12 +70,12 @@ def test_mount_saturation_is_the_backlash_in_the_vector_field():
     term = make_symbolic_term(
         "weight_force", {"sign(delta)@0.01": float(P.k_p) * b}, [0.0] * k, spread, {}
     )
-    a = I.simulate(IDM(P, [term]), WAVE, 2, n_per_cycle=60)
-    ref = I.simulate(IDM(P, [MountBacklash(b=b)]), WAVE, 2, n_per_cycle=60)
+    a = I.simulate(IDM(P, [term]), WAVE, 2, n_per_cycle=60, config=I.TSIT5_SOLVER)
+    ref = I.simulate(IDM(P, [MountBacklash(b=b)]), WAVE, 2, n_per_cycle=60, config=I.TSIT5_SOLVER)
     # equal up to rounding (the adaptive mesh follows the last bits: 3.8 pm after 2 cycles
     # of a ~10 um stroke)
     assert np.max(np.abs(np.asarray(a.x1 - ref.x1))) < 1e-11
-    plain = I.simulate(IDM(P), WAVE, 2, n_per_cycle=60)
+    plain = I.simulate(IDM(P), WAVE, 2, n_per_cycle=60, config=I.TSIT5_SOLVER)
     assert np.max(np.abs(np.asarray(ref.x1 - plain.x1))) > 1e-9  # and the play did act
 
 

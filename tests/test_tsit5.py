@@ -69,9 +69,9 @@ def test_idm_solution_matches_diffrax_tsit5_and_vmaps():
         I.IDM(I.IDMParams(alpha=0.1, beta=0.06, gamma=-0.06)),
         I.waveforms.ellipse("forward", 100.0),
     )
-    fast = I.SolverConfig(solver=UnrolledTsit5())
+    fast = I.SolverConfig(solver=UnrolledTsit5(), rtol=1e-8, atol=1e-8, pcoeff=0.0, icoeff=1.0)
     a = I.simulate(m, w, 2, n_per_cycle=40, config=fast)
-    b = I.simulate(m, w, 2, n_per_cycle=40)  # the default: diffrax.Tsit5
+    b = I.simulate(m, w, 2, n_per_cycle=40, config=I.TSIT5_SOLVER)  # diffrax.Tsit5
     # the adaptive mesh follows the last bits of the sums: pm, far below the 1 nm budget
     assert np.max(np.abs(np.asarray(a.x1 - b.x1))) < 5e-11
     assert abs(int(a.num_steps) - int(b.num_steps)) < 0.02 * int(b.num_steps)

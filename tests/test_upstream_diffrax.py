@@ -31,7 +31,9 @@ P = I.IDMParams(**LITERAL_BOUC_WEN)
 
 
 def x1_end(t_r, adjoint, rtol=RTOL):
-    cfg = I.SolverConfig(rtol=rtol, atol=rtol, adjoint=adjoint, max_steps=MAX_STEPS)
+    cfg = I.SolverConfig(
+        solver=diffrax.Tsit5(), rtol=rtol, atol=rtol, adjoint=adjoint, max_steps=MAX_STEPS
+    )
     return I.simulate_final(P, waveforms.triangle(t_r=t_r), 1, config=cfg).x1[-1]
 
 

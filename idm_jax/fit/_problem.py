@@ -49,9 +49,17 @@ FAILED_PREDICTION = 1e-3
 #: Bound of a log-space parameter's transformed value (e^40 ~ 2e17 times its scale).
 LOG_BOUND = 40.0
 
-#: The solver configuration used inside fits: the simulator's defaults with the forward-
+#: The solver configuration used inside fits: diffrax's Tsit5 at rtol = atol = 1e-8 (the
+#: shortest compile of a Jacobian program; see :class:`SolverConfig`) with the forward-
 #: mode adjoint that a forward Jacobian needs.
-FIT_SOLVER = SolverConfig(adjoint=diffrax.ForwardMode())
+FIT_SOLVER = SolverConfig(
+    solver=diffrax.Tsit5(),
+    rtol=1e-8,
+    atol=1e-8,
+    pcoeff=0.0,
+    icoeff=1.0,
+    adjoint=diffrax.ForwardMode(),
+)
 
 
 class AbstractProblem(eqx.Module):
