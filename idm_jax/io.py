@@ -73,7 +73,7 @@ from ._io_checks import validate_recording as validate_recording
 from ._io_csv import read_recording as read_recording, write_recording as write_recording
 from ._io_recording import Recording as Recording, drive_to_waveform as drive_to_waveform
 
-# the fit-split helpers io has always made available (idm_jax._split holds them)
+# the fit-split helpers, importable from io too (idm_jax._split holds them)
 from ._split import (
     ROLES as ROLES,
     check_window as check_window,
