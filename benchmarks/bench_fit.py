@@ -35,6 +35,7 @@ from one run of this script.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
@@ -149,13 +150,8 @@ def main(argv=None):
     import diffrax
 
     # and the ODE solves with their stages unrolled: lanes pay in a batch
-    unrolled = I.SolverConfig(
-        solver=I.UnrolledTsit5(),
-        rtol=1e-8,
-        atol=1e-8,
-        pcoeff=0.0,
-        icoeff=1.0,
-        adjoint=diffrax.ForwardMode(),
+    unrolled = dataclasses.replace(
+        I.TSIT5_SOLVER, solver=I.UnrolledTsit5(), adjoint=diffrax.ForwardMode()
     )
     batches = [
         ("fit_batch, 1 device", one_dev, None, None),

@@ -16,6 +16,7 @@ with the tolerance; see SolverConfig's note on diffrax's reverse-mode adjoints h
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import diffrax
 import jax
@@ -49,9 +50,7 @@ ORDER = [
 
 def _cfg(adjoint=None):
     """TSIT5_SOLVER (diffrax's Tsit5, 1e-8, integral control) with `adjoint`."""
-    return I.SolverConfig(
-        solver=diffrax.Tsit5(), rtol=1e-8, atol=1e-8, pcoeff=0.0, icoeff=1.0, adjoint=adjoint
-    )
+    return dataclasses.replace(I.TSIT5_SOLVER, adjoint=adjoint)
 
 
 def main(argv=None):

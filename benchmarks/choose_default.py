@@ -24,13 +24,12 @@ import itertools
 import json
 import subprocess
 import sys
-import time
 
 import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import HERE, I, W, machine, save_json, table
+from _common import HERE, I, W, machine, save_json, table, timeit
 
 _PI = dict(pcoeff=0.4, icoeff=0.3)
 CANDIDATES = {
@@ -73,9 +72,8 @@ def cases():
         yield f"{shape} {direction} hysteresis {hname} {V:g} V", p, w
 
 
-def final_x1(p, w, cycles, cfg) -> tuple[float, int]:
-    tr = I.simulate_final(p, w, cycles, config=cfg)
-    return float(np.asarray(tr.x1)[-1]), int(tr.num_steps)
+def final_x1(p, w, cycles, cfg) -> float:
+    return float(np.asarray(I.simulate_final(p, w, cycles, config=cfg).x1)[-1])
 
 
 def grad_x1(x, cfg):
@@ -98,25 +96,11 @@ def one(name: str, cycles: int, repeats: int, ref: dict) -> dict:
     cfg = config(CANDIDATES[name])
     p0 = I.IDMParams(alpha=0.0, beta=0.0, gamma=0.0)
     w0 = W.ellipse()
-    t0 = time.perf_counter()
-    tr = I.simulate(p0, w0, cycles, config=cfg)
-    tr.x1.block_until_ready()
-    first = time.perf_counter() - t0
-    warm = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        tr = I.simulate(p0, w0, cycles, config=cfg)
-        tr.x1.block_until_ready()
-        warm = min(warm, time.perf_counter() - t0)
-    final = np.inf
-    I.simulate_final(p0, w0, cycles, config=cfg).x1.block_until_ready()
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        I.simulate_final(p0, w0, cycles, config=cfg).x1.block_until_ready()
-        final = min(final, time.perf_counter() - t0)
+    first, warm, tr = timeit(lambda: I.simulate(p0, w0, cycles, config=cfg), repeats)
+    _, final, _ = timeit(lambda: I.simulate_final(p0, w0, cycles, config=cfg).x1, repeats)
     errs = {}
     for label, p, w in cases():
-        x1, _ = final_x1(p, w, cycles, cfg)
+        x1 = final_x1(p, w, cycles, cfg)
         errs[label] = abs(x1 - ref[label]) * 1e9
     fd = np.asarray(ref["fd_gradient"])
     g = np.asarray(jax.grad(grad_x1)(jnp.asarray(GRAD_X0), cfg))
@@ -143,7 +127,7 @@ def main(argv=None):
         print(json.dumps(one(a.only, a.cycles, a.repeats, ref)))
         return 0
     tight = I.SolverConfig(solver=diffrax.Dopri8(), rtol=1e-12, atol=1e-12)
-    ref: dict = {label: final_x1(p, w, a.cycles, tight)[0] for label, p, w in cases()}
+    ref: dict = {label: final_x1(p, w, a.cycles, tight) for label, p, w in cases()}
     ref["fd_gradient"] = fd_gradient().tolist()
     ref_file = HERE / "results" / "choose_default_reference.json"
     ref_file.parent.mkdir(exist_ok=True)

@@ -144,8 +144,9 @@ def idm(cycles, repeats):
 
 
 def solvers(repeats):
+    import dataclasses
+
     import diffrax
-    import equinox as eqx
     import numpy as np
 
     from idm_jax import synth
@@ -154,7 +155,7 @@ def solvers(repeats):
     m, w = I.IDM(I.IDMParams(alpha=0.1)), I.waveforms.ellipse("forward", 100.0)
     cfgs = {
         "diffrax.Tsit5": I.TSIT5_SOLVER,
-        "UnrolledTsit5": eqx.tree_at(lambda c: c.solver, I.TSIT5_SOLVER, I.UnrolledTsit5()),
+        "UnrolledTsit5": dataclasses.replace(I.TSIT5_SOLVER, solver=I.UnrolledTsit5()),
     }
     ps = I.stack([I.IDM(I.IDMParams(alpha=0.0, sigma0=s)) for s in np.linspace(8e5, 1.2e6, 64)])
     ws = I.stack([w] * 64)

@@ -30,6 +30,7 @@ def main(argv=None):
         ("bench_cli_startup", ["--repeat", "3"] if a.quick else []),
         ("bench_simulate", ["--long"] if a.long else []),
         ("choose_default", ["--repeats", "3"] if a.quick else []),
+        ("fit_solver_cost", []),
         (
             "bench_batch",
             ["--sizes", "1", "16", "256"] if a.quick else (["--long"] if a.long else []),

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._ahead import Pending
-from ._simulate import SolverConfig
+from ._simulate import TSIT5_SOLVER
 from .fit import fit_batch
 from .fit._problem import build_problem
 from .io import Recording
@@ -41,13 +41,8 @@ V_REFERENCE = 100.0
 #: The ODE solves of an identification: Tsit5 at rtol = atol = 1e-7 on the scaled state
 #: (within 0.1 nm of an independent scipy integration over 15 held-drive cycles at
 #: 100 kHz, tests/test_identify_independent.py; 1.4x fewer steps than 1e-8).
-IDENTIFY_CONFIG = SolverConfig(
-    solver=diffrax.Tsit5(),
-    rtol=1e-7,
-    atol=1e-7,
-    pcoeff=0.0,
-    icoeff=1.0,
-    adjoint=diffrax.ForwardMode(),
+IDENTIFY_CONFIG = dataclasses.replace(
+    TSIT5_SOLVER, rtol=1e-7, atol=1e-7, adjoint=diffrax.ForwardMode()
 )
 
 

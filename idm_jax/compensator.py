@@ -28,11 +28,11 @@ exact one-sided slopes, so the voltage is $C^1$ between the desired drive's corn
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from pathlib import Path
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -42,7 +42,7 @@ from jaxtyping import Array, Float
 from ._config import require_x64
 from ._errors import IDMError
 from ._hysteresis import bouc_wen_rate
-from ._ode import SolverConfig, solve_scaled
+from ._ode import TSIT5_SOLVER, solve_scaled
 from ._params import IDMParams
 from .waveforms import V_AMPLIFIER, AbstractWaveform, Drive, Held, WaveformError
 
@@ -169,7 +169,7 @@ def _integrate(params, desired, knots, v_lo, v_hi, rtol, max_steps, cycles):
 
     # Tsit5 and PIDController(rtol, atol=rtol) (pure integral control) stepping onto the
     # desired drive's corners
-    config = SolverConfig(solver=diffrax.Tsit5(), rtol=rtol, atol=rtol, pcoeff=0.0, icoeff=1.0)
+    config = dataclasses.replace(TSIT5_SOLVER, rtol=rtol, atol=rtol)
     h, _, result = solve_scaled(
         rates,
         jnp.asarray(0.0),

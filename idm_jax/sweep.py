@@ -24,6 +24,7 @@ displacement / cycles), ``net_displacement_um``, ``velocity_mm_per_s``, ``h_fina
 from __future__ import annotations
 
 import csv
+import dataclasses
 import itertools
 import json
 import math
@@ -148,14 +149,7 @@ def run_sweep(grid, *, mesh=None) -> list[dict]:
 
     grid = load_grid(grid)
     cycles = grid["cycles"]
-    config = DEFAULT_SOLVER
-    if grid["solver"]:
-        config = type(config)(
-            **{
-                **{k: getattr(config, k) for k in ("rtol", "atol", "pcoeff", "icoeff")},
-                **grid["solver"],
-            }
-        )
+    config = dataclasses.replace(DEFAULT_SOLVER, **grid["solver"])
     points = grid_points(grid)
     models, drives = [], []
     for i, pt in enumerate(points):

@@ -3,6 +3,7 @@ closed-form limits, rate independence of the Bouc-Wen state."""
 
 from __future__ import annotations
 
+import dataclasses
 from typing import ClassVar
 
 import jax.numpy as jnp
@@ -19,9 +20,7 @@ SCALED = dict(alpha=0.0625, beta=3.75e-4, gamma=-3.75e-4)
 # The laws are checked to 1e-7 of their terms: diffrax's Tsit5 at 1e-8 (TSIT5_SOLVER), not
 # the default's 1 nm budget. One static step budget: one compile for any T.
 TIGHT = I.TSIT5_SOLVER
-FIXED_CFG = I.SolverConfig(
-    solver=TIGHT.solver, rtol=1e-8, atol=1e-8, pcoeff=0.0, icoeff=1.0, max_steps=40_000
-)
+FIXED_CFG = dataclasses.replace(TIGHT, max_steps=40_000)
 
 
 class EnergyLedger(I.AbstractEffect):

@@ -5,6 +5,8 @@ Checked against diffrax.Tsit5 (same steps: same numbers to rounding), against cl
 forms (5th order, FSAL refreshed after a jump of the right-hand side), and on the IDM.
 """
 
+import dataclasses
+
 import diffrax
 import jax.numpy as jnp
 import numpy as np
@@ -69,7 +71,7 @@ def test_idm_solution_matches_diffrax_tsit5_and_vmaps():
         I.IDM(I.IDMParams(alpha=0.1, beta=0.06, gamma=-0.06)),
         I.waveforms.ellipse("forward", 100.0),
     )
-    fast = I.SolverConfig(solver=UnrolledTsit5(), rtol=1e-8, atol=1e-8, pcoeff=0.0, icoeff=1.0)
+    fast = dataclasses.replace(I.TSIT5_SOLVER, solver=UnrolledTsit5())
     a = I.simulate(m, w, 2, n_per_cycle=40, config=fast)
     b = I.simulate(m, w, 2, n_per_cycle=40, config=I.TSIT5_SOLVER)  # diffrax.Tsit5
     # the adaptive mesh follows the last bits of the sums: pm, far below the 1 nm budget

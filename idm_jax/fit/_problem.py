@@ -29,6 +29,7 @@ from .._fold import with_folds
 from .._model import IDM, FixedBody, QuasiStatic
 from .._rig import rig_form
 from .._simulate import (
+    TSIT5_SOLVER,
     SimulationError,
     SolverConfig,
     _simulate_fixed_jit,
@@ -52,14 +53,7 @@ LOG_BOUND = 40.0
 #: The solver configuration used inside fits: diffrax's Tsit5 at rtol = atol = 1e-8 (the
 #: shortest compile of a Jacobian program; see :class:`SolverConfig`) with the forward-
 #: mode adjoint that a forward Jacobian needs.
-FIT_SOLVER = SolverConfig(
-    solver=diffrax.Tsit5(),
-    rtol=1e-8,
-    atol=1e-8,
-    pcoeff=0.0,
-    icoeff=1.0,
-    adjoint=diffrax.ForwardMode(),
-)
+FIT_SOLVER = dataclasses.replace(TSIT5_SOLVER, adjoint=diffrax.ForwardMode())
 
 
 class AbstractProblem(eqx.Module):
