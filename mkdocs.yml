@@ -26,6 +26,7 @@ nav:
   - Missing physics:
       - Diagnosis: diagnosis.md
       - Physics outside the library: learned-term.md
+      - The spring–slider: spring-slider.md
   - Waveform design: design.md
   - Performance: performance.md
   - Benchmark results: benchmarks.md

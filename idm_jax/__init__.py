@@ -118,6 +118,7 @@ _SUBMODULES = (
     "synth",
     "synth_cases",
     "neural",
+    "slider",
 )
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 
@@ -164,6 +165,7 @@ if TYPE_CHECKING:  # what static tools (mypy, mkdocstrings) see
         io as io,
         neural as neural,
         reproduce as reproduce,
+        slider as slider,
         sweep as sweep,
         synth as synth,
         synth_cases as synth_cases,

@@ -15,6 +15,8 @@ from ._io_base import (
     RIG_FORMS,
     SENSOR_OFFSETS,
     SENSOR_RANGE,
+    SLIDER_CASE,
+    SLIDER_RUN,
     V_LIMIT,
     DataError,
 )
@@ -67,9 +69,15 @@ def _read_limits(cj: Path, meta: dict) -> dict[str, float]:
     return {k: float(v) for k, v in limits.items()}
 
 
+def _symbols(slider: bool) -> set:
+    """The constants a case.json may give: the IDM's symbols, or a spring-slider's."""
+    from ._params import PARAMETER_TABLE
+
+    return set(SLIDER_CASE + SLIDER_RUN) if slider else set(PARAMETER_TABLE)
+
+
 def _read_entry_extras(cj: Path, j: int, item: dict, rec: Recording, case_split: dict):
     """A recording entry's ``role``, ``fit_split``, ``parameters`` and ``rig``."""
-    from ._params import PARAMETER_TABLE
 
     where = f"{cj}: recordings[{j}]"
     role = item.get("role", "fit")
@@ -84,9 +92,12 @@ def _read_entry_extras(cj: Path, j: int, item: dict, rec: Recording, case_split:
     params = item.get("parameters", {}) or {}
     if not isinstance(params, dict):
         raise DataError(f"{where}.parameters must be an object of symbol: value")
-    unknown = [k for k in params if k not in PARAMETER_TABLE]
+    allowed = _symbols(rec.experiment == "spring_slider")
+    unknown = [k for k in params if k not in allowed]
     if unknown:
-        raise DataError(f"{where}.parameters: unknown symbol(s) {unknown}; use the model's")
+        raise DataError(
+            f"{where}.parameters: unknown symbol(s) {unknown}; use one of {sorted(allowed)}"
+        )
     bad = [k for k, v in params.items() if not _number(v)]
     if bad:
         raise DataError(f"{where}.parameters: {bad} must be finite numbers")
@@ -98,6 +109,26 @@ def _read_entry_extras(cj: Path, j: int, item: dict, rec: Recording, case_split:
     if "validate" in split:
         check_window(f"{where} ({rec.name})", rec.t, "validate", split["validate"], DataError)
         rec.validate_window = split["validate"]
+
+
+def _check_slider(cj, params: dict, recs: list[Recording]) -> None:
+    """A spring-slider case names its slider's mass and every spring and drive velocity."""
+    if "m_slider" not in params:
+        raise DataError(f'{cj}: a spring_slider case needs "parameters": {{"m_slider": kg}}')
+    for v_key in SLIDER_CASE + SLIDER_RUN:
+        v = params.get(v_key)
+        if v is not None and not float(v) > 0:
+            raise DataError(f"{cj}: parameters.{v_key} must be positive, got {v!r}")
+    for r in recs:
+        for key in SLIDER_RUN:
+            v = r.parameters.get(key, params.get(key))
+            if v is None:
+                raise DataError(
+                    f'{cj}: recording {r.name} needs "parameters": {{"{key}": ...}} '
+                    f"(k_spring in N/m, v_drive in m/s), in its entry or the case's"
+                )
+            if not v > 0:
+                raise DataError(f"{cj}: recording {r.name}: {key} must be positive, got {v!r}")
 
 
 def read_case(path) -> Case:
@@ -129,11 +160,24 @@ def read_case(path) -> Case:
     params = meta.get("parameters", {}) or {}
     if not isinstance(params, dict):
         raise DataError(f"{cj}: 'parameters' must be an object of symbol: value")
-    from ._params import PARAMETER_TABLE
-
-    unknown = [k for k in params if k not in PARAMETER_TABLE]
+    exps = {
+        e
+        for item in recs
+        if isinstance(item, dict) and isinstance(e := item.get("experiment", "stepping"), str)
+    }
+    slider = "spring_slider" in exps
+    if slider and len(exps) > 1:
+        raise DataError(
+            f"{cj}: a case holds either spring_slider recordings or IDM recordings "
+            f"(stepping, fixed_body), not both: put them in two case folders"
+        )
+    allowed = _symbols(slider)
+    unknown = [k for k in params if k not in allowed]
     if unknown:
-        raise DataError(f"{cj}: unknown parameter(s) {unknown}; use the model's symbols")
+        raise DataError(
+            f"{cj}: unknown parameter(s) {unknown}; use "
+            + ("one of " + str(sorted(allowed)) if slider else "the model's symbols")
+        )
     bad = [k for k, v in params.items() if not _number(v)]
     if bad:
         raise DataError(
@@ -167,8 +211,8 @@ def read_case(path) -> Case:
         exp = item.get("experiment", "stepping")
         if not isinstance(exp, str) or exp not in EXPERIMENTS:
             raise DataError(
-                f"{cj}: recordings[{j}] has unknown experiment {exp!r}; use 'stepping' or "
-                f"'fixed_body'"
+                f"{cj}: recordings[{j}] has unknown experiment {exp!r}; use one of "
+                f"{', '.join(map(repr, EXPERIMENTS))}"
             )
         drive = item.get("drive")
         if drive is not None and not isinstance(drive, dict):
@@ -197,6 +241,8 @@ def read_case(path) -> Case:
         _read_entry_extras(cj, j, item, out[-1], case_split)
     if all(r.role == "validate" for r in out):
         raise DataError(f'{cj}: every recording has role "validate": nothing is left to fit')
+    if slider:
+        _check_slider(cj, params, out)
     return Case(
         path=path,
         description=str(meta.get("description", "")),

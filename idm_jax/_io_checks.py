@@ -34,6 +34,8 @@ def validate_recording(
         )
     if rec.experiment not in EXPERIMENTS:
         raise _fail(path, f"unknown experiment {rec.experiment!r}: use one of {EXPERIMENTS}")
+    if rec.experiment == "spring_slider":
+        return  # a force record: no drive, no displacement sensor to check
     if check_units:
         xmax = float(np.max(np.abs(rec.x)))
         if xmax > max(1e-3, sensor_range):

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io_base import REQUIRED, SENSOR_RANGE, V_LIMIT, DataError, _fail
+from ._io_base import COLUMNS, REQUIRED, SENSOR_RANGE, V_LIMIT, DataError, _fail
 from ._io_checks import validate_recording
 from ._io_files import _check_writable, _read_text
 from ._io_recording import Recording
@@ -48,8 +48,14 @@ def read_recording(
             comments.append(lines[i][1:].strip())
         i += 1
     if i >= len(lines):
-        raise _fail(path, "the file is empty (no header row): it needs a header t,V,x and samples")
+        raise _fail(path, "the file is empty (no header row): it needs a header row and samples")
     header_row = i + 1
+    required = COLUMNS.get(experiment, REQUIRED)
+    what = (
+        "columns t [s], F [N] (a spring-slider's spring force)"
+        if experiment == "spring_slider"
+        else "columns t [s], V [V], x [m]"
+    )
     header = [h.strip() for h in _csv_row(path, lines[i], header_row)]
     dups = sorted({h for h in header if header.count(h) > 1})
     if dups:
@@ -59,11 +65,11 @@ def read_recording(
             f"{header}; rename or drop the duplicate",
             header_row,
         )
-    missing = [c for c in REQUIRED if c not in header]
+    missing = [c for c in required if c not in header]
     if missing:
         hint = ""
         lower = {h.lower(): h for h in header}
-        others = [h for h in header if h not in REQUIRED]
+        others = [h for h in header if h not in required]
         for m in missing:
             if m.lower() in lower:
                 hint += f" (found {lower[m.lower()]!r}: column names are case-sensitive)"
@@ -77,7 +83,7 @@ def read_recording(
         raise _fail(
             path,
             f"missing column(s) {', '.join(missing)} in the header {header}; a recording "
-            f"needs columns t [s], V [V], x [m]{hint}",
+            f"needs {what}{hint}",
             header_row,
         )
     body = [ln for ln in lines[i + 1 :] if ln.strip()]
@@ -93,11 +99,11 @@ def read_recording(
             try:
                 cols[h].append(float(v))
             except ValueError:
-                if h in REQUIRED:
+                if h in required:
                     raise _fail(path, f"column {h}: {v!r} is not a number", row) from None
                 cols[h].append(math.nan)
     arrays = {h: np.asarray(v, dtype=float) for h, v in cols.items()}
-    for h in REQUIRED:
+    for h in required:
         bad = ~np.isfinite(arrays[h])
         if bad.any():
             j = int(np.argmax(bad))
@@ -107,6 +113,9 @@ def read_recording(
                 f"interpolate those rows",
                 header_row + 1 + j,
             )
+    if experiment == "spring_slider":  # no drive voltage, no displacement: zeros
+        zeros = np.zeros_like(arrays["t"])
+        arrays = {"V": zeros, "x": zeros, **arrays}
     rec = Recording(
         t=arrays["t"],
         V=arrays["V"],
@@ -129,12 +138,17 @@ def read_recording(
 
 
 def write_recording(path, rec: Recording, overwrite: bool = False, protect=()) -> Path:
-    """Write a recording CSV (columns t,V,x plus extras); refuses to overwrite."""
+    """Write a recording CSV (columns t,V,x plus extras; a spring-slider's t,F plus
+    extras); refuses to overwrite."""
     path = Path(path)
     _check_writable(path, overwrite, protect)
     path.parent.mkdir(parents=True, exist_ok=True)
-    names = ["t", "V", "x"] + list(rec.extra)
-    cols = [rec.t, rec.V, rec.x] + [rec.extra[k] for k in rec.extra]
+    if rec.experiment == "spring_slider":
+        names = ["t"] + list(rec.extra)
+        cols = [rec.t] + [rec.extra[k] for k in rec.extra]
+    else:
+        names = ["t", "V", "x"] + list(rec.extra)
+        cols = [rec.t, rec.V, rec.x] + [rec.extra[k] for k in rec.extra]
     with open(path, "w", newline="") as fh:
         for c in rec.comments:
             fh.write(f"# {c}\n")

@@ -73,6 +73,13 @@ class Recording:
         return int(self.t.size)
 
     @property
+    def F(self) -> np.ndarray:
+        """A spring-slider's measured spring force [N] (its column ``F``)."""
+        if "F" not in self.extra:
+            raise DataError(f"{self.name}: a {self.experiment} recording has no force column F")
+        return self.extra["F"]
+
+    @property
     def dt(self) -> float:
         return float(np.median(np.diff(self.t)))
 

@@ -178,6 +178,11 @@ def identify(
         else check_solver(joint_solver)
     )
     # a validation-only record (role: validate) is never fitted: it is left out
+    if any(r.experiment == "spring_slider" for r in recordings):
+        raise FitError(
+            "spring_slider recordings are not IDM runs: fit them with "
+            "idm_jax.slider.fit_friction (or `idm diagnose` on their case)"
+        )
     recordings = [r for r in recordings if r.fit_weights().any()]
     if not recordings:
         raise FitError("identify needs at least one recording to fit (not role: validate)")

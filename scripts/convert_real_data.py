@@ -21,6 +21,13 @@ sense: x is the actuator's own displacement, there is no sliding body.
   absolute gap), in metres, so that the record sits inside +-25 um. The record starts
   mid-sine with an unknown hysteresis state, so the fit part begins at 2 s. The second
   record (an inverse-compensated drive) has ``role: validate``: never fitted.
+- paper_friction_stickslip_enslyon: a spring-slider (paper on paper, slider 30.7 g) at
+  three springs (168, 1002, 2254 N/m) and three drive velocities (42, 1100,
+  4300 um/s), spring force at 2 kHz. ``spring_slider`` recordings (columns t [s], F [N]):
+  F = Fnorm m g with g = 9.81 m/s^2, the first 5 s of each record (10 000 samples; of
+  the 42 um/s records, whose slips come every 1-3 s, the first 10 s), t on the source's
+  axis. The k = 168 and 1002 N/m records at 42 and 1100 um/s are fitted; the other five
+  (the third spring, the fastest drive) have ``role: validate``.
 """
 
 from __future__ import annotations
@@ -112,9 +119,50 @@ def convert_dbo(src: Path, out: Path, force: bool):
     return recs
 
 
+def convert_enslyon(src: Path, out: Path, force: bool):
+    import scipy.io
+
+    m = 0.0307  # kg, the slider (the source's ex1.m)
+    recs = []
+    for k in (168, 1002, 2254):
+        for v in (42, 1100, 4300):
+            d = scipy.io.loadmat(src / f"k{k}Nm_v{v}.mat")
+            t, Fn = d["t"].ravel(), d["Fnorm"].ravel()
+            keep = t < t[0] + (10.0 if v == 42 else 5.0)
+            rec = Recording(
+                t=t[keep],
+                V=np.zeros(int(keep.sum())),
+                x=np.zeros(int(keep.sum())),
+                name=f"k{k}_v{v}.csv",
+                experiment="spring_slider",
+                extra={"F": Fn[keep] * m * 9.81},
+                comments=[
+                    "source: github.com/npusteln/stickslip @ 84acb981, "
+                    f"data_raw/k{k}Nm_v{v}.mat (CeCILL-B); see PROVENANCE.md",
+                    "converted by scripts/convert_real_data.py: F = Fnorm * 0.0307 kg * "
+                    "9.81 m/s^2, the record's first seconds, t on the source's axis",
+                ],
+            )
+            rec.parameters = {"k_spring": float(k), "v_drive": v / 1e6}
+            if k == 2254 or v == 4300:
+                rec.role = "validate"
+            recs.append(rec)
+    write_case(
+        out,
+        recs,
+        overwrite=force,
+        description="Real spring-slider stick-slip, paper on paper (Colas et al. 2019, "
+        "ENS de Lyon): the spring force for three springs and three drive velocities.",
+        parameters={"m_slider": m, "N": m * 9.81},
+        extra_meta={"source": "../shared/data/real/paper_friction_stickslip_enslyon"},
+    )
+    return recs
+
+
 CASES = {
     "piezo_actuator_150V_1Hz_sindy": convert_sindy,
     "piezo_micromanipulator_dbo": convert_dbo,
+    "paper_friction_stickslip_enslyon": convert_enslyon,
 }
 
 
@@ -123,8 +171,11 @@ def main(argv=None):
     ap.add_argument("--src", type=Path, default=ROOT.parent / "shared" / "data" / "real")
     ap.add_argument("--out", type=Path, default=ROOT / "data" / "real")
     ap.add_argument("--force", action="store_true", help="replace existing converted cases")
+    ap.add_argument("--only", default=None, help="convert this case only")
     args = ap.parse_args(argv)
     for name, conv in CASES.items():
+        if args.only and name != args.only:
+            continue
         src, out = args.src / name, args.out / name
         if not src.is_dir():
             print(f"skip {name}: {src} not found")

@@ -82,6 +82,28 @@ def _inputs(case) -> set[Path]:
 LEARNED_PLOT = "learned_term.png"
 
 
+def _diagnose_slider(args, case, report, inputs) -> int:
+    """A spring-slider case: its own baseline (LuGre) and candidate (aging)."""
+    import time
+
+    from ..slider import diagnose as diagnose_slider, plot as plot_slider
+
+    if args.plots is not None:
+        check_out_dir(args.plots, ("slider_fit.png",), args.force, inputs)
+    start_work(args)
+    t0 = time.perf_counter()
+    say = None if args.quiet else (lambda msg: print(f"[slider] {msg}", file=sys.stderr))
+    d = diagnose_slider(case, progress=say)
+    write_json(report, {**d, **report_meta(args)})
+    print(d["verdict"])
+    print(f"report: {report}  ({time.perf_counter() - t0:.0f} s)")
+    if args.plots is not None:
+        files = save_figures({"slider_fit.png": plot_slider(case, d)}, args.plots)
+        print("plots: " + ", ".join(str(f) for f in files))
+    sys.stdout.flush()
+    return 0
+
+
 def run_diagnose(args):
     from .. import effects as E
     from ..diagnose import PLOT_FILES, diagnose, plot
@@ -97,6 +119,8 @@ def run_diagnose(args):
     case = read_case(args.case)
     inputs = _inputs(case)
     report = check_out_path(args.report, args.force, inputs, option="--report")
+    if case.recordings[0].experiment == "spring_slider":
+        return _diagnose_slider(args, case, report, inputs)
     learn_opts = {}
     if args.plots is not None:
         names = PLOT_FILES + (() if args.no_learn else (LEARNED_PLOT,))

@@ -296,6 +296,11 @@ def check_recordings(recordings) -> list[Recording]:
     for r in recordings:
         if not isinstance(r, Recording):
             raise FitError(f"expected idm_jax.io.Recording, got {type(r).__name__}")
+        if r.experiment == "spring_slider":
+            raise FitError(
+                f"{r.name}: a spring_slider recording is not an IDM run; fit it with "
+                f"idm_jax.slider.fit_friction (or `idm diagnose` on its case)"
+            )
         if r.experiment not in EXPERIMENTS:
             raise FitError(f"{r.name}: unknown experiment {r.experiment!r}; use {EXPERIMENTS}")
         if not np.all(np.isfinite(r.x)):
