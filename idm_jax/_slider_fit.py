@@ -36,9 +36,10 @@ from .fit._stats import bic, robust_stderr, uncertainty
 
 #: residuals in millinewtons
 SCALE = 1e-3
-LINEAR = ("b",)
+LINEAR = ("b",)  # may be zero; the creep strength a is positive (log space)
 LUGRE = ("mu_s", "mu_k", "v_s", "sigma0", "sigma1", "sigma2")
 AGING = ("b", "D_c")
+CREEP = ("a", "v_c")
 
 
 @dataclasses.dataclass

@@ -16,7 +16,10 @@ $$\dot\theta = 1 - \frac{|v|\,\theta}{D_c},\qquad
 
 With $b = 0$ (the default) the age is carried but acts on nothing: the law is the
 package's LuGre (Leuven with $n = 1$). At rest the age grows like time; sliding a
-distance $D_c$ renews the contact ($\theta \to D_c/|v|$).
+distance $D_c$ renews the contact ($\theta \to D_c/|v|$). The second extension, creep,
+adds a level that grows with the logarithm of the sliding rate (the direct effect of
+rate-and-state friction), $a N \ln(1 + |v|/v_c)$ in $g$: a contact loaded below its
+static level then creeps at a rate that grows exponentially with the load.
 """
 
 from __future__ import annotations
@@ -41,6 +44,8 @@ SLIDER_FRICTION = {
     "sigma2": (0.0, "N s/m", "viscous friction"),
     "b": (0.0, "-", "aging: growth of mu_s per e-fold of the contact age"),
     "D_c": (1e-5, "m", "aging: the slip distance that renews the contact"),
+    "a": (0.0, "-", "creep: growth of the friction level per e-fold of the sliding rate"),
+    "v_c": (1e-6, "m/s", "creep: the sliding rate above which the level grows"),
 }
 #: The constants of the rig: the case's ``m_slider``, ``N``; a recording's ``k_spring``,
 #: ``v_drive``.
@@ -65,6 +70,8 @@ class SliderFriction(eqx.Module):
     sigma2: Float[Array, ""]
     b: Float[Array, ""]
     D_c: Float[Array, ""]
+    a: Float[Array, ""]
+    v_c: Float[Array, ""]
 
     names: ClassVar[tuple[str, ...]] = tuple(SLIDER_FRICTION)
 
@@ -100,13 +107,22 @@ def state_scale(rig: SliderRig, fr: SliderFriction):
     return jnp.stack([F / rig.k, 1e-2 + 0.0 * rig.v_d, F / fr.sigma0, jnp.asarray(1.0)])
 
 
+def level(v, F_s, F_c, fr: SliderFriction, rig: SliderRig):
+    r"""The friction level $g = F_c + (F_s - F_c)e^{-(v/v_s)^2} + a N \ln(1 + |v|/v_c)$ [N]."""
+    return (
+        F_c
+        + (F_s - F_c) * jnp.exp(-((v / fr.v_s) ** 2))
+        + fr.a * rig.N * jnp.log1p(jnp.abs(v) / fr.v_c)
+    )
+
+
 def rates(t, y, args):
     """The spring–slider's state rates (module docstring)."""
     fr, rig = args
     s, v, z, theta = y[0], y[1], y[2], y[3]
     F_s = rig.N * (fr.mu_s + fr.b * jnp.log1p(jnp.maximum(theta, 0.0) / THETA_C))
     F_c = fr.mu_k * rig.N
-    g = F_c + (F_s - F_c) * jnp.exp(-((v / fr.v_s) ** 2))
+    g = level(v, F_s, F_c, fr, rig)
     zdot = v - jnp.abs(v) * fr.sigma0 * z / g
     F_f = leuven_force(z, zdot, v, fr.sigma0, fr.sigma1, fr.sigma2)
     return jnp.stack(
@@ -123,9 +139,7 @@ def at_rest(F0, age, rig: SliderRig, fr: SliderFriction):
 
 def sliding(F0, rig: SliderRig, fr: SliderFriction):
     """The state of a slider in steady sliding at the drive velocity, spring force `F0`."""
-    F_s = fr.mu_s * rig.N
-    F_c = fr.mu_k * rig.N
-    g = F_c + (F_s - F_c) * jnp.exp(-((rig.v_d / fr.v_s) ** 2))
+    g = level(rig.v_d, fr.mu_s * rig.N, fr.mu_k * rig.N, fr, rig)
     return jnp.stack([F0 / rig.k, rig.v_d, g / fr.sigma0, fr.D_c / rig.v_d])
 
 

@@ -2,9 +2,10 @@
 
 A slider of mass `m_slider` on a track, pulled through a spring of stiffness
 `k_spring` whose far end moves at `v_drive`; the record is the spring's force. The
-model (:mod:`idm_jax._slider_model`) is the IDM's Leuven/LuGre friction law, plus,
-as the one candidate extension, the growth of static friction with the time the
-contact spends at rest (rate-and-state aging). Fits predict a record slip by slip
+model (:mod:`idm_jax._slider_model`) is the IDM's Leuven/LuGre friction law; the
+candidate extensions are the growth of static friction with the time the contact
+spends at rest (rate-and-state aging) and a friction level that grows with the
+logarithm of the sliding rate (creep before slip). Fits predict a record slip by slip
 (:mod:`idm_jax._slider_events`), so an error in one slip's timing does not carry over
 into every later one.
 
@@ -27,6 +28,7 @@ from ._io_base import G
 from ._slider_events import phases
 from ._slider_fit import (
     AGING,
+    CREEP,
     LUGRE,
     SliderFit,
     SliderRun,
@@ -134,14 +136,44 @@ def _summary(fit: SliderFit, held) -> dict:
     }
 
 
+#: The candidate extensions: name -> (constants, their start values screened, physics)
+CANDIDATES = {
+    "friction_aging": (
+        AGING,
+        [{"b": b, "D_c": dc} for b in (0.003, 0.01, 0.03) for dc in (1e-6, 1e-5, 1e-4)],
+        "static friction grows with the time the contact spends at rest",
+    ),
+    "creep_before_slip": (
+        CREEP,
+        [{"a": a, "v_c": vc} for a in (0.001, 0.003, 0.01) for vc in (1e-7, 1e-6, 1e-5)],
+        "the friction level grows with the logarithm of the sliding rate, so a loaded "
+        "contact creeps before it slips",
+    ),
+}
+
+
+def _describe(name: str, v: dict) -> str:
+    if name == "friction_aging":
+        return (
+            f"static friction grows with the time at rest: mu_s + {v['b']:.3g} "
+            f"ln(1 + age / {THETA_C:g} s), renewed over a slip of {v['D_c']:.3g} m"
+        )
+    return (
+        f"the contact creeps before it slips: the friction level grows by {v['a']:.3g} N "
+        f"per e-fold of the sliding rate above {v['v_c']:.3g} m/s"
+    )
+
+
 def diagnose(case, *, max_steps: int = 40, progress=None) -> dict:
-    """Fit the LuGre law to a spring_slider case, try the aging extension, and report.
+    """Fit the LuGre law to a spring_slider case, try its extensions, and report.
 
     The baseline fits mu_s, mu_k, v_s, sigma0, sigma1, sigma2 on the recordings of role
     ``fit`` (multi-start: screened on a grid of sigma0 and v_s, the best refined);
-    recordings of role ``validate`` are predicted only. Aging (b, D_c) is named when it
-    lowers the BIC by more than 10, removes at least 10 % of the residual variance above
-    the noise, and predicts the held-out records no worse. Returns the diagnosis report
+    recordings of role ``validate`` are predicted only. Each of :data:`CANDIDATES`
+    (aging: b, D_c; creep: a, v_c) is fitted with the baseline's constants free too, and
+    named when it lowers the BIC by more than 10, removes at least 10 % of the residual
+    variance above the noise, and predicts the held-out records no worse than the
+    baseline; of several, the one with the lowest BIC. Returns the diagnosis report
     (keys as ``idm diagnose``'s, forces in newtons).
     """
     say = progress or (lambda msg: None)
@@ -153,51 +185,61 @@ def diagnose(case, *, max_steps: int = 40, progress=None) -> dict:
     guess = first_guess(fit_runs)
     say("baseline: LuGre, screened over sigma0 and v_s")
     base = fit_friction(fit_runs, LUGRE, guess, _starts(fit_runs), max_steps=max_steps)
-    say(f"baseline RMSE {base.rmse_total:.3g} N; trying aging")
-    aged_start = base.friction.replace(b=0.01, D_c=1e-5)
-    starts = [{"b": b, "D_c": dc} for b in (0.003, 0.01, 0.03) for dc in (1e-6, 1e-5, 1e-4)]
-    aged = fit_friction(fit_runs, LUGRE + AGING, aged_start, starts, max_steps=max_steps)
-    baseline, extended = _summary(base, held), _summary(aged, held)
+    baseline = _summary(base, held)
     excess = max(base.rmse_total**2 - n2, 0.0)
-    gain = (base.rmse_total**2 - aged.rmse_total**2) / excess if excess > 0 else 0.0
-    dbic = aged.bic - base.bic
-    held_ok = extended["validate_rmse"] <= baseline["validate_rmse"] if held else True
-    named = dbic < DELTA_BIC and gain >= PRACTICAL_SHARE and held_ok
-    final, chosen = (aged, extended) if named else (base, baseline)
-    detected = []
-    if named:
-        detected.append(
+    fits = {"LuGre": base}
+    rows = []
+    for name, (names, starts, _) in CANDIDATES.items():
+        say(f"baseline RMSE {base.rmse_total:.3g} N; trying {name}")
+        start = base.friction.replace(**starts[len(starts) // 2])
+        ext = fit_friction(fit_runs, LUGRE + names, start, starts, max_steps=max_steps)
+        fits[name] = ext
+        summ = _summary(ext, held)
+        gain = (base.rmse_total**2 - ext.rmse_total**2) / excess if excess > 0 else 0.0
+        dbic = ext.bic - base.bic
+        held_ok = summ["validate_rmse"] <= baseline["validate_rmse"] if held else True
+        rows.append(
             {
-                "effect": "friction_aging",
-                "params": {k: aged.values[k] for k in AGING},
-                "stderr": {k: aged.stderr[k] for k in AGING},
+                "effect": name,
+                "params": {k: ext.values[k] for k in names},
+                "stderr": {k: ext.stderr[k] for k in names},
                 "delta_bic": dbic,
-                "rmse": aged.rmse_total,
-                "validate_rmse": extended["validate_rmse"],
                 "share_removed": gain,
+                "rmse": ext.rmse_total,
+                "validate_rmse": summ["validate_rmse"],
+                "named": bool(dbic < DELTA_BIC and gain >= PRACTICAL_SHARE and held_ok),
+                "_summary": summ,
             }
         )
+    passing = sorted((r for r in rows if r["named"]), key=lambda r: r["delta_bic"])
+    for r in rows:  # only the best of those that pass is named
+        r["named"] = bool(passing) and r is passing[0]
+    best = passing[0] if passing else None
+    final = fits[best["effect"]] if best else base
+    chosen = best["_summary"] if best else baseline
+    detected = [{k: v for k, v in best.items() if k not in ("named", "_summary")}] if best else []
+    for r in rows:
+        r.pop("_summary")
     noise_rms = math.sqrt(n2)
     unmodelled = final.rmse_total > NOISE_FACTOR * noise_rms
     verdict = (
-        f"static friction grows with the time at rest: mu_s + {aged.values['b']:.3g} "
-        f"ln(1 + age / {THETA_C:g} s), renewed over a slip of {aged.values['D_c']:.3g} m"
-        if named
-        else "the LuGre law explains the slips as well as its aging extension does"
+        _describe(best["effect"], best["params"])
+        if best
+        else "the LuGre law explains the slips as well as any of its extensions does"
     )
     located = _located(base, fit_runs)
     if unmodelled:
         stick = sum(row["share"] for row in located if row["phase"] == "stick")
         verdict += (
             f"; a residual of {final.rmse_total / noise_rms:.1f}x the force noise remains "
-            f"that neither explains, {100 * stick:.0f} % of it in the stick phases"
+            f"that no extension explains, {100 * stick:.0f} % of it in the stick phases"
             + (
-                " (the loading before a slip is not the ramp of a stuck contact: creep before slip)"
+                " (the loading before a slip is not the ramp of a stuck contact)"
                 if stick > 0.5
                 else " (the slips themselves)"
             )
         )
-    for fit_, label in ((base, "LuGre"), (aged, "aging")):
+    for label, fit_ in fits.items():
         if fit_.values["mu_k"] > fit_.values["mu_s"]:
             fit_.warnings.append(
                 f"the {label} fit ends with mu_k > mu_s (no stick-slip law): the "
@@ -209,17 +251,7 @@ def diagnose(case, *, max_steps: int = 40, progress=None) -> dict:
         "baseline": baseline,
         "located": located,
         "detected": detected,
-        "candidates": [
-            {
-                "effect": "friction_aging",
-                "params": {k: aged.values[k] for k in AGING},
-                "delta_bic": dbic,
-                "share_removed": gain,
-                "rmse": aged.rmse_total,
-                "validate_rmse": extended["validate_rmse"],
-                "named": named,
-            }
-        ],
+        "candidates": rows,
         "unmodelled": bool(unmodelled),
         "final": chosen,
         "noise": noise,
@@ -275,6 +307,8 @@ def simulate(friction: SliderFriction, rig: SliderRig, t, F0: float, age: float 
 
 __all__ = [
     "AGING",
+    "CANDIDATES",
+    "CREEP",
     "LUGRE",
     "SLIDER_FRICTION",
     "SLIDER_RIG",
