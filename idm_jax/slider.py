@@ -12,7 +12,7 @@ into every later one.
 ::
 
     from idm_jax import io, slider
-    case = io.read_case("data/real/spring_slider_paper")
+    case = io.read_case("data/real/paper_friction_stickslip_enslyon")
     report = slider.diagnose(case)          # the diagnosis report (a dict)
     runs = slider.runs_from_case(case)
     fit = slider.fit_friction(runs)         # LuGre: mu_s, mu_k, v_s, sigma0, sigma1, sigma2
