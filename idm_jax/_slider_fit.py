@@ -29,7 +29,7 @@ from ._slider_model import (
     sliding,
     spring_force_batch,
 )
-from .fit._problem import AbstractProblem
+from .fit._problem import LOG_BOUND, AbstractProblem
 from .fit._solve import default_solver, solve_batch, stack
 from .fit._specs import FitError, Spec
 from .fit._stats import bic, robust_stderr, uncertainty
@@ -145,18 +145,19 @@ class SliderProblem(AbstractProblem):
     """The slider's friction fitted to force records (see the module docstring)."""
 
     runs: tuple  # of _RunData
-    base: jax.Array  # (8,) every friction constant (SLIDER_FRICTION order)
-    scales: jax.Array  # (k,)
+    base: jax.Array  # (n,) every friction constant (SLIDER_FRICTION order)
     stretch: jax.Array
-    free: tuple = eqx.field(static=True)
+    specs: tuple = eqx.field(static=True)  # the fit layer's Spec of each free constant
+
+    @property
+    def free(self) -> tuple:
+        return tuple(s.name for s in self.specs)
 
     def friction(self, y) -> SliderFriction:
         vals = {n: self.base[i] for i, n in enumerate(SLIDER_FRICTION)}
-        for j, name in enumerate(self.free):
-            yj = y[j]
-            vals[name] = self.scales[j] * (
-                yj if name in LINEAR else jnp.exp(jnp.clip(yj, -30.0, 30.0))
-            )
+        for j, sp in enumerate(self.specs):
+            yj = jnp.clip(y[j], -LOG_BOUND, LOG_BOUND) if sp.transform == "log" else y[j]
+            vals[sp.name] = sp.from_y(yj)
         return SliderFriction(**vals)
 
     def predict(self, y):
@@ -191,24 +192,23 @@ def _predict(y, prob: SliderProblem):
     return prob.predict(y)
 
 
-def _to_y(name, value, scale):
-    return value / scale if name in LINEAR else math.log(value / scale)
-
-
 def build(runs, free, friction: SliderFriction, starts=None):
     """A :class:`SliderProblem` and the (B, k) start vectors of `starts` (dicts)."""
     base = friction.to_floats()
-    scales = np.array([base[n] if n not in LINEAR else 0.01 for n in free], dtype=float)
-    scales = np.where(scales > 0, scales, 1.0)
+    specs = tuple(
+        Spec(n, -1, n, "linear", 0.01)
+        if n in LINEAR
+        else Spec(n, -1, n, "log", base[n] if base[n] > 0 else 1.0)
+        for n in free
+    )
     prob = SliderProblem(
         runs=tuple(_run_data(r) for r in runs),
         base=jnp.asarray([base[n] for n in SLIDER_FRICTION]),
-        scales=jnp.asarray(scales),
         stretch=jnp.ones(len(free)),
-        free=tuple(free),
+        specs=specs,
     )
     pts = [base] if starts is None else [{**base, **s} for s in starts]
-    Y0 = np.array([[_to_y(n, p[n], s) for n, s in zip(free, scales)] for p in pts])
+    Y0 = np.array([[float(sp.to_y(p[sp.name])) for sp in specs] for p in pts])
     return prob, Y0
 
 
@@ -271,10 +271,7 @@ def fit_friction(runs, free=LUGRE, friction=None, starts=None, *, max_steps=40) 
     fr = prob.friction(jnp.asarray(y))
     values = {n: float(getattr(fr, n)) for n in free}
     J, r = np.asarray(out.J[0]) * SCALE, np.asarray(out.r[0]) * SCALE  # N
-    specs = [
-        Spec(n, -1, n, "linear" if n in LINEAR else "log", float(s))
-        for n, s in zip(free, np.asarray(prob.scales))
-    ]
+    specs = prob.specs
     dv = np.array([sp.dvalue_dy(values[sp.name]) for sp in specs])
     rows = np.concatenate([np.asarray(d.w).ravel() > 0 for d in prob.runs])
     Jp = J / dv[None, :]
@@ -328,10 +325,15 @@ def first_guess(runs) -> SliderFriction:
         mu_s = float(np.median(np.concatenate([r.Fd / r.N for r in runs])))
         mu_c = 0.9 * mu_s
     m = float(np.median([r.m for r in runs]))
-    s0 = SLIDER_FRICTION["sigma0"][0]
     return SliderFriction(
         mu_s=mu_s,
         mu_k=min(mu_c, 0.98 * mu_s),
-        sigma1=0.5 * 2 * math.sqrt(s0 * m),
+        sigma1=half_critical(SLIDER_FRICTION["sigma0"][0], m),
         sigma2=1e-3,
     )
+
+
+def half_critical(sigma0: float, m: float) -> float:
+    r"""Bristle damping at half the critical value for a slider of mass `m` [kg] on a
+    contact of stiffness `sigma0` [N/m]: $\sqrt{\sigma_0 m}$ [N s/m]."""
+    return math.sqrt(sigma0 * m)

@@ -24,8 +24,6 @@ static level then creeps at a rate that grows exponentially with the load.
 
 from __future__ import annotations
 
-from typing import ClassVar
-
 import diffrax
 import equinox as eqx
 import jax
@@ -47,14 +45,6 @@ SLIDER_FRICTION = {
     "a": (0.0, "-", "creep: growth of the friction level per e-fold of the sliding rate"),
     "v_c": (1e-6, "m/s", "creep: the sliding rate above which the level grows"),
 }
-#: The constants of the rig: the case's ``m_slider``, ``N``; a recording's ``k_spring``,
-#: ``v_drive``.
-SLIDER_RIG = {
-    "m_slider": (None, "kg", "mass of the slider"),
-    "N": (None, "N", "normal load (the slider's weight on a level track)"),
-    "k_spring": (None, "N/m", "stiffness of the pulling spring"),
-    "v_drive": (None, "m/s", "velocity of the spring's far end"),
-}
 #: The age scale of the aging law [s]: ages much shorter than this do not strengthen.
 THETA_C = 1e-3
 
@@ -72,8 +62,6 @@ class SliderFriction(eqx.Module):
     D_c: Float[Array, ""]
     a: Float[Array, ""]
     v_c: Float[Array, ""]
-
-    names: ClassVar[tuple[str, ...]] = tuple(SLIDER_FRICTION)
 
     def __init__(self, **values):
         unknown = sorted(set(values) - set(SLIDER_FRICTION))
@@ -104,7 +92,7 @@ class SliderRig(eqx.Module):
 #: typical magnitudes of (s, v, z, theta) by which the solver's state is divided
 def state_scale(rig: SliderRig, fr: SliderFriction):
     F = fr.mu_s * rig.N
-    return jnp.stack([F / rig.k, 1e-2 + 0.0 * rig.v_d, F / fr.sigma0, jnp.asarray(1.0)])
+    return jnp.stack([F / rig.k, jnp.asarray(1e-2), F / fr.sigma0, jnp.asarray(1.0)])
 
 
 def level(v, F_s, F_c, fr: SliderFriction, rig: SliderRig):

@@ -34,11 +34,11 @@ from ._slider_fit import (
     SliderRun,
     first_guess,
     fit_friction,
+    half_critical,
     predict_rmse,
 )
 from ._slider_model import (
     SLIDER_FRICTION,
-    SLIDER_RIG,
     THETA_C,
     SliderFriction,
     SliderRig,
@@ -90,7 +90,7 @@ def runs_from_case(case) -> list[SliderRun]:
 def _starts(runs):
     m = float(np.median([r.m for r in runs]))
     return [
-        {"sigma0": s0, "v_s": vs, "sigma1": 0.5 * 2 * math.sqrt(s0 * m)}
+        {"sigma0": s0, "v_s": vs, "sigma1": half_critical(s0, m)}
         for s0 in (1e4, 1e5, 1e6)
         for vs in (1e-4, 1e-3, 1e-2)
     ]
@@ -191,8 +191,10 @@ def diagnose(case, *, max_steps: int = 40, progress=None) -> dict:
     rows = []
     for name, (names, starts, _) in CANDIDATES.items():
         say(f"baseline RMSE {base.rmse_total:.3g} N; trying {name}")
-        start = base.friction.replace(**starts[len(starts) // 2])
-        ext = fit_friction(fit_runs, LUGRE + names, start, starts, max_steps=max_steps)
+        mid = len(starts) // 2  # the start point; the others are screened beside it
+        start = base.friction.replace(**starts[mid])
+        others = starts[:mid] + starts[mid + 1 :]
+        ext = fit_friction(fit_runs, LUGRE + names, start, others, max_steps=max_steps)
         fits[name] = ext
         summ = _summary(ext, held)
         gain = (base.rmse_total**2 - ext.rmse_total**2) / excess if excess > 0 else 0.0
@@ -311,7 +313,6 @@ __all__ = [
     "CREEP",
     "LUGRE",
     "SLIDER_FRICTION",
-    "SLIDER_RIG",
     "SliderFit",
     "SliderFriction",
     "SliderRig",

@@ -80,6 +80,7 @@ def _inputs(case) -> set[Path]:
 
 
 LEARNED_PLOT = "learned_term.png"
+SLIDER_PLOT = "slider_fit.png"
 
 
 def _diagnose_slider(args, case, report, inputs) -> int:
@@ -89,7 +90,7 @@ def _diagnose_slider(args, case, report, inputs) -> int:
     from ..slider import diagnose as diagnose_slider, plot as plot_slider
 
     if args.plots is not None:
-        check_out_dir(args.plots, ("slider_fit.png",), args.force, inputs)
+        check_out_dir(args.plots, (SLIDER_PLOT,), args.force, inputs)
     start_work(args)
     t0 = time.perf_counter()
     say = None if args.quiet else (lambda msg: print(f"[slider] {msg}", file=sys.stderr))
@@ -98,7 +99,7 @@ def _diagnose_slider(args, case, report, inputs) -> int:
     print(d["verdict"])
     print(f"report: {report}  ({time.perf_counter() - t0:.0f} s)")
     if args.plots is not None:
-        files = save_figures({"slider_fit.png": plot_slider(case, d)}, args.plots)
+        files = save_figures({SLIDER_PLOT: plot_slider(case, d)}, args.plots)
         print("plots: " + ", ".join(str(f) for f in files))
     sys.stdout.flush()
     return 0
