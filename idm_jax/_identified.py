@@ -20,7 +20,8 @@ NOISE_TOLERANCE = 1.5
 
 @dataclasses.dataclass
 class Stage:
-    """One stage of :func:`identify`: what it fitted and what it cost."""
+    """One stage of :func:`identify`: what it fitted and what it cost (the
+    ``linearity`` stage: `free` the parameters probed, `starts` the points evaluated)."""
 
     name: str
     free: tuple[str, ...]
@@ -69,6 +70,12 @@ class Identification:
             f"drive: {self.drive})"
         ]
         for st in self.stages:
+            if st.name == "linearity":
+                probed = ", ".join(st.free) or "none"
+                lines.append(
+                    f"  stage linearity: probed {probed} ({st.starts} points), {st.time_s:.1f} s"
+                )
+                continue
             lines.append(
                 f"  stage {st.name}: {len(st.free)} free, {st.starts} starts, "
                 f"{st.refined} refined, rmse {st.best_rmse * 1e9:.2f} nm, "
@@ -97,7 +104,7 @@ def _period_blocks(recordings) -> list[np.ndarray]:
     return blocks
 
 
-def _robust(final: FitResult, recordings) -> FitResult:
+def robust(final: FitResult, recordings) -> FitResult:
     """`final` with standard errors that hold for coloured noise: the larger of the
     white-noise ones and the period-block sandwich (:func:`idm_jax.fit._stats.robust_stderr`)."""
     blocks = _period_blocks(recordings)
@@ -114,10 +121,7 @@ def _robust(final: FitResult, recordings) -> FitResult:
     )
 
 
-def finish(
-    final: FitResult, stages, n_tried, drive, t_el, notes=(), recordings=()
-) -> Identification:
-    final = _robust(final, recordings) if recordings else final
+def finish(final: FitResult, stages, n_tried, drive, t_el, notes=()) -> Identification:
     warnings = list(notes) + list(final.warnings)
     noise = {k: float(v) for k, v in final.noise.items()}
     bad = {

@@ -20,6 +20,10 @@ parameter (:data:`SEARCH_BOX`) and stages the search the way the physics allows:
    the optimum of the full data).
    Without fixed-body recordings the hysteresis joins this stage.
 3. **Joint**: every free parameter, every recording, full length, from the best.
+4. **Linearity**: the standard errors are checked across the uncertainty of the
+   parameters the data do not pin (:mod:`idm_jax._linearity`): a parameter whose
+   standard error grows more than twofold within two standard errors of such a one is
+   not reported as determined.
 
 How the command reaches the PE is decided by the data too (``drive="auto"``): when the
 recordings carry an analytic `drive` object, stage 1 (or the first screen) is run with
@@ -45,7 +49,8 @@ import numpy as np
 import optimistix as optx
 
 from ._ahead import Ahead, Pending
-from ._identified import NOISE_TOLERANCE, Identification, Stage, finish
+from ._identified import NOISE_TOLERANCE, Identification, Stage, finish, robust
+from ._linearity import probe
 from ._multistart import (
     SEARCH_BOX,
     draw,
@@ -326,9 +331,11 @@ def identify(
             stretch=stretch,
         )[0]
 
+    final_solver = joint_solver
     final = joint(joint_solver, "identify joint", _stretch(free, current, stage_fits))
     if final.status in (SOLVER_FAILED, ODE_FAILED, MAX_STEPS):
         # Gauss-Newton left the region, or its steps stalled short of the optimum
+        final_solver = solver
         final = joint(solver, "identify joint (Levenberg-Marquardt)")
     stages.append(
         Stage(
@@ -342,16 +349,16 @@ def identify(
             drive=chosen,
         )
     )
-    notes = []
+    final = robust(final, recordings)
+    final, notes, st = probe(final, current, recordings, chosen, final_solver, progress)
+    stages.append(st)
     if not stepping:
         notes.append(
             "the recordings hold no stepping run: the friction parameters "
             "(mu_s, mu_k, sigma0, sigma1, sigma2, v_s) do not act on a fixed body "
             "and were not fitted"
         )
-    return finish(
-        final, stages, n_tried + 1, chosen, time.perf_counter() - t_start, notes, recordings
-    )
+    return finish(final, stages, n_tried + 1, chosen, time.perf_counter() - t_start, notes)
 
 
 __all__ = [

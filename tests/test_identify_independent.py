@@ -46,8 +46,16 @@ def test_determined_parameters_lie_within_three_standard_errors_of_the_truth(ide
 def test_no_start_values_were_needed(identified):
     _, res = identified
     assert res.starts > 60  # screened starts across the search box
-    assert [s.name for s in res.stages] == ["hysteresis", "friction", "joint"]
+    assert [s.name for s in res.stages] == ["hysteresis", "friction", "joint", "linearity"]
+    # every parameter the data leave loose was probed on both sides
+    lin = res.stages[-1]
+    assert lin.starts == 2 * sum(np.isfinite(res.stderr[n]) for n in lin.free)
+    assert set(lin.free) == set(res.fit.names) - set(res.determined) - _demoted(res)
     assert np.isfinite([s.time_s for s in res.stages]).all()
+
+
+def _demoted(res):
+    return {w.split(":")[0] for w in res.warnings if "(the data pin" in w}
 
 
 def test_compensator_built_from_the_identified_parameters_removes_the_loss(identified):

@@ -147,6 +147,52 @@ def determined(values: dict, stderr: dict, specs, typical: dict | None = None) -
     return out
 
 
+#: A probe of :func:`trace_point` moves the probed parameter by this many standard errors
+#: (in its fitted variable), at most by :data:`PROBE_CAP` there.
+PROBE_SIGMAS = 2.0
+#: The largest probe move in the fitted variable: a factor e for a positive constant
+#: (fitted in log space), one typical scale for a signed one.
+PROBE_CAP = 1.0
+#: A parameter whose standard error grows by more than this factor at a probe is not
+#: determined: its standard error holds only at the estimate, not across the
+#: uncertainty of the parameter probed.
+SE_GROWTH = 2.0
+
+
+def trace_point(y, cov_y, i: int, step: float) -> np.ndarray:
+    r"""`y` (fitted variables) moved by `step` along parameter `i`'s linear profile
+    trace: $y_i \to y_i + \Delta$ and every other parameter follows its regression on
+    it, $\Delta y = \Delta\,C_{:,i}/C_{ii}$ ($C$ the covariance in the fitted
+    variables). In a linear model the sum of squares rises there by
+    $\Delta^2/C_{ii}$ residual variances and the Jacobian is unchanged."""
+    c = np.asarray(cov_y, float)
+    return np.asarray(y, float) + step * c[:, i] / c[i, i]
+
+
+def normal_inverse(J) -> np.ndarray:
+    r"""$(J^TJ)^{+}$ from the SVD of the column-normalised `J` (columns of any scale:
+    singular values below 1e-13 of the largest dropped, as in :func:`uncertainty`)."""
+    J = np.asarray(J, float)
+    D = np.linalg.norm(J, axis=0)
+    D = np.where(D > 0, D, 1.0)
+    _, s, Vt = np.linalg.svd(J / D, full_matrices=False)
+    tiny = s <= (s[0] if s.size else 0.0) * 1e-13
+    s_inv = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, s))
+    return ((Vt.T * s_inv**2) @ Vt) / np.outer(D, D)
+
+
+def se_growth(J0, J1) -> np.ndarray:
+    r"""Per parameter: the white-noise standard error from Jacobian `J1` over the one
+    from `J0` (both with respect to the fitted variables, $\sqrt{[(J^TJ)^{-1}]_{jj}}$):
+    how much less the data pin each parameter at a probe than at the estimate."""
+
+    def se(J):
+        return np.sqrt(np.clip(np.diag(normal_inverse(J)), 0.0, np.inf))
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return se(J1) / se(J0)
+
+
 def bic(ssr: float, n: int, k: int) -> float:
     """Bayesian information criterion of a least-squares fit: n ln(SSR/n) + k ln n."""
     return n * math.log(max(ssr, 1e-300) / n) + k * math.log(n)
