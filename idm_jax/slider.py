@@ -136,32 +136,34 @@ def _summary(fit: SliderFit, held) -> dict:
     }
 
 
-#: The candidate extensions: name -> (constants, their start values screened, physics)
-CANDIDATES = {
-    "friction_aging": (
-        AGING,
-        [{"b": b, "D_c": dc} for b in (0.003, 0.01, 0.03) for dc in (1e-6, 1e-5, 1e-4)],
-        "static friction grows with the time the contact spends at rest",
-    ),
-    "creep_before_slip": (
-        CREEP,
-        [{"a": a, "v_c": vc} for a in (0.001, 0.003, 0.01) for vc in (1e-7, 1e-6, 1e-5)],
-        "the friction level grows with the logarithm of the sliding rate, so a loaded "
-        "contact creeps before it slips",
-    ),
-}
+def _aging_verdict(v: dict) -> str:
+    return (
+        f"static friction grows with the time at rest: mu_s + {v['b']:.3g} "
+        f"ln(1 + age / {THETA_C:g} s), renewed over a slip of {v['D_c']:.3g} m"
+    )
 
 
-def _describe(name: str, v: dict) -> str:
-    if name == "friction_aging":
-        return (
-            f"static friction grows with the time at rest: mu_s + {v['b']:.3g} "
-            f"ln(1 + age / {THETA_C:g} s), renewed over a slip of {v['D_c']:.3g} m"
-        )
+def _creep_verdict(v: dict) -> str:
     return (
         f"the contact creeps before it slips: the friction level grows by {v['a']:.3g} N "
         f"per e-fold of the sliding rate above {v['v_c']:.3g} m/s"
     )
+
+
+#: The candidate extensions: name -> (constants, their start values screened, the
+#: verdict's sentence from the fitted constants)
+CANDIDATES = {
+    "friction_aging": (
+        AGING,
+        [{"b": b, "D_c": dc} for b in (0.003, 0.01, 0.03) for dc in (1e-6, 1e-5, 1e-4)],
+        _aging_verdict,
+    ),
+    "creep_before_slip": (
+        CREEP,
+        [{"a": a, "v_c": vc} for a in (0.001, 0.003, 0.01) for vc in (1e-7, 1e-6, 1e-5)],
+        _creep_verdict,
+    ),
+}
 
 
 def diagnose(case, *, max_steps: int = 40, progress=None) -> dict:
@@ -188,6 +190,7 @@ def diagnose(case, *, max_steps: int = 40, progress=None) -> dict:
     baseline = _summary(base, held)
     excess = max(base.rmse_total**2 - n2, 0.0)
     fits = {"LuGre": base}
+    summaries = {}
     rows = []
     for name, (names, starts, _) in CANDIDATES.items():
         say(f"baseline RMSE {base.rmse_total:.3g} N; trying {name}")
@@ -196,7 +199,7 @@ def diagnose(case, *, max_steps: int = 40, progress=None) -> dict:
         others = starts[:mid] + starts[mid + 1 :]
         ext = fit_friction(fit_runs, LUGRE + names, start, others, max_steps=max_steps)
         fits[name] = ext
-        summ = _summary(ext, held)
+        summ = summaries[name] = _summary(ext, held)
         gain = (base.rmse_total**2 - ext.rmse_total**2) / excess if excess > 0 else 0.0
         dbic = ext.bic - base.bic
         held_ok = summ["validate_rmse"] <= baseline["validate_rmse"] if held else True
@@ -210,7 +213,6 @@ def diagnose(case, *, max_steps: int = 40, progress=None) -> dict:
                 "rmse": ext.rmse_total,
                 "validate_rmse": summ["validate_rmse"],
                 "named": bool(dbic < DELTA_BIC and gain >= PRACTICAL_SHARE and held_ok),
-                "_summary": summ,
             }
         )
     passing = sorted((r for r in rows if r["named"]), key=lambda r: r["delta_bic"])
@@ -218,14 +220,12 @@ def diagnose(case, *, max_steps: int = 40, progress=None) -> dict:
         r["named"] = bool(passing) and r is passing[0]
     best = passing[0] if passing else None
     final = fits[best["effect"]] if best else base
-    chosen = best["_summary"] if best else baseline
-    detected = [{k: v for k, v in best.items() if k not in ("named", "_summary")}] if best else []
-    for r in rows:
-        r.pop("_summary")
+    chosen = summaries[best["effect"]] if best else baseline
+    detected = [{k: v for k, v in best.items() if k != "named"}] if best else []
     noise_rms = math.sqrt(n2)
     unmodelled = final.rmse_total > NOISE_FACTOR * noise_rms
     verdict = (
-        _describe(best["effect"], best["params"])
+        CANDIDATES[best["effect"]][2](best["params"])
         if best
         else "the LuGre law explains the slips as well as any of its extensions does"
     )
