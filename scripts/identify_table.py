@@ -53,6 +53,7 @@ def _row(seed, truth, res, dt):
         "worst_z": (worst, z[worst]) if worst else None,
         "z": z,
         "time_s": dt,
+        "stages_s": {s.name: round(s.time_s, 1) for s in res.stages},
         "drive": res.drive,
     }
 

@@ -13,7 +13,8 @@ from idm_jax import synth
 from idm_jax._ahead import Ahead, Pending
 from idm_jax.fit import RESIDUAL_SCALE, FitError, fit, fit_batch, residual_function
 from idm_jax.fit._problem import AbstractProblem
-from idm_jax.fit._solve import solve_batch, stack
+from idm_jax.fit._solve import DECREMENT_RESOLVED, solve_batch, stack
+from idm_jax.fit._solvers import GaussNewtonArmijo
 
 FREE = ("alpha", "beta", "gamma")
 TRUE = I.IDMParams(alpha=0.5, beta=0.01, gamma=0.002)
@@ -155,3 +156,27 @@ def test_a_small_gain_along_a_curved_valley_is_not_taken_for_convergence():
     assert d2(plain) > 30.0  # the plain small-gain test stops far off
     assert d2(gated) < 0.1 * d2(plain)
     assert int(gated.n_steps[0]) > int(plain.n_steps[0])
+
+
+def test_a_lane_whose_linearised_optimum_is_resolved_stops_there():
+    """Gauss-Newton from 5 standard errors off the valley's optimum: its first step
+    lands within the resolved distance (decrement < 0.1 residual variances), and the
+    gate stops it there instead of taking one more step to see a small gain."""
+    e = np.random.default_rng(1).standard_normal(200)
+    problems = stack([_Valley(e=jnp.asarray(e), stretch=jnp.ones(2))])
+    lm = optx.LevenbergMarquardt(rtol=1e-12, atol=1e-12)
+    opt = solve_batch(jnp.asarray([[-1.2, 1.0]]), problems, lm, max_steps=500)
+    J, s2 = opt.J[0], float(np.sum(opt.r[0] ** 2) / 200)
+    # 5 standard errors along the best-determined direction (where the valley is locally
+    # linear: 0.0015 in y)
+    w, V = np.linalg.eigh(J.T @ J / s2)
+    y0 = opt.y[0] + 5.0 * V[:, 1] / np.sqrt(w[1])
+    gn = GaussNewtonArmijo(rtol=1e-12, atol=1e-12)
+    out = solve_batch(
+        jnp.asarray([y0]), problems, gn, max_steps=50, chi2_tol=0.01, decrement_tol=10.0
+    )
+    dy = out.y[0] - opt.y[0]
+    assert float(dy @ J.T @ J @ dy / s2) < DECREMENT_RESOLVED
+    assert int(out.code[0]) == 0
+    # step 1 accepts the start (decrement ~25), step 2 the Gauss-Newton point
+    assert int(out.n_steps[0]) == 2

@@ -206,7 +206,12 @@ def solve_batch(
     (Levenberg-Marquardt, Dogleg: after `stall` rejections its steps are short and
     gradient-like, and that none lowers the sum of squares says the decrement left is
     below what the residual resolves, e.g. the ODE solver's error), unconverged (the
-    max-steps code) for a line search (its rejected steps were only halved).
+    max-steps code) for a line search (its rejected steps were only halved). With the
+    gate, a lane also stops, converged, at an accepted point whose decrement is below
+    `chi2_tol` or :data:`DECREMENT_RESOLVED` (0.1), whichever is larger: a full
+    Gauss-Newton step from there would gain less than that (near an optimum the ODE
+    solver's error rejects such steps, and waiting for `stall` rejections costs as many
+    solves).
     """
     Y0 = jnp.asarray(Y0, dtype=float) / problems.stretch  # the solver's variable
     B = int(Y0.shape[0])
@@ -245,7 +250,7 @@ def solve_batch(
     )
     trust_region = gate and isinstance(solver.search, optx.ClassicalTrustRegion)
     stalled = np.zeros(n, dtype=bool)  # stopped by a stall above the decrement gate
-    checked = np.full(n, -(10**9))  # the step of each lane's last decrement check
+    dec_acc = np.full(n, np.inf)  # the decrement at each lane's last accepted point
     k = 0
     while k < max_steps and not done.all():
         if until == "best" and k > 0 and done[int(np.argmin(last))]:
@@ -272,14 +277,12 @@ def solve_batch(
             small = tiny | stuck
             cost_acc = np.where(new, cost, cost_acc)
             acc_prev = np.where(live, acc, acc_prev)
-            if gate and small.any():
-                ask = small & (k - checked >= _RECHECK)
-                far = np.zeros(n, dtype=bool)
-                if ask.any():
-                    dec = _decrements(dyn, problems.stretch, holder, cost_acc, n_data)
-                    far = ask & ~(dec < decrement_tol)
-                    checked = np.where(ask, k, checked)
-                far |= small & ~ask  # checked too recently: still far
+            if gate:
+                if new.any():  # the linearisation at each newly accepted point
+                    dec = _decrements(dyn, problems.stretch, holder, cost_acc, n_data, new)
+                    dec_acc = np.where(new, dec, dec_acc)
+                small = small | (new & (dec_acc < max(chi2_tol, DECREMENT_RESOLVED)))
+                far = small & ~(dec_acc < decrement_tol)
                 if not trust_region:
                     stalled |= stuck & far
                 small = (small & ~far) | (stuck & far)
@@ -308,21 +311,26 @@ def solve_batch(
     )
 
 
+#: A lane stops, converged, at an accepted point whose Gauss-Newton decrement is below
+#: this many residual variances (or `chi2_tol`, if larger): the linearised optimum is
+#: within 0.3 standard errors in every direction, and a step that would gain less is
+#: lost in the ODE solver's error (measured: Armijo steps rejected at decrements of
+#: 0.02-0.4 near the optimum of a full-size identification).
+DECREMENT_RESOLVED = 0.1
 #: Directions whose singular value (unit-norm columns) is below this fraction of the
 #: largest are left out of the decrement: they are 1e6 times less determined than the
 #: best one (a parameter the data do not see), and no Gauss-Newton step acts on them.
 DECREMENT_RCOND = 1e-6
-#: Steps between two decrement checks of one lane in :func:`solve_batch`.
-_RECHECK = 3
 
 
-def _decrements(dyn, stretch, holder, cost, n_data) -> np.ndarray:
-    """Per lane: the Gauss-Newton decrement at the last accepted point, in residual
-    variances cost / n_data (the state's linearisation; columns scaled to norm 1)."""
+def _decrements(dyn, stretch, holder, cost, n_data, lanes) -> np.ndarray:
+    """Per lane of the mask `lanes` (inf elsewhere): the Gauss-Newton decrement at the
+    last accepted point, in residual variances cost / n_data (the state's linearisation;
+    columns scaled to norm 1)."""
     r, J = _final_batch_from_state(dyn, stretch, holder)
     r, J = np.asarray(r), np.asarray(J)
     out = np.full(r.shape[0], np.inf)
-    for b in range(r.shape[0]):
+    for b in np.flatnonzero(lanes):
         if not (np.all(np.isfinite(J[b])) and np.isfinite(cost[b]) and cost[b] > 0):
             continue
         norms = np.linalg.norm(J[b], axis=0)
