@@ -117,21 +117,14 @@ def robust_stderr(J, r, blocks, k_dof: int | None = None) -> np.ndarray:
     """
     J = np.asarray(J, float)
     r = np.asarray(r, float)
-    n, k = J.shape
-    D = np.linalg.norm(J, axis=0)
-    D = np.where(D > 0, D, 1.0)
-    Jn = J / D
-    U, s, Vt = np.linalg.svd(Jn, full_matrices=False)
-    tiny = s <= (s[0] if s.size else 0.0) * 1e-13
-    s_inv = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, s))
-    bread = (Vt.T * s_inv**2) @ Vt
-    G = np.stack([Jn[b].T @ r[b] for b in blocks])
+    k = J.shape[1]
+    bread, unseen = _normal_inverse(J)
+    G = np.stack([J[b].T @ r[b] for b in blocks])
     B = G.shape[0]
     kk = k if k_dof is None else k_dof
     meat = G.T @ G * (B / max(B - kk, 1))
-    cov = bread @ meat @ bread
-    out = np.sqrt(np.clip(np.diag(cov), 0.0, np.inf)) / D
-    out[np.any(np.abs(Vt[tiny]) > 1e-3, axis=0)] = np.inf
+    out = np.sqrt(np.clip(np.diag(bread @ meat @ bread), 0.0, np.inf))
+    out[unseen] = np.inf
     return out
 
 
@@ -169,16 +162,23 @@ def trace_point(y, cov_y, i: int, step: float) -> np.ndarray:
     return np.asarray(y, float) + step * c[:, i] / c[i, i]
 
 
-def normal_inverse(J) -> np.ndarray:
-    r"""$(J^TJ)^{+}$ from the SVD of the column-normalised `J` (columns of any scale:
-    singular values below 1e-13 of the largest dropped, as in :func:`uncertainty`)."""
+def _normal_inverse(J) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`normal_inverse` and, per parameter, whether it lies in a direction the
+    data do not see (a dropped singular value)."""
     J = np.asarray(J, float)
     D = np.linalg.norm(J, axis=0)
     D = np.where(D > 0, D, 1.0)
     _, s, Vt = np.linalg.svd(J / D, full_matrices=False)
     tiny = s <= (s[0] if s.size else 0.0) * 1e-13
     s_inv = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, s))
-    return ((Vt.T * s_inv**2) @ Vt) / np.outer(D, D)
+    unseen = np.any(np.abs(Vt[tiny]) > 1e-3, axis=0)
+    return ((Vt.T * s_inv**2) @ Vt) / np.outer(D, D), unseen
+
+
+def normal_inverse(J) -> np.ndarray:
+    r"""$(J^TJ)^{+}$ from the SVD of the column-normalised `J` (columns of any scale:
+    singular values below 1e-13 of the largest dropped, as in :func:`uncertainty`)."""
+    return _normal_inverse(J)[0]
 
 
 def se_growth(J0, J1) -> np.ndarray:
