@@ -13,6 +13,7 @@ see :func:`noise_floor`.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -41,8 +42,7 @@ def uncertainty(J, r, values, specs, names):
     # Scale columns by the parameter's own magnitude so singular values compare.
     D = np.array([abs(values[s.name]) if s.transform == "log" else s.scale for s in specs])
     D = np.where(D > 0, D, 1.0)
-    Jn = J * D[None, :]
-    col = np.linalg.norm(Jn, axis=0)
+    col = np.linalg.norm(J * D[None, :], axis=0)
     dead = [names[j] for j in range(k) if not col[j] > 0]
     if dead:
         warn.append(
@@ -50,16 +50,11 @@ def uncertainty(J, r, values, specs, names):
             f"prediction does not change with them): fix them or add recordings "
             f"that excite them"
         )
-    U, s, Vt = np.linalg.svd(Jn, full_matrices=False)
+    ni = _normal_inverse(J, D)
+    s, Vt = ni.s, ni.Vt
     smax = s[0] if s.size else 0.0
-    tiny = s <= max(smax, 1e-300) * 1e-13
-    s_inv = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, s))
-    cov_n = (Vt.T * s_inv**2) @ Vt * sigma2
-    cov = cov_n * D[:, None] * D[None, :]
-    # Directions the data do not see at all: infinite variance.
-    for j in np.flatnonzero(tiny):
-        for i in np.flatnonzero(np.abs(Vt[j]) > 1e-3):
-            cov[i, i] = np.inf
+    cov = ni.inverse * sigma2
+    cov[ni.unseen, ni.unseen] = np.inf  # directions the data do not see at all
     std = np.sqrt(np.clip(np.diag(cov), 0.0, np.inf))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(std, std)
@@ -118,7 +113,7 @@ def robust_stderr(J, r, blocks, k_dof: int | None = None) -> np.ndarray:
     J = np.asarray(J, float)
     r = np.asarray(r, float)
     k = J.shape[1]
-    bread, unseen = _normal_inverse(J)
+    bread, unseen = _normal_inverse(J)[:2]
     G = np.stack([J[b].T @ r[b] for b in blocks])
     B = G.shape[0]
     kk = k if k_dof is None else k_dof
@@ -162,23 +157,34 @@ def trace_point(y, cov_y, i: int, step: float) -> np.ndarray:
     return np.asarray(y, float) + step * c[:, i] / c[i, i]
 
 
-def _normal_inverse(J) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`normal_inverse` and, per parameter, whether it lies in a direction the
-    data do not see (a dropped singular value)."""
+class _Inverse(NamedTuple):
+    inverse: np.ndarray  # (J^T J)^+ in the units of J's columns
+    unseen: np.ndarray  # per parameter: lies in a dropped direction
+    s: np.ndarray  # singular values of J * scale
+    Vt: np.ndarray  # their right singular vectors
+
+
+def _normal_inverse(J, scale=None) -> _Inverse:
+    """$(J^TJ)^+$ from the SVD of `J * scale` (default: columns scaled to unit norm),
+    singular values below 1e-13 of the largest dropped, and per parameter whether it lies
+    in a dropped direction (a direction the data do not see)."""
     J = np.asarray(J, float)
-    D = np.linalg.norm(J, axis=0)
-    D = np.where(D > 0, D, 1.0)
-    _, s, Vt = np.linalg.svd(J / D, full_matrices=False)
+    if scale is None:
+        D = np.linalg.norm(J, axis=0)
+        D = 1.0 / np.where(D > 0, D, 1.0)
+    else:
+        D = np.asarray(scale, float)
+    _, s, Vt = np.linalg.svd(J * D[None, :], full_matrices=False)
     tiny = s <= (s[0] if s.size else 0.0) * 1e-13
     s_inv = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, s))
     unseen = np.any(np.abs(Vt[tiny]) > 1e-3, axis=0)
-    return ((Vt.T * s_inv**2) @ Vt) / np.outer(D, D), unseen
+    return _Inverse(((Vt.T * s_inv**2) @ Vt) * np.outer(D, D), unseen, s, Vt)
 
 
 def normal_inverse(J) -> np.ndarray:
     r"""$(J^TJ)^{+}$ from the SVD of the column-normalised `J` (columns of any scale:
     singular values below 1e-13 of the largest dropped, as in :func:`uncertainty`)."""
-    return _normal_inverse(J)[0]
+    return _normal_inverse(J).inverse
 
 
 def se_growth(J0, J1) -> np.ndarray:
