@@ -24,17 +24,27 @@ class Ahead:
     def __init__(self, jobs: list[tuple[str, Callable[[], object]]]):
         self._done = {name: threading.Event() for name, _ in jobs}
         self.failed: dict[str, BaseException] = {}
-        threading.Thread(target=self._run, args=(list(jobs),), daemon=True).start()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(list(jobs),), daemon=True)
+        self._thread.start()
 
     def _run(self, jobs) -> None:
         # one thread: two compile beside a stage's solves on two cores (oversubscribed)
         for name, job in jobs:
             try:
-                job()
+                if not self._stop.is_set():
+                    job()
             except Exception as e:  # noqa: BLE001 -- the stage compiles (and raises) itself
                 self.failed[name] = e
             finally:
                 self._done[name].set()
+
+    def close(self) -> None:
+        """Skip the jobs not yet started and wait for the running one: a caller that
+        stops early (an error) never leaves a compilation running into the
+        interpreter's exit, which XLA answers with an abort."""
+        self._stop.set()
+        self._thread.join()
 
     def wait(self, *names: str) -> None:
         """Block until every job of `names` that was given has run."""

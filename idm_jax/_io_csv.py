@@ -125,6 +125,7 @@ def read_recording(
         drive=drive,
         comments=comments,
         extra={h: a for h, a in arrays.items() if h not in REQUIRED},
+        v_limit=float(v_limit),
     )
     validate_recording(
         rec,

@@ -7,8 +7,12 @@ import dataclasses
 
 import numpy as np
 
-from ._io_base import DRIVE_SOURCES, SENSOR_OFFSETS, DataError
+from ._io_base import DRIVE_SOURCES, SENSOR_OFFSETS, V_LIMIT, DataError
 from ._split import window_mask
+
+#: The correlation of V with itself shifted by a lag above which the lag is a period
+#: of the drive (a record holding two periods or more: ~1).
+REPEAT_CORRELATION = 0.5
 
 
 @dataclasses.dataclass
@@ -46,6 +50,9 @@ class Recording:
     #: decides from the drive's bandwidth and the PE's resonance), ``"dynamic"``
     #: (eq. 6) or ``"quasi_static"`` (:class:`idm_jax.QuasiStatic`)
     rig: str = "auto"
+    #: the amplifier's range [V] (case.json's ``limits.V_max``; default the paper's rig):
+    #: the bound the drive built from the `V` column is checked against
+    v_limit: float = V_LIMIT
 
     def __post_init__(self):
         if self.sensor_offset not in SENSOR_OFFSETS:
@@ -106,13 +113,15 @@ class Recording:
         if self.drive and source in ("drive", "auto"):
             return drive_to_waveform(self.drive)
         if source == "held":
-            return waveforms.held(self.t, self.V)
-        return waveforms.sampled(self.t, self.V)
+            return waveforms.held(self.t, self.V, v_limit=self.v_limit)
+        return waveforms.sampled(self.t, self.V, v_limit=self.v_limit)
 
     def period(self) -> float:
         """The drive's period T [s]: the `drive` object's (3 ms, Table 1, if it gives
         none), else the lag of the largest maximum of V's autocorrelation past 0.2 ms
-        and past its first negative lobe."""
+        and past its first negative lobe, where the drive repeats (correlation at least
+        :data:`REPEAT_CORRELATION`); a record of less than two periods: 1 / the
+        frequency of the sinusoid that explains most of V."""
         if self.drive:
             return float(self.drive.get("T", 3e-3))
         V = self.V - np.mean(self.V)
@@ -125,7 +134,28 @@ class Recording:
         # falls from its first lags, which would otherwise be the maximum
         neg = np.flatnonzero(ac[lo : n // 2 + 1] < 0)
         lo = lo + int(neg[0]) if neg.size else lo
-        return float((lo + int(np.argmax(ac[lo : n // 2 + 1]))) * self.dt)
+        hi = n // 2 + 1
+        k = lo + int(np.argmax(ac[lo:hi]))
+        power = float(np.mean(V**2))
+        # a peak inside the searched lags (not its edge) where V repeats itself
+        if power > 0 and k < hi - 1 and ac[k] / ((n - k) * power) >= REPEAT_CORRELATION:
+            return float(k * self.dt)
+        if power == 0:
+            return float(self.t[-1] - self.t[0])
+        # the drive does not repeat within the record (under two periods of it): the
+        # frequency of the sinusoid (+ constant) that explains most of V, searched
+        # around the strongest line of its zero-padded spectrum
+        m = 8 * n
+        f0 = (1 + int(np.argmax(np.abs(np.fft.rfft(V, m))[1:]))) / (m * self.dt)
+        tt = self.t - self.t[0]
+
+        def explained(f):
+            A = np.stack([np.sin(2 * np.pi * f * tt), np.cos(2 * np.pi * f * tt), np.ones(n)], 1)
+            c = np.linalg.lstsq(A, V, rcond=None)[0]
+            return float(np.sum((A @ c) ** 2))
+
+        fs = np.linspace(0.6 * f0, 1.4 * f0, 321)
+        return float(1.0 / fs[int(np.argmax([explained(f) for f in fs]))])
 
     def cycles(self, source: str = "auto") -> int:
         """Number of periods of the analytic drive (1 for a drive from the V column)."""

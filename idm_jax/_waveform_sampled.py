@@ -26,7 +26,7 @@ class Sampled(AbstractWaveform):
     V: Float[Array, " n"]
     periodic: bool = eqx.field(static=True, default=False)
 
-    def __init__(self, t, V, periodic=False):
+    def __init__(self, t, V, periodic=False, v_limit: float = V_AMPLIFIER):
         t = np.asarray(t, dtype=float) if not isinstance(t, jax.core.Tracer) else t
         V = np.asarray(V, dtype=float) if not isinstance(V, jax.core.Tracer) else V
         if isinstance(t, np.ndarray):
@@ -43,10 +43,10 @@ class Sampled(AbstractWaveform):
                     f"time must be strictly increasing, but t[{i + 1}] = {t[i + 1]} <= "
                     f"t[{i}] = {t[i]}: sort the samples or drop duplicates"
                 )
-            if np.max(np.abs(V)) > V_AMPLIFIER:
+            if np.max(np.abs(V)) > v_limit:
                 raise WaveformError(
                     f"|V| reaches {np.max(np.abs(V)):.4g} V, beyond the amplifier's "
-                    f"+-{V_AMPLIFIER:g} V (is V in the right unit?)"
+                    f"+-{v_limit:g} V (is V in the right unit? another amplifier: v_limit=)"
                 )
             t = t - t[0]  # phase time starts at 0: replay from the first sample
         self.t = jnp.asarray(t, dtype=float)
@@ -93,9 +93,10 @@ class Sampled(AbstractWaveform):
         return jnp.interp(phi, self.t, self.V)
 
 
-def sampled(t, V, periodic=False) -> Sampled:
-    """A piecewise-linear waveform through samples (see :class:`Sampled`)."""
-    return Sampled(t, V, periodic=periodic)
+def sampled(t, V, periodic=False, v_limit: float = V_AMPLIFIER) -> Sampled:
+    """A piecewise-linear waveform through samples (see :class:`Sampled`); `v_limit` [V]
+    the amplifier's range the samples must stay in (default the paper's +-200 V)."""
+    return Sampled(t, V, periodic=periodic, v_limit=v_limit)
 
 
 #: Width of a held sample's edge, as a fraction of the sampling interval (see :class:`Held`).
@@ -155,8 +156,9 @@ class Held(AbstractWaveform):
         )
 
 
-def held(t, V, edge: float = HOLD_EDGE) -> AbstractWaveform:
-    """The `V` samples at times `t` as a DA converter holds them (see :class:`Held`).
+def held(t, V, edge: float = HOLD_EDGE, v_limit: float = V_AMPLIFIER) -> AbstractWaveform:
+    """The `V` samples at times `t` as a DA converter holds them (see :class:`Held`);
+    `v_limit` [V] the amplifier's range (default the paper's +-200 V).
 
     Uniform sampling (the usual case) gives a :class:`Held`; non-uniform sample times
     the same staircase as a :class:`Sampled` table of knots.
@@ -173,9 +175,10 @@ def held(t, V, edge: float = HOLD_EDGE) -> AbstractWaveform:
     dt = np.diff(t)
     if np.any(~np.isfinite(dt)) or np.any(dt <= 0):
         raise WaveformError("time must be finite and strictly increasing for a held drive")
-    if not np.all(np.isfinite(V)) or np.max(np.abs(V)) > V_AMPLIFIER:
+    if not np.all(np.isfinite(V)) or np.max(np.abs(V)) > v_limit:
         raise WaveformError(
-            f"the held command holds NaN/inf or leaves the amplifier's +-{V_AMPLIFIER:g} V"
+            f"the held command holds NaN/inf or leaves the amplifier's +-{v_limit:g} V "
+            f"(another amplifier: v_limit=)"
         )
     h = (t[-1] - t[0]) / (t.size - 1)
     if np.max(np.abs((t - t[0]) - h * np.arange(t.size))) <= HOLD_UNIFORM * h:
@@ -183,4 +186,8 @@ def held(t, V, edge: float = HOLD_EDGE) -> AbstractWaveform:
     half = 0.5 * edge * np.minimum(dt[:-1], dt[1:]) if t.size > 2 else np.zeros(0)
     tk = np.stack([t[1:-1] - half, t[1:-1] + half], axis=1).ravel()
     Vk = np.stack([V[:-2], V[1:-1]], axis=1).ravel()
-    return Sampled(np.concatenate([[t[0]], tk, [t[-1]]]), np.concatenate([[V[0]], Vk, [V[-2]]]))
+    return Sampled(
+        np.concatenate([[t[0]], tk, [t[-1]]]),
+        np.concatenate([[V[0]], Vk, [V[-2]]]),
+        v_limit=v_limit,
+    )

@@ -313,6 +313,7 @@ def identify(
         ahead.wait("joint")
     finally:
         first_drive.set(None)  # a warm-up still waiting for a source gives up
+        ahead.close()
     # stage 3: everything, every recording, full length
     t3 = time.perf_counter()
 

@@ -1,6 +1,7 @@
 """`fit(..., solver=...)`: another optimistix least-squares solver reaches the same optimum."""
 
 import logging
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -114,6 +115,26 @@ def test_ahead_runs_jobs_in_order_and_a_failure_is_kept_not_raised():
     ahead.wait("a", "b", "c", "never given")
     assert ran == [("a", "held"), "c"]
     assert isinstance(ahead.failed["b"], RuntimeError) and set(ahead.failed) == {"b"}
+
+
+def test_closing_ahead_waits_for_the_running_job_and_skips_the_rest():
+    started, release, ran = threading.Event(), threading.Event(), []
+
+    def slow():
+        started.set()
+        release.wait()
+        ran.append("slow")
+
+    ahead = Ahead([("slow", slow), ("later", lambda: ran.append("later"))])
+    started.wait()
+    closer = threading.Thread(target=ahead.close)
+    closer.start()
+    closer.join(timeout=0.2)
+    assert closer.is_alive()  # close waits for the job that is running
+    release.set()
+    closer.join()
+    ahead.wait("slow", "later")  # a skipped job counts as done: nobody waits forever
+    assert ran == ["slow"]
 
 
 class _Valley(AbstractProblem):

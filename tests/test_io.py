@@ -169,3 +169,35 @@ def test_synth_warns_when_the_sensor_range_clips():
             noise=0.0,
         )
     assert np.max(np.abs(rec.x)) == pytest.approx(25e-6)
+
+
+def _triangle_case(tmp_path, V_max, periods):
+    """A slow fixed-body record of a kilovolt triangle drive (another rig)."""
+    dt, T = 2.5e-3, 1.0
+    t = np.arange(int(round(periods * T / dt)) + 1) * dt
+    V = V_max * (2 / np.pi) * np.arcsin(np.sin(2 * np.pi * t / T + 0.4))
+    lines = ["t,V,x"] + [f"{a:.6g},{b:.6g},{1e-12 * b:.6e}" for a, b in zip(t, V)]
+    (tmp_path / "loop.csv").write_text("\n".join(lines) + "\n")
+    meta = {"recordings": [{"file": "loop.csv", "experiment": "fixed_body"}]}
+    meta["limits"] = {"V_max": 1.1 * V_max}
+    (tmp_path / "case.json").write_text(json.dumps(meta))
+    return T
+
+
+def test_a_case_with_its_own_amplifier_limit_builds_its_drive_within_that_limit(tmp_path):
+    _triangle_case(tmp_path, 1400.0, 3)
+    rec = io.read_case(tmp_path).recordings[0]
+    assert rec.v_limit == pytest.approx(1540.0)
+    mid = 0.5 * (rec.t[5:50] + rec.t[6:51])  # a held sample holds until the next
+    np.testing.assert_allclose(rec.waveform("held").voltage(mid), rec.V[5:50], rtol=1e-9)
+    np.testing.assert_allclose(rec.waveform("linear").voltage(rec.t[5:50]), rec.V[5:50])
+    # the same samples against the paper's +-200 V amplifier are refused, with the fix
+    with pytest.raises(I.waveforms.WaveformError, match="v_limit"):
+        I.waveforms.held(rec.t, rec.V)
+
+
+@pytest.mark.parametrize("periods", [1.0, 1.3, 1.7, 3.0])
+def test_the_drive_period_is_found_in_records_of_one_period_or_a_few(tmp_path, periods):
+    T = _triangle_case(tmp_path, 1000.0, periods)
+    rec = io.read_case(tmp_path).recordings[0]
+    assert rec.period() == pytest.approx(T, rel=0.04 if periods < 2 else 0.005)  # a sample
