@@ -289,26 +289,33 @@ def make(
         drives.append((name, t, V, experiment, {**d, "t_r": 5e-4, "cycles": cycles}))
     clean0 = [respond(t, V, e, P, {}) for _, t, V, e, _ in drives]
     floor = math.sqrt(white**2 + coloured**2 + QUANTUM**2 / 12)
-    effects, strengths = {}, {}
+    effects, strengths, shown = {}, {}, {}
     for name in names:
         variant = dict(UNIT[name])
         if name == "amplifier_bandwidth" and rng.random() < 0.5:
             variant["zeta"] = None  # first order (RC) for some devices
         if name == "sensor_gain" and rng.random() < 0.5:
             variant["c"] = 0.0  # a pure gain error for some devices
-        s = 1.0
-        for _ in range(3):  # set the strength so that the effect shows at `visibility`
+        s, best, lo, hi = 1.0, (math.inf, 1.0, 0.0), 0.0, math.inf
+        for _ in range(12):  # set the strength so that the effect shows at `visibility`
             trial = {**effects, name: scaled(name, s, variant)}
             alone = [respond(t, V, e, P, {name: trial[name]}) for _, t, V, e, _ in drives]
             d = np.concatenate([a - c for a, c in zip(alone, clean0)])
             vis = float(np.sqrt(np.mean(d**2))) / floor
-            if vis <= 0:
+            best = min(best, (abs(math.log(max(vis, 1e-300) / visibility)), s, vis))
+            if vis <= 0 or abs(vis / visibility - 1) < 0.15:
                 break
-            if abs(vis / visibility - 1) < 0.15:
-                break
-            how = STRENGTH[name][1]
-            ratio = visibility / vis
-            s *= ratio if how in ("lin", "sq") else 1 / ratio
+            # every kind of scaling makes the effect grow with s (a bandwidth divided by
+            # it, a square scaled by it): a step of the ratio, at most a decade, until
+            # the target is bracketed, then bisection in log s (a resonance can make
+            # the visibility steep in s)
+            if vis < visibility:
+                lo = max(lo, s)
+            else:
+                hi = min(hi, s)
+            step = s * float(np.clip(visibility / vis, 0.1, 10.0))
+            s = math.sqrt(lo * hi) if lo > 0 and hi < math.inf else step
+        _, s, shown[name] = best  # the strength measured closest to `visibility`
         effects[name], strengths[name] = scaled(name, s, variant), s
     clean = [respond(t, V, e, P, effects) for _, t, V, e, _ in drives] if names else clean0
     nrng = np.random.default_rng(20_000 + seed)
@@ -322,6 +329,7 @@ def make(
         "effects": {n: effects[n] for n in names},
         "strength": strengths,
         "visibility": visibility,
+        "shown": shown,  # the visibility each effect was set to (alone, at the truth)
         "noise": floor,
         "device": dev,
         "seed": seed,

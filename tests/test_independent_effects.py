@@ -57,10 +57,16 @@ def test_amplifier_and_sensor_follow_their_step_responses():
     assert np.max(np.abs(x0[settled] - Pq["d33"] * 50)) < 0.01 * Pq["d33"] * 50
 
 
-def test_visibility_sets_the_strength(tmp_path):
+@pytest.mark.parametrize(
+    "effect, seed",
+    [("external_force", 3), ("amplifier_bandwidth", 11), ("mount_compliance", 11)],
+)
+def test_visibility_sets_the_strength(tmp_path, effect, seed):
+    # a force scaled by the strength, a bandwidth divided by it, a resonance of the mount
     vis = 8.0
-    truth = X.make(tmp_path / "c", "external_force", 3, visibility=vis)
-    assert truth["effects"]["external_force"]["theta"] != X.UNIT["external_force"]["theta"]
+    truth = X.make(tmp_path / "c", effect, seed, visibility=vis)
+    assert truth["effects"][effect] != X.UNIT[effect]
+    assert truth["shown"][effect] == pytest.approx(vis, rel=0.15)
     # the effect alone changes the clean recordings by vis x the noise floor, +-15 %
     Pd = {**DEFAULTS, **truth["device"]}
     diffs = []
