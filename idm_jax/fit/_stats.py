@@ -276,15 +276,30 @@ def noise_floor(residuals) -> float:
     return float(min(a, b) / NOISE_MIN_BIAS)
 
 
+#: The held-out step leaves alone every direction whose information the other recordings
+#: hold less than this share of (generalised eigenvalue of $J^TJ - J_i^TJ_i$ against
+#: $J^TJ$): only the left-out recording sees it, so the others cannot predict it, and
+#: the linearised step along it (amplified by 1 / that share) leaves the linear regime.
+LOO_SHARE_MIN = 0.1
+
+
 def loo_ssr(fitres, recordings) -> float:
     r"""Held-out error: the sum over recordings of the squared residual of each one when
-    the fit is done without it, by one Gauss-Newton step from the optimum:
-    $\delta_{-i} = (J^TJ - J_i^TJ_i)^{+} J_i^T r_i$, held-out residual $r_i + J_i\delta_{-i}$."""
+    the fit is done without it, by one Gauss-Newton step from the optimum,
+    $\delta_{-i} = (J^TJ - J_i^TJ_i)^{+} J_i^T r_i$, held-out residual $r_i + J_i\delta_{-i}$.
+
+    The pseudo-inverse is taken in the metric of the whole fit: with $W = (J^TJ)^{-1/2}$
+    and $W (J^TJ - J_i^TJ_i) W = U \mathrm{diag}(\mu) U^T$ ($\mu_k$ the share of the
+    information along direction $k$ that the other recordings hold), the directions with
+    $\mu_k <$ :data:`LOO_SHARE_MIN` are left where the whole fit put them."""
     J = np.asarray(fitres.jacobian)
     nrm = np.linalg.norm(J, axis=0)
     nrm = np.where(nrm > 0, nrm, 1.0)
     Jn = J / nrm
     A = Jn.T @ Jn
+    lam, V = np.linalg.eigh(A)
+    keep = lam > max(lam.max(), 1e-300) * 1e-12
+    W = (V[:, keep] / np.sqrt(lam[keep])) @ V[:, keep].T  # A^{-1/2} on its range
     total, i = 0.0, 0
     for rec in recordings:
         seen = rec.fit_weights() > 0  # the Jacobian has rows for the fitted samples only
@@ -292,8 +307,10 @@ def loo_ssr(fitres, recordings) -> float:
         if m == 0:
             continue
         Ji, ri = Jn[i : i + m], np.asarray(fitres.residuals[rec.name])[seen]
-        Ai = A - Ji.T @ Ji
-        d = np.linalg.pinv(Ai, rcond=1e-10) @ (Ji.T @ ri)
+        mu, U = np.linalg.eigh(W @ (A - Ji.T @ Ji) @ W)
+        held = mu >= LOO_SHARE_MIN
+        Ui = U[:, held]
+        d = W @ (Ui / mu[held]) @ Ui.T @ W @ (Ji.T @ ri)
         e = ri + Ji @ d
         total += float(e @ e)
         i += m
