@@ -19,12 +19,24 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import independent  # noqa: E402
 
 import idm_jax as I  # noqa: E402
 from idm_jax.io import read_case  # noqa: E402
+
+
+def yardstick() -> float:
+    """Seconds of a fixed numpy workload (five SVDs of a 3000 x 200 matrix): the speed
+    of the machine on the day, so that runs of other days compare."""
+    A = np.random.default_rng(0).standard_normal((3000, 200))
+    t0 = time.perf_counter()
+    for _ in range(5):
+        np.linalg.svd(A, full_matrices=False)
+    return time.perf_counter() - t0
 
 
 def _run(folder):
@@ -44,7 +56,8 @@ def main(argv=None):
     n = sum(len(read_case(out / "case").recordings[i].t) for i in range(5))
     print(
         f"machine: {platform.processor() or platform.machine()}, "
-        f"{__import__('os').cpu_count()} cores; case: 5 recordings, {n} samples"
+        f"{__import__('os').cpu_count()} cores, yardstick {yardstick():.2f} s; case: 5 "
+        f"recordings, {n} samples"
     )
     rows = {}
     for label, folder in (("cold", out / "case"), ("warm", out / "case" / "noise_0")):

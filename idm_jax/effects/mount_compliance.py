@@ -7,8 +7,10 @@ $$m_t \ddot x_t = F_f(z, v_1 - v_t) - x_t / C - c_t \dot x_t,
   \qquad c_t = 2\zeta\sqrt{m_t / C}$$
 
 `C` [m/N], null value 0 (a rigid track: $x_t \equiv 0$); `m_t` [kg] and `zeta` [-]
-are shape parameters (defaults 0.2 kg, 0.1). Two extra states $(x_t, v_t)$. The
-sensor is fixed to the ground and reads $x_1$. Stepping only.
+are shape parameters (defaults 0.2 kg, 0.1), fitted with `C`: a mount's resonance is
+set by its mass and stiffness, and how long it rings by its damping, which no drawing
+gives. Two extra states $(x_t, v_t)$. The sensor is fixed to the ground and reads
+$x_1$. Stepping only.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ class MountCompliance(AbstractEffect):
     state_scale: ClassVar[tuple[float, ...]] = (1e-7, 1e-4)
     param_info: ClassVar[dict] = {"C": ("log", 1e-7), "m_t": ("log", 0.2), "zeta": ("log", 0.1)}
     probe: ClassVar[dict] = {"C": 3e-8}
-    fit_fields: ClassVar[tuple] = ("C", "m_t")
+    fit_fields: ClassVar[tuple] = ("C", "m_t", "zeta")
     units: ClassVar[dict] = {"C": "m/N", "k_t": "N/m", "m_t": "kg", "zeta": "-"}
 
     def __init__(self, C=0.0, m_t=0.2, zeta=0.1):

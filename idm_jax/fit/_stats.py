@@ -178,7 +178,9 @@ def _normal_inverse(J, scale=None) -> _Inverse:
     tiny = s <= (s[0] if s.size else 0.0) * 1e-13
     s_inv = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, s))
     unseen = np.any(np.abs(Vt[tiny]) > 1e-3, axis=0)
-    return _Inverse(((Vt.T * s_inv**2) @ Vt) * np.outer(D, D), unseen, s, Vt)
+    with np.errstate(over="ignore", invalid="ignore"):  # a runaway value: inf, not noise
+        inverse = ((Vt.T * s_inv**2) @ Vt) * np.outer(D, D)
+    return _Inverse(inverse, unseen, s, Vt)
 
 
 def normal_inverse(J) -> np.ndarray:
