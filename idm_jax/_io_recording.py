@@ -134,14 +134,14 @@ class Recording:
         # falls from its first lags, which would otherwise be the maximum
         neg = np.flatnonzero(ac[lo : n // 2 + 1] < 0)
         lo = lo + int(neg[0]) if neg.size else lo
-        hi = n // 2 + 1
-        k = lo + int(np.argmax(ac[lo:hi]))
         power = float(np.mean(V**2))
-        # a peak inside the searched lags (not its edge) where V repeats itself
-        if power > 0 and k < hi - 1 and ac[k] / ((n - k) * power) >= REPEAT_CORRELATION:
-            return float(k * self.dt)
         if power == 0:
             return float(self.t[-1] - self.t[0])
+        hi = n // 2 + 1
+        k = lo + int(np.argmax(ac[lo:hi]))
+        # a peak inside the searched lags (not its edge) where V repeats itself
+        if k < hi - 1 and ac[k] / ((n - k) * power) >= REPEAT_CORRELATION:
+            return float(k * self.dt)
         # the drive does not repeat within the record (under two periods of it): the
         # frequency of the sinusoid (+ constant) that explains most of V, searched
         # around the strongest line of its zero-padded spectrum

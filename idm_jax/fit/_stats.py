@@ -113,13 +113,13 @@ def robust_stderr(J, r, blocks, k_dof: int | None = None) -> np.ndarray:
     J = np.asarray(J, float)
     r = np.asarray(r, float)
     k = J.shape[1]
-    bread, unseen = _normal_inverse(J)[:2]
+    ni = _normal_inverse(J)
     G = np.stack([J[b].T @ r[b] for b in blocks])
     B = G.shape[0]
     kk = k if k_dof is None else k_dof
     meat = G.T @ G * (B / max(B - kk, 1))
-    out = np.sqrt(np.clip(np.diag(bread @ meat @ bread), 0.0, np.inf))
-    out[unseen] = np.inf
+    out = np.sqrt(np.clip(np.diag(ni.inverse @ meat @ ni.inverse), 0.0, np.inf))
+    out[ni.unseen] = np.inf
     return out
 
 
