@@ -33,7 +33,9 @@ class AbstractEffect(eqx.Module):
     :func:`idm_jax.diagnose.diagnose`), declared here with defaults so that callers
     never probe for it: `param_info` (field -> (``"log"`` | ``"linear"``, typical
     scale): how the fitter parametrises the field), `probe` (field -> step from the
-    null value for the score test's finite difference), `fit_fields` (the fields freed
+    null value for the score test's finite difference), `probe_shapes` (other values of
+    the effect's shape fields at which the score test also takes that difference: for a
+    response far from linear in its shape, such as a resonance), `fit_fields` (the fields freed
     in a refit; empty: those of `probe`), `units` (field or derived quantity -> unit)
     and :meth:`report` (the values the diagnosis report gives). An effect that
     declares none of them still simulates; it is just not a candidate of the score
@@ -48,6 +50,7 @@ class AbstractEffect(eqx.Module):
     acts_on_fixed_body: ClassVar[bool] = False
     param_info: ClassVar[dict[str, tuple[str, float]]] = {}
     probe: ClassVar[dict[str, float]] = {}
+    probe_shapes: ClassVar[tuple[dict[str, float], ...]] = ()
     fit_fields: ClassVar[tuple[str, ...]] = ()
     units: ClassVar[dict[str, str]] = {}
 
@@ -69,6 +72,12 @@ class AbstractEffect(eqx.Module):
     def pe_voltage(self, t, V, dt, dV, ye, params):
         """(V, dV) that the PE sees, given the commanded (V, dV)."""
         return V, dV
+
+    def command_rates(self, t, V, dt, dV, ye, params) -> Float[Array, " n"] | None:
+        """Increment of the effect's own states driven by the voltage in front of it
+        (`V`, `dV`: what :meth:`pe_voltage` received; an amplifier's input). None, the
+        default: :meth:`state_rates` gives them."""
+        return None
 
     def modify_params(self, t, y, ye, V, params: IDMParams) -> IDMParams:
         """Parameters in force at this instant (friction modulation, ...)."""
@@ -101,6 +110,13 @@ class AbstractEffect(eqx.Module):
     def hysteresis_increment(self, t, h, ye, dt, dV, dh, params):
         """A last say on the Bouc-Wen increment `dh` for the step (dt, dV)."""
         return dh
+
+
+def _own_rates(e, t, core, ye, V, dt, dV, p, fed):
+    """The effect's own states' increment: :meth:`~AbstractEffect.command_rates` of the
+    voltage in front of it (`fed`), else :meth:`~AbstractEffect.state_rates`."""
+    r = e.command_rates(t, fed[0], dt, fed[1], ye, p)
+    return e.state_rates(t, core, ye, V, dt, dV, p) if r is None else r
 
 
 def _initial_state(n_core: int, effects, params) -> Float[Array, " n"]:
@@ -148,7 +164,9 @@ class IDM(eqx.Module):
         """Increment of the full state for the drive step ``d`` (phase time)."""
         core, ext = self.split(y)
         t, V, dV = d.t, d.V, d.dV
+        fed = []  # the voltage in front of each effect (command_rates)
         for e, ye in zip(self.effects, ext):
+            fed.append((V, dV))
             V, dV = e.pe_voltage(t, V, d.dt, dV, ye, self.params)
         p = self.params
         for e, ye in zip(self.effects, ext):
@@ -170,7 +188,8 @@ class IDM(eqx.Module):
         for e, ye in zip(self.effects, ext):
             dy = e.core_rates(t, core, ye, V, d.dt, dV, p, dy)
         parts = [dy] + [
-            e.state_rates(t, core, ye, V, d.dt, dV, p) for e, ye in zip(self.effects, ext)
+            _own_rates(e, t, core, ye, V, d.dt, dV, p, f)
+            for e, ye, f in zip(self.effects, ext, fed)
         ]
         return jnp.concatenate(parts)
 
@@ -228,7 +247,9 @@ class FixedBody(eqx.Module):
         core, ext = self.split(y)
         t, V, dV, p = d.t, d.V, d.dV, self.params
         active = [(e, ye) for e, ye in zip(self.effects, ext) if e.acts_on_fixed_body]
+        fed = []  # the voltage in front of each active effect, in order (command_rates)
         for e, ye in active:
+            fed.append((V, dV))
             V, dV = e.pe_voltage(t, V, d.dt, dV, ye, p)
         S = sum(e.stroke(t, ye, V, p) for e, ye in active)
         dy = fixed_body_rates(core, V, d.dt, dV, p, F=p.k_p * S)
@@ -237,9 +258,10 @@ class FixedBody(eqx.Module):
             dh = e.hysteresis_increment(t, core[2], ye, d.dt, dV, dh, p)
         dy = dy.at[2].set(dh)
         parts = [dy]
+        fed_in = iter(fed)
         for e, ye in zip(self.effects, ext):
             if e.acts_on_fixed_body:
-                parts.append(e.state_rates(t, core, ye, V, d.dt, dV, p))
+                parts.append(_own_rates(e, t, core, ye, V, d.dt, dV, p, next(fed_in)))
             else:
                 parts.append(jnp.zeros(e.n_states))
         return jnp.concatenate(parts)
@@ -318,7 +340,9 @@ class QuasiStatic(eqx.Module):
         core, ext = self.split(y)
         t, V, dV, p = d.t, d.V, d.dV, self.params
         active = self._active(ext)
+        fed = []  # the voltage in front of each active effect, in order (command_rates)
         for e, ye in active:
+            fed.append((V, dV))
             V, dV = e.pe_voltage(t, V, d.dt, dV, ye, p)
         S = sum(e.stroke(t, ye, V, p) for e, ye in active)
         h = core[0]
@@ -327,9 +351,10 @@ class QuasiStatic(eqx.Module):
         for e, ye in active:
             dh = e.hysteresis_increment(t, h, ye, d.dt, dV, dh, p)
         parts = [jnp.stack([dh])]
+        fed_in = iter(fed)
         for e, ye in zip(self.effects, ext):
             if e.acts_on_fixed_body:
-                parts.append(e.state_rates(t, view, ye, V, d.dt, dV, p))
+                parts.append(_own_rates(e, t, view, ye, V, d.dt, dV, p, next(fed_in)))
             else:
                 parts.append(jnp.zeros(e.n_states))
         return jnp.concatenate(parts)

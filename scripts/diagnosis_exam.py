@@ -55,6 +55,8 @@ def run_case(folder, effect, seed, visibility, full=False, sensor_offset="auto")
         "visibility": visibility,
         "strength": truth["strength"],
         "named": named,
+        # effects the records could not tell from a named one (the report's alternatives)
+        "alternatives": sorted({a["effect"] for e in rep["detected"] for a in e["alternatives"]}),
         "unmodelled": rep["unmodelled"],
         "right": bool(right),
         "baseline_over_noise": rep["baseline"]["rmse"] / truth["noise"],
@@ -65,14 +67,15 @@ def run_case(folder, effect, seed, visibility, full=False, sensor_offset="auto")
 
 def table(rows) -> str:
     out = [
-        "| truth | seed | visibility | named | unmodelled | right | baseline / noise "
-        "| final / noise | time |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| truth | seed | visibility | named | as good | unmodelled | right "
+        "| baseline / noise | final / noise | time |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         out.append(
             f"| {r['truth']} | {r['seed']} | {r['visibility']:g} | "
-            f"{', '.join(r['named']) or '-'} | {r['unmodelled']} | "
+            f"{', '.join(r['named']) or '-'} | {', '.join(r.get('alternatives', [])) or '-'} | "
+            f"{r['unmodelled']} | "
             f"{'yes' if r['right'] else '**no**'} | {r['baseline_over_noise']:.2f} | "
             f"{r['final_over_noise']:.2f} | {r['time_s']:.0f} s |"
         )

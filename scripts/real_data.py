@@ -42,6 +42,8 @@ def main(argv=None) -> int:
     runs = []
     for case_dir in sorted(p for p in args.data.iterdir() if (p / "case.json").is_file()):
         case = io.read_case(case_dir)
+        if case.recordings[0].experiment == "spring_slider":
+            continue  # the friction records have their own page (docs/spring-slider.md)
         runs.append((case_dir.name, case_dir, case))
         if case_dir.name == "piezo_actuator_150V_1Hz_sindy":  # a window from rest
             recs = [

@@ -22,9 +22,9 @@ def _random_core(rng):
 def _null_state(eff, core, V):
     """The effect's own state consistent with its null value (what it tracks)."""
     if eff.name == "amplifier_bandwidth":
-        return jnp.asarray([V])
+        return jnp.asarray([V, 0.0])
     if eff.name == "sensor_lowpass":
-        return jnp.asarray([core[0]])
+        return jnp.asarray([core[0], 0.0])
     return jnp.zeros(eff.n_states)
 
 
@@ -197,6 +197,52 @@ def test_amplifier_and_sensor_lag_follow_the_first_order_ramp_response(ramp_hold
     # the sensor reads less than the PE end while it moves
     i = np.searchsorted(ts, 5e-4)
     assert float(tr.x[i]) < float(tr.xp[i]) - 1e-7
+
+
+@pytest.mark.parametrize("k2", [0.25, 0.5, 2.0])
+def test_second_order_amplifier_follows_scipys_ramp_response(ramp_hold, k2):
+    """k2 tau^2 V_pe'' + tau V_pe' + V_pe = V against scipy.signal.lsim of the same
+    transfer function (the held ramp to 100 V); its report's -3 dB bandwidth is where
+    scipy's frequency response falls to 1/sqrt(2)."""
+    from scipy import signal
+
+    w, ts = ramp_hold
+    tau = 4e-5
+    amp = E.AmplifierBandwidth(tau, k2)
+    tr = I.simulate_fixed_body(I.IDM(I.IDMParams(alpha=0.0), [amp]), w, 1, ts=ts)
+    sys_ = signal.lti([1.0], [k2 * tau * tau, tau, 1.0])
+    tt = np.linspace(0, ts[-1], 20001)
+    _, u, _ = signal.lsim(sys_, np.minimum(tt / 5e-4, 1.0) * 100.0, tt)
+    np.testing.assert_allclose(np.asarray(tr.extra[:, 0]), np.interp(ts, tt, u), atol=2e-3)
+    rep = amp.report()
+    _, h = signal.freqresp(sys_, [2 * np.pi * rep["f_c"]])
+    np.testing.assert_allclose(abs(h[0]), 1 / np.sqrt(2), rtol=1e-6)
+    np.testing.assert_allclose(rep["zeta"], 1 / (2 * np.sqrt(k2)), rtol=1e-12)
+
+
+@pytest.mark.parametrize("k2", [0.0, 0.25, 1.0])
+def test_sensor_reading_is_scipys_filter_of_the_pe_end(ramp_hold, k2):
+    """The reading is the PE end's motion x_p through k2 tau^2 s'' + tau s' + s = x_p
+    (scipy.signal.lsim of the simulated x_p, finely resampled)."""
+    from scipy import signal
+
+    w, ts = ramp_hold
+    tau = 5e-5
+    tt = np.linspace(0, ts[-1], 20001)
+    tr = I.simulate_fixed_body(
+        I.IDM(I.IDMParams(alpha=0.0), [E.SensorLowpass(tau, k2)]), w, 1, ts=tt
+    )
+    sys_ = signal.lti([1.0], [k2 * tau * tau, tau, 1.0] if k2 else [tau, 1.0])
+    _, s, _ = signal.lsim(sys_, np.asarray(tr.xp), tt)
+    np.testing.assert_allclose(np.asarray(tr.x), s, atol=2e-3 * float(np.max(tr.xp)))
+
+
+def test_amplifier_below_the_second_order_floor_is_the_first_order_stage(ramp_hold):
+    w, ts = ramp_hold
+    run = lambda k2: I.simulate_fixed_body(  # noqa: E731
+        I.IDM(I.IDMParams(alpha=0.0), [E.AmplifierBandwidth(5e-5, k2)]), w, 1, ts=ts
+    )
+    np.testing.assert_array_equal(np.asarray(run(0.0).x), np.asarray(run(0.01).x))
 
 
 def test_piezo_creep_adds_a_slow_exponential_drift(ramp_hold):

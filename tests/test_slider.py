@@ -170,3 +170,14 @@ def test_aging_case_names_aging(aging_report):
     # the held-out run (another spring and velocity) is predicted at least twice better
     assert rep["final"]["validate_rmse"] <= 0.5 * rep["baseline"]["validate_rmse"]
     assert "static friction grows" in rep["verdict"]
+
+
+def test_the_idm_diagnosis_refuses_a_spring_slider_case_by_name():
+    from pathlib import Path
+
+    from idm_jax.diagnose import diagnose
+    from idm_jax.fit import FitError
+
+    case = io.read_case(Path(__file__).parents[1] / "data/real/paper_friction_stickslip_enslyon")
+    with pytest.raises(FitError, match="spring-slider case: diagnose it with idm_jax.slider"):
+        diagnose(case)

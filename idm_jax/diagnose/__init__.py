@@ -15,6 +15,7 @@ from ._core import (
     EXPLAIN_TOTAL_MIN as EXPLAIN_TOTAL_MIN,
     LOO_MAX as LOO_MAX,
     PRACTICAL_MIN as PRACTICAL_MIN,
+    PRACTICAL_NEXT as PRACTICAL_NEXT,
     RHO_OK as RHO_OK,
     Diagnosis as Diagnosis,
     Step as Step,
@@ -28,6 +29,7 @@ from ._locate import (
     noise_floor as noise_floor,
 )
 from ._name import (
+    ProbeColumns as ProbeColumns,
     Score as Score,
     bic as bic,
     loo_ssr as loo_ssr,

@@ -24,13 +24,16 @@ from ._refit import (
     _eliminate as _eliminate,
     _refit_candidates,
     _restart as _restart,
+    _swap,
 )
 from ._rule import (
+    ALT_SHARE as ALT_SHARE,
     DBIC_MIN as DBIC_MIN,
     EXPLAIN_MIN as EXPLAIN_MIN,
     EXPLAIN_TOTAL_MIN as EXPLAIN_TOTAL_MIN,
     LOO_MAX as LOO_MAX,
     PRACTICAL_MIN as PRACTICAL_MIN,
+    PRACTICAL_NEXT as PRACTICAL_NEXT,
     RHO_DONE as RHO_DONE,
     RHO_OK as RHO_OK,
     TOP_CLOSE as TOP_CLOSE,
@@ -150,6 +153,11 @@ def diagnose(
     **Returns:** a :class:`Diagnosis`; ``.report()`` is the diagnosis report
     (docs/data-formats.md) and ``.verdict()`` a short text for a person.
     """
+    if any(r.experiment == "spring_slider" for r in case.recordings):
+        raise FitError(
+            "a spring-slider case: diagnose it with idm_jax.slider.diagnose (the command "
+            "`idm diagnose` chooses it by itself); this diagnosis is the IDM's"
+        )
     t0 = time.perf_counter()
     timings = {}
     recs = []
@@ -291,13 +299,30 @@ def diagnose(
             rnd,
         )
         tried = _judge(
-            fits, current, recs, everything, n, sigma, loo0, validating, v_cur, progress, t0
+            fits,
+            current,
+            recs,
+            everything,
+            n,
+            sigma,
+            loo0,
+            validating,
+            v_cur,
+            progress,
+            t0,
+            PRACTICAL_MIN if rnd == 0 else PRACTICAL_NEXT,
         )
         steps.extend(tried)
         good = [st for st in tried if st.accepted]
         if not good:
             break
         best = min(good, key=lambda st: st.delta_bic)
+        best.alternatives = [
+            (st.effect, st.delta_bic)
+            for st in good
+            if st is not best
+            and st.delta_bic - best.delta_bic < max(DBIC_MIN, ALT_SHARE * abs(best.delta_bic))
+        ]
         accepted.append(best)
         current = best.fit
         v_cur = validate_rmse(current.model, everything) if validating else None
@@ -309,6 +334,12 @@ def diagnose(
     if len(accepted) > 1:
         current, accepted = _eliminate(
             base, current, accepted, recs, n, rtol, atol, refit_steps, progress, t0
+        )
+    # ... and is each the better of the effects its round could not tell apart, now
+    # that the others are in?
+    if len(accepted) > 1:
+        current, accepted = _swap(
+            base, current, accepted, steps, recs, n, rtol, atol, refit_steps, progress, t0
         )
 
     # 5. decide

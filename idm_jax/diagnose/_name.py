@@ -12,7 +12,9 @@ the residual energy that one Gauss-Newton step of the extended model would remov
 in units of the noise variance (asymptotically $\chi^2_q$ under the null). $J_e$ is a
 finite difference from the null value to the effect's `probe` value, computed for
 all candidates with one compiled "super-model" that holds every effect at its null
-value (so the ten probes share one compilation). The top candidates are refitted
+value (so the ten probes share one compilation). An effect whose response is far
+from linear in a shape parameter (a resonance: `probe_shapes`) is tested at each of
+its shapes and started from the best. The top candidates are refitted
 (the baseline parameters and the effect's together, started at the Gauss-Newton step)
 and judged by BIC and by the error on held-out recordings (leave one recording out,
 by a Gauss-Newton step from the optimum).
@@ -79,10 +81,24 @@ def prediction_ssr(model: IDM, recordings) -> float:
     return v if np.isfinite(v) else math.inf
 
 
+@dataclasses.dataclass
+class ProbeColumns:
+    """A candidate's score-test columns: d(prediction)/d(field) for `fields`, taken at
+    the effect's `shape` (its other fields' values; empty: their defaults)."""
+
+    fields: tuple[str, ...]
+    J: np.ndarray  # (samples seen, len(fields))
+    shape: dict = dataclasses.field(default_factory=dict)
+
+
 def probe_columns(model: IDM, candidates, recordings, progress=None, config=None) -> dict:
     """d(prediction)/d(effect parameter) at the null value, by a finite difference to
-    the effect's probe, for every candidate (one compiled super-model for all; solved
-    with `config`, default :func:`idm_jax.simulate`'s)."""
+    the effect's probe, for every candidate: at its default shape and at each of its
+    `probe_shapes` (one compiled super-model for all; solved with `config`, default
+    :func:`idm_jax.simulate`'s).
+
+    **Returns:** candidate -> list of :class:`ProbeColumns`, the default shape first.
+    """
     sup = _super_model(model, candidates)
     base = predict(sup, recordings, config)
     if base is None:
@@ -92,15 +108,20 @@ def probe_columns(model: IDM, candidates, recordings, progress=None, config=None
     cols = {}
     for c in candidates:
         cls = E.get_effect(c)
-        fields, J = [], []
-        for field, val in cls.probe.items():
-            p = predict(_with_effect(sup, model, candidates, c, {field: val}), recordings, config)
-            if p is None:
-                continue
-            fields.append(field)
-            J.append((np.concatenate(p)[seen] - base) / float(val))
-        if fields:
-            cols[c] = (tuple(fields), np.stack(J, axis=1))
+        variants = []
+        for shape in ({},) + tuple(cls.probe_shapes):
+            fields, J = [], []
+            for field, val in cls.probe.items():
+                values = {**shape, field: val}
+                p = predict(_with_effect(sup, model, candidates, c, values), recordings, config)
+                if p is None:
+                    continue
+                fields.append(field)
+                J.append((np.concatenate(p)[seen] - base) / float(val))
+            if fields:
+                variants.append(ProbeColumns(tuple(fields), np.stack(J, axis=1), dict(shape)))
+        if variants:
+            cols[c] = variants
         if progress:
             progress(f"score test columns: {c}")
     return cols
@@ -128,42 +149,57 @@ class Score:
     log10_p: float
     z: float  # Wilson-Hilferty normal score of LM (finite where p underflows)
     explained: float  # share of the excess residual energy one GN step would remove
-    step: dict  # Gauss-Newton estimate of the effect's parameters
+    step: dict  # Gauss-Newton estimate of the effect's parameters (its shape's included)
+    shape: dict = dataclasses.field(default_factory=dict)  # the probe shape tested
+
+
+def _score_one(c, col: ProbeColumns, Q, r, sigma, excess) -> Score | None:
+    """The score test of one candidate at one probe shape."""
+    Jt = col.J - Q @ (Q.T @ col.J)
+    U = _orth(Jt)
+    if U.shape[1] == 0:
+        return None
+    proj = U.T @ r
+    red = float(proj @ proj)
+    lm = red / sigma**2
+    df = U.shape[1]
+    lp = float(stats.chi2.logsf(lm, df) / math.log(10))
+    wh = 2.0 / (9.0 * df)
+    z = float(((lm / df) ** (1.0 / 3.0) - (1.0 - wh)) / math.sqrt(wh))
+    delta = np.linalg.lstsq(Jt, -r, rcond=None)[0]
+    null = E.get_effect(c)()
+    step = {f: float(getattr(null, f)) + float(d) for f, d in zip(col.fields, delta)}
+    return Score(
+        effect=c,
+        lm=lm,
+        df=df,
+        log10_p=lp,
+        z=z,
+        explained=red / max(excess, red),
+        step={**col.shape, **step},
+        shape=dict(col.shape),
+    )
 
 
 def score_tests(fitres, recordings, cols: dict, sigma: float) -> list[Score]:
-    """Score test of every candidate (module docstring), best first."""
+    """Score test of every candidate (module docstring), best first. A candidate with
+    several probe shapes is tested at each and represented by the best; its ranking
+    pays ``2 ln(shapes)`` for the choice (the best of k tests of nothing is larger)."""
     seen = fitted_mask(recordings)  # the Jacobian's and the columns' rows
     r = np.concatenate([fitres.residuals[rec.name] for rec in recordings])[seen]
     n = r.size
     # the baseline's directions: its parameters' and the sensor offsets' it solved for
     Q = _orth(np.hstack([np.asarray(fitres.jacobian), offset_columns(recordings)[seen]]))
     excess = max(float(r @ r) - n * sigma**2, 1e-300)  # share at most 1 below the noise
-    out = []
-    for c, (fields, Je) in cols.items():
-        Jt = Je - Q @ (Q.T @ Je)
-        U = _orth(Jt)
-        if U.shape[1] == 0:
-            continue
-        proj = U.T @ r
-        red = float(proj @ proj)
-        lm = red / sigma**2
-        df = U.shape[1]
-        lp = float(stats.chi2.logsf(lm, df) / math.log(10))
-        wh = 2.0 / (9.0 * df)
-        z = float(((lm / df) ** (1.0 / 3.0) - (1.0 - wh)) / math.sqrt(wh))
-        delta = np.linalg.lstsq(Jt, -r, rcond=None)[0]
-        cls = E.get_effect(c)
-        null = cls()
-        step = {f: float(getattr(null, f)) + float(d) for f, d in zip(fields, delta)}
-        out.append(
-            Score(
-                effect=c, lm=lm, df=df, log10_p=lp, z=z, explained=red / max(excess, red), step=step
-            )
-        )
+    out, choice = [], {}
+    for c, variants in cols.items():
+        tested = [s for s in (_score_one(c, v, Q, r, sigma, excess) for v in variants) if s]
+        if tested:
+            out.append(max(tested, key=lambda s: s.lm - s.df * math.log(n)))
+            choice[c] = 2.0 * math.log(len(tested))
     # Rank by the BIC gain the one-step extended model promises (LM - df ln n): for the
     # huge statistics of a strong effect a p-value (or z) would favour more parameters.
-    out.sort(key=lambda s: -(s.lm - s.df * math.log(n)))
+    out.sort(key=lambda s: -(s.lm - s.df * math.log(n) - choice[s.effect]))
     return out
 
 
@@ -195,7 +231,7 @@ SCAN_LOG = (0.1, 0.3, 1.0, 3.0, 10.0)
 SCAN_SHAPE = (0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
 
 
-def scan_start(model: IDM, candidates, name: str, step: dict, recordings):
+def scan_start(model: IDM, candidates, name: str, step: dict, recordings, shape=None):
     """A start for the refit with effect `name` that does not trust the score test's
     Gauss-Newton step alone: far from the null value the linearisation can miss badly
     (even in sign, when effects are confounded). The effect's main parameter (its
@@ -203,6 +239,10 @@ def scan_start(model: IDM, candidates, name: str, step: dict, recordings):
     its typical scale, the other parameters held (the baseline at the current fit,
     the effect's other fields at the GN step), by simulation only with the round's
     compiled super-model; the GN start is kept unless a scanned value fits better.
+    The effect's other log-scaled fields (a time constant) are scanned over decades,
+    except those of the probe `shape` its score test chose (:class:`Score`'s): a
+    coordinate scan of a resonance's frequency and damping at a wrong amplitude lands
+    in a poor basin.
 
     **Returns:** the effect at its start values.
     """
@@ -231,7 +271,10 @@ def scan_start(model: IDM, candidates, name: str, step: dict, recordings):
     scan(main, main_scan)
     # a time constant or another shape parameter of the effect (creep's tau_c): over
     # decades, then the strength again at the best one (the GN step knows neither)
-    shapes = [f for f in fields[1:] if cls.param_info.get(f, ("linear",))[0] == "log"]
+    chosen = shape or {}
+    shapes = [
+        f for f in fields[1:] if cls.param_info.get(f, ("linear",))[0] == "log" and f not in chosen
+    ]
     for f in shapes:
         scan(f, SCAN_SHAPE)
     if shapes:

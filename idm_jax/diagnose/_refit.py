@@ -1,8 +1,10 @@
 """The candidate refits: each candidate from its scanned start, a restart out of a local
-minimum, and the backward elimination of an effect redundant once the others are in."""
+minimum, the backward elimination of an effect redundant once the others are in, and
+the swap of an effect for one its round could not tell from it."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -15,7 +17,26 @@ from .._model import IDM
 from ..fit import FitError, fit
 from ._name import bic, fit_fields, scan_start
 from ._progress import _log
-from ._rule import DBIC_MIN, RHO_DONE, RHO_OK, _noise, _rho
+from ._rule import DBIC_MIN, RHO_DONE, RHO_OK, TIED, _noise, _rho
+
+
+def _refit(model, recs, free, max_steps, rtol, atol, progress):
+    """A Levenberg-Marquardt refit of `model` with `free` (None when it fails or its
+    cost is not finite)."""
+    try:
+        res = fit(
+            model,
+            recs,
+            list(free),
+            max_steps=max_steps,
+            rtol=rtol,
+            atol=atol,
+            progress=progress,
+            throw=False,
+        )
+    except FitError:
+        return None
+    return res if np.isfinite(res.cost) else None
 
 
 def _refit_candidates(
@@ -40,11 +61,13 @@ def _refit_candidates(
     the better fits' residuals."""
     fits = []
     ssr0 = current.cost
+    lm = {}
     for s in todo:
         if (
             fits
             and _rho(fits[-1][1], sigma) <= RHO_DONE
             and (ssr0 - fits[-1][1].cost) >= 0.98 * (ssr0 - n * sigma**2)
+            and s.lm < TIED * lm[fits[-1][0]]
         ):
             _log(
                 progress,
@@ -53,8 +76,9 @@ def _refit_candidates(
                 t0,
             )
             break
+        lm[s.effect] = s.lm
         tr = time.perf_counter()
-        eff = scan_start(current.model, remaining, s.effect, s.step, recs)
+        eff = scan_start(current.model, remaining, s.effect, s.step, recs, s.shape)
         model = IDM(current.model.params, tuple(current.model.effects) + (eff,))
         efree = [f"{s.effect}.{f}" for f in fit_fields(type(eff))]
         _log(
@@ -121,21 +145,11 @@ def _restart(name, res, recs, rtol, atol, max_steps, progress, t0, sigma):
             f"restart {name} from " + ", ".join(f"{f}={float(v):.3g}" for f, v in kw.items()),
             t0,
         )
-        try:
-            r2 = fit(
-                model,
-                recs,
-                list(res.names),
-                max_steps=max_steps,
-                rtol=rtol,
-                atol=atol,
-                progress=progress,
-                throw=False,
-            )
-        except FitError:
+        r2 = _refit(model, recs, res.names, max_steps, rtol, atol, progress)
+        if r2 is None:
             continue
         _log(progress, f"  rmse {r2.rmse_total:.3g} m (was {best.rmse_total:.3g} m)", t0)
-        if np.isfinite(r2.cost) and r2.cost < best.cost:
+        if r2.cost < best.cost:
             best = r2
         if _rho(best, sigma) <= RHO_OK:
             break
@@ -155,20 +169,8 @@ def _eliminate(base, current, accepted, recs, n, rtol, atol, max_steps, progress
         effs = tuple(e for e in current.model.effects if e.name != st.effect)
         model = IDM(current.model.params, effs)
         free = [f for f in current.names if not f.startswith(st.effect + ".")]
-        try:
-            res = fit(
-                model,
-                recs,
-                free,
-                max_steps=max_steps,
-                rtol=rtol,
-                atol=atol,
-                progress=progress,
-                throw=False,
-            )
-        except FitError:
-            continue
-        if not np.isfinite(res.cost):
+        res = _refit(model, recs, free, max_steps, rtol, atol, progress)
+        if res is None:
             continue
         cost_of[st.effect] = bic(res.cost, n, len(res.names)) - b_full
         reduced[st.effect] = res
@@ -195,4 +197,49 @@ def _eliminate(base, current, accepted, recs, n, rtol, atol, max_steps, progress
                 )
             cost_of.pop(weakest)
     accepted.sort(key=lambda st: -cost_of.get(st.effect, math.inf))
+    return current, accepted
+
+
+def _swap(base, current, accepted, steps, recs, n, rtol, atol, max_steps, progress, t0):
+    """With two or more effects in, revisit each accepted effect that had
+    `alternatives` (refits of its round as good by BIC): the choice was made with the
+    later effects still missing from the model, and their residual can tip a tie
+    between effects these records hardly tell apart (a lag before the PE or one after
+    the sensor). Each alternative replaces the effect in the selected model (from its
+    own round's refit values) and is refitted; the better by BIC is kept."""
+    b_cur = bic(current.cost, n, len(current.names))
+    for i, st in enumerate(list(accepted)):
+        for alt, _ in st.alternatives:
+            if any(a.effect == alt for a in accepted):
+                continue
+            refit = next((s for s in steps if s.effect == alt and s.accepted), None)
+            if refit is None:
+                continue
+            eff = next(e for e in refit.fit.model.effects if e.name == alt)
+            effs = tuple(eff if e.name == st.effect else e for e in current.model.effects)
+            free = [f for f in current.names if not f.startswith(st.effect + ".")]
+            free += [f"{alt}.{f}" for f in fit_fields(type(eff))]
+            _log(progress, f"{st.effect} or {alt} with the others in: refit with {alt}", t0)
+            model = IDM(current.model.params, effs)
+            res = _refit(model, recs, free, max_steps, rtol, atol, progress)
+            if res is None:
+                continue
+            b_new = bic(res.cost, n, len(res.names))
+            _log(progress, f"  {alt}: rmse {res.rmse_total:.3g} m, BIC {b_new - b_cur:+.1f}", t0)
+            if b_new >= b_cur:
+                continue
+            b_base = bic(base.cost, n, len(base.names))
+            new = dataclasses.replace(
+                refit,
+                fit=res,
+                delta_bic=b_new - b_base,
+                reason=f"accepted: fits better than {st.effect} with the other effect(s) in",
+                alternatives=[(st.effect, b_cur - b_base)],
+            )
+            st.accepted = False
+            st.reason = f"replaced by {alt}: it fits better with the other effect(s) in"
+            steps.append(new)
+            accepted[i] = new
+            current, b_cur = res, b_new
+            break
     return current, accepted

@@ -60,6 +60,7 @@ def make_report(d) -> dict:
                 "params": effect_params(d.final, st.effect),
                 "delta_bic": float(st.delta_bic),
                 "rmse": float(st.fit.rmse_total),
+                "alternatives": [{"effect": e, "delta_bic": float(b)} for e, b in st.alternatives],
             }
             for st in d.detected
         ],
@@ -109,8 +110,18 @@ def _physics(name: str, ps: dict) -> str:
             f"quadratic c2 = {ps['c2']:.3g}); on a fixed-body record with no second sensor "
             "a d33 that changes along the stroke looks the same"
         )
+    if name == "sensor_lowpass" and ps.get("f_n"):
+        return (
+            f"the sensor lags: a second-order stage of natural frequency "
+            f"{ps['f_n']:.3g} Hz, damping ratio {ps['zeta']:.2g}"
+        )
     if name == "sensor_lowpass" and ps.get("tau"):
         return f"the sensor lags: a first-order lag of tau = {ps['tau']:.3g} s"
+    if name == "amplifier_bandwidth" and ps.get("f_n"):
+        return (
+            f"the PE sees the command through a second-order stage of natural frequency "
+            f"{ps['f_n']:.3g} Hz, damping ratio {ps['zeta']:.2g}"
+        )
     if name == "amplifier_bandwidth" and ps.get("tau"):
         return f"the PE sees the command through a lag of tau = {ps['tau']:.3g} s"
     return ""
@@ -146,6 +157,11 @@ def verdict(d) -> str:
             f"Explained by {st.effect.replace('_', ' ')} ({pp}; delta BIC {st.delta_bic:.0f})"
             + (f": {phys}." if phys else ".")
         )
+        for alt, dbic in st.alternatives:
+            lines.append(
+                f"  Hardly told apart from {alt.replace('_', ' ')} (delta BIC {dbic:.0f} "
+                f"refitted the same round): these records cannot separate the two."
+            )
     if d.detected:
         lines.append(
             f"RMS error {nm(b.rmse_total)} -> {nm(f.rmse_total)}"

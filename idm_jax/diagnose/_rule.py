@@ -23,6 +23,12 @@ EXPLAIN_MIN = 0.25
 #: 10^4 samples BIC alone calls a 1 % drop of the squared residual strong evidence; a
 #: model at 1.01x the noise has nothing left that matters to remove
 PRACTICAL_MIN = 0.1
+#: ... and for a second effect, 0.5: what a first effect leaves includes its own form's
+#: misfit (the library's form near, not equal, to the device's), which any flexible
+#: effect takes up in part (on the exam's clamp, 0.18 of the noise energy by a
+#: friction profile that is not there), while a second effect at the weakest
+#: visibility worth naming (3x the noise) carries ~9x the noise energy
+PRACTICAL_NEXT = 0.5
 #: share of the baseline's excess energy the accepted effects must explain together when
 #: a significant residual remains; below it they are withdrawn (never name the least bad)
 EXPLAIN_TOTAL_MIN = 0.8
@@ -38,6 +44,14 @@ TOP_CLOSE_MAX = 3
 #: a refit within this factor of the noise floor that removes 98 % of the excess ends the
 #: round's refits (the remaining candidates cannot do measurably better)
 RHO_DONE = 1.02
+#: a refit accepted in the same round as the chosen one, within DBIC_MIN or this share of
+#: the chosen one's BIC gain, is its alternative (the report's `alternatives`): with a
+#: second effect still missing, the two lags of the exam's pair came 12 apart in 2 400
+ALT_SHARE = 0.02
+#: ... unless the next candidate's score is within this factor of that refit's: effects
+#: confounded on these records (a lag before the PE and one after the sensor) are
+#: both refitted and the refits decide
+TIED = 0.8
 
 
 @dataclasses.dataclass
@@ -51,6 +65,9 @@ class Step:
     explained: float  # share of the current excess energy removed
     accepted: bool
     reason: str
+    # refits of the same round also accepted and within DBIC_MIN (or ALT_SHARE) of its BIC:
+    # (effect, delta BIC) pairs the records cannot tell from it
+    alternatives: list = dataclasses.field(default_factory=list)
 
 
 def _noise(res, recs) -> float:
@@ -63,10 +80,24 @@ def _rho(res, sigma):
     return res.rmse_total / sigma if sigma > 0 else float("inf")
 
 
-def _judge(fits, current, recs, everything, n, sigma, loo0, validating, v_cur, progress, t0):
+def _judge(
+    fits,
+    current,
+    recs,
+    everything,
+    n,
+    sigma,
+    loo0,
+    validating,
+    v_cur,
+    progress,
+    t0,
+    practical_min=PRACTICAL_MIN,
+):
     """The verdict on each of a round's refits `fits` ((effect, FitResult) pairs) against
     the `current` model: one :class:`Step` each, accepted when it passes every criterion
-    of the rule."""
+    of the rule (`practical_min`: :data:`PRACTICAL_MIN`, or :data:`PRACTICAL_NEXT` for a
+    second effect)."""
     ssr0 = current.cost
     excess0 = max(ssr0 - n * sigma**2, 1e-300)
     tried = []
@@ -89,7 +120,7 @@ def _judge(fits, current, recs, everything, n, sigma, loo0, validating, v_cur, p
         else:
             loo_ratio = loo_ssr(res, recs) / max(loo0, 1e-300)
             loo_ok = loo_ratio < LOO_MAX
-        ok = dbic < -DBIC_MIN and explained >= EXPLAIN_MIN and practical >= PRACTICAL_MIN and loo_ok
+        ok = dbic < -DBIC_MIN and explained >= EXPLAIN_MIN and practical >= practical_min and loo_ok
         reason = (
             "accepted"
             if ok
@@ -98,7 +129,7 @@ def _judge(fits, current, recs, everything, n, sigma, loo0, validating, v_cur, p
             else "explains too little of the residual"
             if explained < EXPLAIN_MIN
             else "removes too little energy against the noise's to matter"
-            if practical < PRACTICAL_MIN
+            if practical < practical_min
             else "does not improve the held-out error"
         )
         _log(
