@@ -9,6 +9,7 @@ parameters, which makes the extended models nested.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 from typing import ClassVar
 
@@ -19,7 +20,7 @@ from jaxtyping import Array, Float
 
 from ._hysteresis import bouc_wen_rate
 from ._params import IDMParams
-from ._vector_field import STATE_SCALE, fixed_body_rates, idm_rates
+from ._vector_field import FIXED_STATE_SCALE, STATE_SCALE, fixed_body_rates, idm_rates
 from .waveforms import Drive
 
 
@@ -119,25 +120,21 @@ def _own_rates(e, t, core, ye, V, dt, dV, p, fed):
     return e.state_rates(t, core, ye, V, dt, dV, p) if r is None else r
 
 
-def _initial_state(n_core: int, effects, params) -> Float[Array, " n"]:
-    """Zero core state (rest at V = 0) followed by each effect's initial states."""
-    return jnp.concatenate([jnp.zeros(n_core)] + [e.initial_state(params) for e in effects])
+class AbstractDevice(eqx.Module):
+    """A model of the device: the paper's parameters and a tuple of composed effects,
+    with a state vector of `core_scale`'s length (the core, typical magnitudes for the
+    solver's scaling) followed by each effect's own states.
 
-
-def _split_state(y, n_core: int, effects):
-    """(core state, [each effect's states]) from the full state vector."""
-    core, out, i = y[:n_core], [], n_core
-    for e in effects:
-        out.append(y[i : i + e.n_states])
-        i += e.n_states
-    return core, out
-
-
-class IDM(eqx.Module):
-    """The stepping IDM: parameters plus composed effects (none = the paper's model)."""
+    A subclass declares `core_scale`, `fixed_body` (only the effects that act on a
+    fixed body take part: :attr:`AbstractEffect.acts_on_fixed_body`; the others keep
+    their states at zero) and :meth:`rates`.
+    """
 
     params: IDMParams
     effects: tuple[AbstractEffect, ...] = ()
+
+    core_scale: ClassVar[tuple[float, ...]] = ()
+    fixed_body: ClassVar[bool] = False
 
     def __init__(self, params: IDMParams | None = None, effects=()):
         self.params = IDMParams() if params is None else params
@@ -145,71 +142,104 @@ class IDM(eqx.Module):
 
     @property
     def n_states(self) -> int:
-        return 6 + sum(e.n_states for e in self.effects)
+        return len(self.core_scale) + sum(e.n_states for e in self.effects)
 
     @property
     def state_scale(self) -> Float[Array, " n"]:
-        scales = list(STATE_SCALE)
+        scales = list(self.core_scale)
         for e in self.effects:
             scales.extend(e.state_scale)
         return jnp.asarray(scales, dtype=float)
 
     def initial_state(self) -> Float[Array, " n"]:
-        return _initial_state(6, self.effects, self.params)
+        """Zero core state (rest at V = 0) followed by each effect's initial states."""
+        parts = [jnp.zeros(len(self.core_scale))]
+        return jnp.concatenate(parts + [e.initial_state(self.params) for e in self.effects])
 
     def split(self, y):
-        return _split_state(y, 6, self.effects)
+        """(core state, [each effect's states]) from the full state vector."""
+        i = len(self.core_scale)
+        core, out = y[:i], []
+        for e in self.effects:
+            out.append(y[i : i + e.n_states])
+            i += e.n_states
+        return core, out
 
+    def _acts(self, e: AbstractEffect) -> bool:
+        return e.acts_on_fixed_body or not self.fixed_body
+
+    def _active(self, ext):
+        """(effect, its states) of the effects that take part."""
+        return [(e, ye) for e, ye in zip(self.effects, ext) if self._acts(e)]
+
+    def _feed(self, t, V, dt, dV, active):
+        """(V, dV) the PE sees after the `active` effects' transformations, and the
+        voltage in front of each of them, in order (:meth:`AbstractEffect.command_rates`)."""
+        fed = []
+        for e, ye in active:
+            fed.append((V, dV))
+            V, dV = e.pe_voltage(t, V, dt, dV, ye, self.params)
+        return V, dV, fed
+
+    def _own_parts(self, t, core, ext, V, dt, dV, p, fed):
+        """Each effect's own states' increment (zeros for those that do not take part)."""
+        fed_in, parts = iter(fed), []
+        for e, ye in zip(self.effects, ext):
+            if self._acts(e):
+                parts.append(_own_rates(e, t, core, ye, V, dt, dV, p, next(fed_in)))
+            else:
+                parts.append(jnp.zeros(e.n_states))
+        return parts
+
+    @abc.abstractmethod
     def rates(self, tau, y, d: Drive) -> Float[Array, " n"]:
         """Increment of the full state for the drive step ``d`` (phase time)."""
-        core, ext = self.split(y)
-        t, V, dV = d.t, d.V, d.dV
-        fed = []  # the voltage in front of each effect (command_rates)
-        for e, ye in zip(self.effects, ext):
-            fed.append((V, dV))
-            V, dV = e.pe_voltage(t, V, d.dt, dV, ye, self.params)
-        p = self.params
-        for e, ye in zip(self.effects, ext):
-            p = e.modify_params(t, core, ye, V, p)
-        F1 = F2 = 0.0
-        for e, ye in zip(self.effects, ext):
-            f1, f2 = e.forces(t, core, ye, V, p)
-            F1, F2 = F1 + f1, F2 + f2
-        if not self.effects:  # the paper's model, exactly as docs/model.md writes it
-            return idm_rates(core, V, d.dt, dV, p, F1, F2)
-        S = sum(e.stroke(t, ye, V, p) for e, ye in zip(self.effects, ext))
-        F1, F2 = F1 + p.k_p * S, F2 - p.k_p * S  # the PE pushes both ends apart
-        v_track = sum(e.track_velocity(t, core, ye, p) for e, ye in zip(self.effects, ext))
-        dy = idm_rates(core, V, d.dt, dV, p, F1, F2, v_track=v_track)
-        dh = dy[4]
-        for e, ye in zip(self.effects, ext):
-            dh = e.hysteresis_increment(t, core[4], ye, d.dt, dV, dh, p)
-        dy = dy.at[4].set(dh)
-        for e, ye in zip(self.effects, ext):
-            dy = e.core_rates(t, core, ye, V, d.dt, dV, p, dy)
-        parts = [dy] + [
-            _own_rates(e, t, core, ye, V, d.dt, dV, p, f)
-            for e, ye, f in zip(self.effects, ext, fed)
-        ]
-        return jnp.concatenate(parts)
 
     def pe_voltage(self, t, y, V):
         """The voltage the PE sees (after the effects' transformations)."""
         _, ext = self.split(y)
-        for e, ye in zip(self.effects, ext):
-            V, _ = e.pe_voltage(t, V, 1.0, 0.0, ye, self.params)
-        return V
+        return self._feed(t, V, 1.0, 0.0, self._active(ext))[0]
+
+
+class IDM(AbstractDevice):
+    """The stepping IDM: parameters plus composed effects (none = the paper's model)."""
+
+    core_scale: ClassVar[tuple[float, ...]] = STATE_SCALE
+
+    def rates(self, tau, y, d: Drive) -> Float[Array, " n"]:
+        core, ext = self.split(y)
+        t, p, active = d.t, self.params, self._active(ext)
+        V, dV, fed = self._feed(t, d.V, d.dt, d.dV, active)
+        for e, ye in active:
+            p = e.modify_params(t, core, ye, V, p)
+        F1 = F2 = 0.0
+        for e, ye in active:
+            f1, f2 = e.forces(t, core, ye, V, p)
+            F1, F2 = F1 + f1, F2 + f2
+        if not self.effects:  # the paper's model, exactly as docs/model.md writes it
+            return idm_rates(core, V, d.dt, dV, p, F1, F2)
+        S = sum(e.stroke(t, ye, V, p) for e, ye in active)
+        F1, F2 = F1 + p.k_p * S, F2 - p.k_p * S  # the PE pushes both ends apart
+        v_track = sum(e.track_velocity(t, core, ye, p) for e, ye in active)
+        dy = idm_rates(core, V, d.dt, dV, p, F1, F2, v_track=v_track)
+        dh = dy[4]
+        for e, ye in active:
+            dh = e.hysteresis_increment(t, core[4], ye, d.dt, dV, dh, p)
+        dy = dy.at[4].set(dh)
+        for e, ye in active:
+            dy = e.core_rates(t, core, ye, V, d.dt, dV, p, dy)
+        return jnp.concatenate([dy] + self._own_parts(t, core, ext, V, d.dt, dV, p, fed))
 
     def measure(self, t, y):
         """What the displacement sensor reads [m]."""
         core, ext = self.split(y)
         x = core[0]
-        for e, ye in zip(self.effects, ext):
+        for e, ye in self._active(ext):
             x = e.measure(t, x, core, ye, self.params)
         return x
 
 
-class FixedBody(eqx.Module):
+class FixedBody(AbstractDevice):
     """The identification rig of eq. (6): main body screwed down, state (x_p, v_p, h).
 
     `effects` may hold the same effects as an :class:`IDM`; only those whose
@@ -217,73 +247,33 @@ class FixedBody(eqx.Module):
     others keep their states at zero. With no effects it is exactly eq. (6).
     """
 
-    params: IDMParams
-    effects: tuple[AbstractEffect, ...] = ()
-
-    def __init__(self, params: IDMParams | None = None, effects=()):
-        self.params = IDMParams() if params is None else params
-        self.effects = tuple(effects)
-
-    @property
-    def n_states(self) -> int:
-        return 3 + sum(e.n_states for e in self.effects)
-
-    @property
-    def state_scale(self):
-        scales = [1e-6, 1e-3, 1e-6]
-        for e in self.effects:
-            scales.extend(e.state_scale)
-        return jnp.asarray(scales, dtype=float)
-
-    def initial_state(self):
-        return _initial_state(3, self.effects, self.params)
-
-    def split(self, y):
-        return _split_state(y, 3, self.effects)
+    core_scale: ClassVar[tuple[float, ...]] = FIXED_STATE_SCALE
+    fixed_body: ClassVar[bool] = True
 
     def rates(self, tau, y, d: Drive):
         if not self.effects:
             return fixed_body_rates(y, d.V, d.dt, d.dV, self.params)
         core, ext = self.split(y)
-        t, V, dV, p = d.t, d.V, d.dV, self.params
-        active = [(e, ye) for e, ye in zip(self.effects, ext) if e.acts_on_fixed_body]
-        fed = []  # the voltage in front of each active effect, in order (command_rates)
-        for e, ye in active:
-            fed.append((V, dV))
-            V, dV = e.pe_voltage(t, V, d.dt, dV, ye, p)
+        t, p, active = d.t, self.params, self._active(ext)
+        V, dV, fed = self._feed(t, d.V, d.dt, d.dV, active)
         S = sum(e.stroke(t, ye, V, p) for e, ye in active)
         dy = fixed_body_rates(core, V, d.dt, dV, p, F=p.k_p * S)
         dh = dy[2]
         for e, ye in active:
             dh = e.hysteresis_increment(t, core[2], ye, d.dt, dV, dh, p)
         dy = dy.at[2].set(dh)
-        parts = [dy]
-        fed_in = iter(fed)
-        for e, ye in zip(self.effects, ext):
-            if e.acts_on_fixed_body:
-                parts.append(_own_rates(e, t, core, ye, V, d.dt, dV, p, next(fed_in)))
-            else:
-                parts.append(jnp.zeros(e.n_states))
-        return jnp.concatenate(parts)
-
-    def pe_voltage(self, t, y, V):
-        _, ext = self.split(y)
-        for e, ye in zip(self.effects, ext):
-            if e.acts_on_fixed_body:
-                V, _ = e.pe_voltage(t, V, 1.0, 0.0, ye, self.params)
-        return V
+        return jnp.concatenate([dy] + self._own_parts(t, core, ext, V, d.dt, dV, p, fed))
 
     def measure(self, t, y):
         """What the displacement sensor reads of the PE end x_p [m]."""
         core, ext = self.split(y)
         x = core[0]
-        for e, ye in zip(self.effects, ext):
-            if e.acts_on_fixed_body:
-                x = e.measure(t, x, core, ye, self.params)
+        for e, ye in self._active(ext):
+            x = e.measure(t, x, core, ye, self.params)
         return x
 
 
-class QuasiStatic(eqx.Module):
+class QuasiStatic(AbstractDevice):
     r"""The fixed-body rig far below the PE's resonance: state $(h, \ldots)$.
 
     When the drive is slow against the PE's mode ($f_p = \sqrt{k_p/m_p}/2\pi$ far
@@ -300,63 +290,28 @@ class QuasiStatic(eqx.Module):
     core state as $(x_p, 0, h)$.
     """
 
-    params: IDMParams
-    effects: tuple[AbstractEffect, ...] = ()
-
-    def __init__(self, params: IDMParams | None = None, effects=()):
-        self.params = IDMParams() if params is None else params
-        self.effects = tuple(effects)
-
-    @property
-    def n_states(self) -> int:
-        return 1 + sum(e.n_states for e in self.effects)
-
-    @property
-    def state_scale(self):
-        scales = [1e-6]
-        for e in self.effects:
-            scales.extend(e.state_scale)
-        return jnp.asarray(scales, dtype=float)
-
-    def initial_state(self):
-        return _initial_state(1, self.effects, self.params)
-
-    def split(self, y):
-        return _split_state(y, 1, self.effects)
-
-    def _active(self, ext):
-        return [(e, ye) for e, ye in zip(self.effects, ext) if e.acts_on_fixed_body]
+    core_scale: ClassVar[tuple[float, ...]] = (1e-6,)
+    fixed_body: ClassVar[bool] = True
 
     def _view(self, t, core, active, V):
         """(V_pe, dV-less view (x_p, 0, h)) of the rig at commanded voltage V."""
         p = self.params
-        for e, ye in active:
-            V, _ = e.pe_voltage(t, V, 1.0, 0.0, ye, p)
+        V = self._feed(t, V, 1.0, 0.0, active)[0]
         S = sum(e.stroke(t, ye, V, p) for e, ye in active)
         h = core[0]
         return V, jnp.stack([p.d33 * V - h + S, jnp.zeros_like(h), h])
 
     def rates(self, tau, y, d: Drive):
         core, ext = self.split(y)
-        t, V, dV, p = d.t, d.V, d.dV, self.params
-        active = self._active(ext)
-        fed = []  # the voltage in front of each active effect, in order (command_rates)
-        for e, ye in active:
-            fed.append((V, dV))
-            V, dV = e.pe_voltage(t, V, d.dt, dV, ye, p)
+        t, p, active = d.t, self.params, self._active(ext)
+        V, dV, fed = self._feed(t, d.V, d.dt, d.dV, active)
         S = sum(e.stroke(t, ye, V, p) for e, ye in active)
         h = core[0]
         view = jnp.stack([p.d33 * V - h + S, jnp.zeros_like(h), h])
         dh = bouc_wen_rate(h, dV, p.alpha, p.beta, p.gamma, p.d33)
         for e, ye in active:
             dh = e.hysteresis_increment(t, h, ye, d.dt, dV, dh, p)
-        parts = [jnp.stack([dh])]
-        fed_in = iter(fed)
-        for e, ye in zip(self.effects, ext):
-            if e.acts_on_fixed_body:
-                parts.append(_own_rates(e, t, view, ye, V, d.dt, dV, p, next(fed_in)))
-            else:
-                parts.append(jnp.zeros(e.n_states))
+        parts = [jnp.stack([dh])] + self._own_parts(t, view, ext, V, d.dt, dV, p, fed)
         return jnp.concatenate(parts)
 
     def x_p(self, t, y, V):

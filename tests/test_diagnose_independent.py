@@ -41,6 +41,9 @@ def test_a_clean_device_with_a_drifting_sensor_is_not_blamed(exam):
     assert d.baseline.rmse_total <= 1.1 * truth["noise"]
     # and the noise estimated from the residual is the true floor's, +-15 %
     assert d.noise == pytest.approx(truth["noise"], rel=0.15)
+    # and no candidate is refitted: none removes, by its score test, energy that
+    # matters against the noise's (the rule's practical threshold)
+    assert d.steps == []
 
 
 @pytest.mark.slow

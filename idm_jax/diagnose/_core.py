@@ -44,6 +44,7 @@ from ._rule import (
     _noise as _noise,
     _rho as _rho,
 )
+from ._setting import Setting
 from ._validate import has_validation, validate_by_recording, validate_rmse
 
 
@@ -242,6 +243,9 @@ def diagnose(
     _log(progress, loc.headline(), t0)
 
     # 3. name, greedily
+    setting = Setting(
+        recs, everything, n, validating, rtol, atol, refit_steps, progress, t0, timings
+    )
     current, cur_free = base, list(base.names)
     scores_all, steps, accepted = [], [], []
     remaining = list(candidates)
@@ -274,7 +278,20 @@ def diagnose(
             ),
             t0,
         )
+        practical = PRACTICAL_MIN if rnd == 0 else PRACTICAL_NEXT
         sig = [s for s in scores if s.z > Z_MIN]
+        # The linearised removal (LM, in noise-variance units) must already matter
+        # against the noise energy n sigma^2: a candidate short of the rule's practical
+        # threshold by its own score is not refitted (a control's round ends here)
+        slight = [s for s in sig if s.lm < practical * n]
+        if slight:
+            _log(
+                progress,
+                "significant but too slight to matter (LM < "
+                f"{practical:g} n): " + ", ".join(s.effect for s in slight),
+                t0,
+            )
+        sig = [s for s in sig if s.lm >= practical * n]
         todo = sig[:top]
         if len(todo) > 1 and todo[0].lm > 4 * todo[1].lm:
             todo = todo[:1]  # a clear winner: no need to refit the runner-up
@@ -282,36 +299,8 @@ def diagnose(
         # the linearisation at a poor fit can rank the right one third
         todo += [s for s in sig[len(todo) : TOP_CLOSE_MAX] if s.lm >= TOP_CLOSE * todo[0].lm]
         loo0 = 0.0 if validating else loo_ssr(current, recs)
-        fits, sigma = _refit_candidates(
-            current,
-            cur_free,
-            todo,
-            remaining,
-            recs,
-            n,
-            sigma,
-            rtol,
-            atol,
-            refit_steps,
-            progress,
-            t0,
-            timings,
-            rnd,
-        )
-        tried = _judge(
-            fits,
-            current,
-            recs,
-            everything,
-            n,
-            sigma,
-            loo0,
-            validating,
-            v_cur,
-            progress,
-            t0,
-            PRACTICAL_MIN if rnd == 0 else PRACTICAL_NEXT,
-        )
+        fits, sigma = _refit_candidates(current, cur_free, todo, remaining, setting, sigma, rnd)
+        tried = _judge(fits, current, setting, sigma, loo0, v_cur, practical)
         steps.extend(tried)
         good = [st for st in tried if st.accepted]
         if not good:
@@ -332,15 +321,11 @@ def diagnose(
     # 4. backward elimination: with two effects in, is each still needed? (a confounded
     # effect accepted first can be redundant once the right one is in)
     if len(accepted) > 1:
-        current, accepted = _eliminate(
-            base, current, accepted, recs, n, rtol, atol, refit_steps, progress, t0
-        )
+        current, accepted = _eliminate(base, current, accepted, setting)
     # ... and is each the better of the effects its round could not tell apart, now
     # that the others are in?
     if len(accepted) > 1:
-        current, accepted = _swap(
-            base, current, accepted, steps, recs, n, rtol, atol, refit_steps, progress, t0
-        )
+        current, accepted = _swap(base, current, accepted, steps, setting)
 
     # 5. decide
     unmodelled = _rho(current, sigma) > RHO_OK

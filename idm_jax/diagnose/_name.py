@@ -242,7 +242,8 @@ def scan_start(model: IDM, candidates, name: str, step: dict, recordings, shape=
     The effect's other log-scaled fields (a time constant) are scanned over decades,
     except those of the probe `shape` its score test chose (:class:`Score`'s): a
     coordinate scan of a resonance's frequency and damping at a wrong amplitude lands
-    in a poor basin.
+    in a poor basin. Instead its other probe shapes (and its default one) are tried at
+    the scanned strength, and the strength scanned again at a better one.
 
     **Returns:** the effect at its start values.
     """
@@ -279,6 +280,23 @@ def scan_start(model: IDM, candidates, name: str, step: dict, recordings, shape=
         scan(f, SCAN_SHAPE)
     if shapes:
         scan(main, main_scan)
+    # The other probe shapes at the scanned strength: the score test ranks them by their
+    # slopes at the null value, where a lag of first and one of second order look
+    # alike; and a refit started on the first-order branch cannot leave it (k2 has no
+    # gradient there)
+    if cls.probe_shapes:
+        null = cls()
+        keys = sorted({k for s in cls.probe_shapes for k in s})
+        before = best
+        for s in ({k: float(getattr(null, k)) for k in keys},) + tuple(cls.probe_shapes):
+            if all(math.isclose(best[k], float(v)) for k, v in s.items()):
+                continue  # the shape it is at
+            vals = dict(best, **{k: float(v) for k, v in s.items()})
+            cost = ssr(vals)
+            if cost < best_ssr:
+                best, best_ssr = vals, cost
+        if best is not before:
+            scan(main, main_scan)
     kw = {f: float(getattr(gn, f)) for f in step}
     kw.update(best)
     return cls(**kw)

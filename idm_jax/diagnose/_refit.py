@@ -10,56 +10,21 @@ import time
 
 import equinox as eqx
 import jax.numpy as jnp
-import numpy as np
 
 from .. import effects as E
 from .._model import IDM
-from ..fit import FitError, fit
 from ._name import bic, fit_fields, scan_start
-from ._progress import _log
 from ._rule import DBIC_MIN, RHO_DONE, RHO_OK, TIED, _noise, _rho
+from ._setting import Setting
 
 
-def _refit(model, recs, free, max_steps, rtol, atol, progress):
-    """A Levenberg-Marquardt refit of `model` with `free` (None when it fails or its
-    cost is not finite)."""
-    try:
-        res = fit(
-            model,
-            recs,
-            list(free),
-            max_steps=max_steps,
-            rtol=rtol,
-            atol=atol,
-            progress=progress,
-            throw=False,
-        )
-    except FitError:
-        return None
-    return res if np.isfinite(res.cost) else None
-
-
-def _refit_candidates(
-    current,
-    cur_free,
-    todo,
-    remaining,
-    recs,
-    n,
-    sigma,
-    rtol,
-    atol,
-    refit_steps,
-    progress,
-    t0,
-    timings,
-    rnd,
-):
+def _refit_candidates(current, cur_free, todo, remaining, setting: Setting, sigma, rnd):
     """Refit the `current` model extended by each score-test candidate of `todo` (from
     its scanned start); restart the best refit if it stopped short of the noise. Returns
     the finite refits, (effect, FitResult) pairs, and the noise floor `sigma` lowered by
     the better fits' residuals."""
     fits = []
+    recs, n, log = setting.recs, setting.n, setting.log
     ssr0 = current.cost
     lm = {}
     for s in todo:
@@ -69,41 +34,21 @@ def _refit_candidates(
             and (ssr0 - fits[-1][1].cost) >= 0.98 * (ssr0 - n * sigma**2)
             and s.lm < TIED * lm[fits[-1][0]]
         ):
-            _log(
-                progress,
-                f"{fits[-1][0]} explains the case to the noise: the other "
-                f"candidates are not refitted",
-                t0,
-            )
+            log(f"{fits[-1][0]} explains the case to the noise: no other candidate is refitted")
             break
         lm[s.effect] = s.lm
         tr = time.perf_counter()
         eff = scan_start(current.model, remaining, s.effect, s.step, recs, s.shape)
         model = IDM(current.model.params, tuple(current.model.effects) + (eff,))
         efree = [f"{s.effect}.{f}" for f in fit_fields(type(eff))]
-        _log(
-            progress,
+        log(
             f"refit with {s.effect} (start "
             + ", ".join(f"{f}={float(getattr(eff, f)):.3g}" for f in fit_fields(type(eff)))
-            + ")",
-            t0,
+            + ")"
         )
-        try:
-            res = fit(
-                model,
-                recs,
-                cur_free + efree,
-                max_steps=refit_steps,
-                rtol=rtol,
-                atol=atol,
-                progress=progress,
-                throw=False,
-            )
-        except FitError as exc:
-            _log(progress, f"refit with {s.effect} failed: {exc}", t0)
-            continue
-        timings[f"refit_{rnd + 1}_{s.effect}"] = time.perf_counter() - tr
-        if np.isfinite(res.cost):
+        res = setting.refit(model, cur_free + efree)
+        setting.timings[f"refit_{rnd + 1}_{s.effect}"] = time.perf_counter() - tr
+        if res is not None:
             fits.append((s.effect, res))
             # a better fit gives a less biased noise estimate
             sigma = min(sigma, _noise(res, recs))
@@ -111,7 +56,7 @@ def _refit_candidates(
         i_best = min(range(len(fits)), key=lambda i: fits[i][1].cost)
         name, res = fits[i_best]
         if _rho(res, sigma) > RHO_OK:
-            res = _restart(name, res, recs, rtol, atol, refit_steps, progress, t0, sigma)
+            res = _restart(name, res, setting, sigma)
             fits[i_best] = (name, res)
             sigma = min(sigma, _noise(res, recs))
     return fits, sigma
@@ -123,7 +68,7 @@ RESTART_LINEAR = (2.0, 0.5)
 RESTART_LOG = (3.0, 1.0 / 3.0)
 
 
-def _restart(name, res, recs, rtol, atol, max_steps, progress, t0, sigma):
+def _restart(name, res, setting: Setting, sigma):
     """Refit from the effect's fitted values scaled by :data:`RESTART_LINEAR` (the
     baseline parameters at the refit's values); keep the best. A nonlinear effect
     confounded with friction (``normal_force_modulation``) can stop at about half its
@@ -140,15 +85,12 @@ def _restart(name, res, recs, rtol, atol, max_steps, progress, t0, sigma):
         new = eqx.tree_at(lambda e: tuple(getattr(e, f) for f in kw), eff, tuple(kw.values()))
         effs = tuple(new if e.name == name else e for e in res.model.effects)
         model = IDM(res.model.params, effs)
-        _log(
-            progress,
-            f"restart {name} from " + ", ".join(f"{f}={float(v):.3g}" for f, v in kw.items()),
-            t0,
-        )
-        r2 = _refit(model, recs, res.names, max_steps, rtol, atol, progress)
+        shown = ", ".join(f"{f}={float(v):.3g}" for f, v in kw.items())
+        setting.log(f"restart {name} from {shown}")
+        r2 = setting.refit(model, res.names)
         if r2 is None:
             continue
-        _log(progress, f"  rmse {r2.rmse_total:.3g} m (was {best.rmse_total:.3g} m)", t0)
+        setting.log(f"  rmse {r2.rmse_total:.3g} m (was {best.rmse_total:.3g} m)")
         if r2.cost < best.cost:
             best = r2
         if _rho(best, sigma) <= RHO_OK:
@@ -156,11 +98,12 @@ def _restart(name, res, recs, rtol, atol, max_steps, progress, t0, sigma):
     return best
 
 
-def _eliminate(base, current, accepted, recs, n, rtol, atol, max_steps, progress, t0):
+def _eliminate(base, current, accepted, setting: Setting):
     """Refit the selected model without each accepted effect in turn (from the selected
     fit's values); drop the one whose removal costs least if that costs less than
     :data:`DBIC_MIN` in BIC. The survivors are ordered by what removing them costs
     (most needed first)."""
+    n = setting.n
     k_full = len(current.names)
     b_full = bic(current.cost, n, k_full)
     cost_of = {}
@@ -169,20 +112,20 @@ def _eliminate(base, current, accepted, recs, n, rtol, atol, max_steps, progress
         effs = tuple(e for e in current.model.effects if e.name != st.effect)
         model = IDM(current.model.params, effs)
         free = [f for f in current.names if not f.startswith(st.effect + ".")]
-        res = _refit(model, recs, free, max_steps, rtol, atol, progress)
+        tr = time.perf_counter()
+        res = setting.refit(model, free)
+        setting.timings[f"without_{st.effect}"] = time.perf_counter() - tr
         if res is None:
             continue
         cost_of[st.effect] = bic(res.cost, n, len(res.names)) - b_full
         reduced[st.effect] = res
-        _log(
-            progress,
-            f"without {st.effect}: rmse {res.rmse_total:.3g} m, BIC +{cost_of[st.effect]:.1f}",
-            t0,
+        setting.log(
+            f"without {st.effect}: rmse {res.rmse_total:.3g} m, BIC +{cost_of[st.effect]:.1f}"
         )
     if cost_of:
         weakest = min(cost_of, key=cost_of.get)
         if cost_of[weakest] < DBIC_MIN:
-            _log(progress, f"{weakest} is not needed once the others are in: dropped", t0)
+            setting.log(f"{weakest} is not needed once the others are in: dropped")
             for st in accepted:
                 if st.effect == weakest:
                     st.accepted = False
@@ -200,13 +143,14 @@ def _eliminate(base, current, accepted, recs, n, rtol, atol, max_steps, progress
     return current, accepted
 
 
-def _swap(base, current, accepted, steps, recs, n, rtol, atol, max_steps, progress, t0):
+def _swap(base, current, accepted, steps, setting: Setting):
     """With two or more effects in, revisit each accepted effect that had
     `alternatives` (refits of its round as good by BIC): the choice was made with the
     later effects still missing from the model, and their residual can tip a tie
     between effects these records hardly tell apart (a lag before the PE or one after
     the sensor). Each alternative replaces the effect in the selected model (from its
     own round's refit values) and is refitted; the better by BIC is kept."""
+    n = setting.n
     b_cur = bic(current.cost, n, len(current.names))
     for i, st in enumerate(list(accepted)):
         for alt, _ in st.alternatives:
@@ -219,13 +163,14 @@ def _swap(base, current, accepted, steps, recs, n, rtol, atol, max_steps, progre
             effs = tuple(eff if e.name == st.effect else e for e in current.model.effects)
             free = [f for f in current.names if not f.startswith(st.effect + ".")]
             free += [f"{alt}.{f}" for f in fit_fields(type(eff))]
-            _log(progress, f"{st.effect} or {alt} with the others in: refit with {alt}", t0)
-            model = IDM(current.model.params, effs)
-            res = _refit(model, recs, free, max_steps, rtol, atol, progress)
+            setting.log(f"{st.effect} or {alt} with the others in: refit with {alt}")
+            tr = time.perf_counter()
+            res = setting.refit(IDM(current.model.params, effs), free)
+            setting.timings[f"swap_{st.effect}_{alt}"] = time.perf_counter() - tr
             if res is None:
                 continue
             b_new = bic(res.cost, n, len(res.names))
-            _log(progress, f"  {alt}: rmse {res.rmse_total:.3g} m, BIC {b_new - b_cur:+.1f}", t0)
+            setting.log(f"  {alt}: rmse {res.rmse_total:.3g} m, BIC {b_new - b_cur:+.1f}")
             if b_new >= b_cur:
                 continue
             b_base = bic(base.cost, n, len(base.names))

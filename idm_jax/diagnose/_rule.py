@@ -8,7 +8,7 @@ import math
 
 from ._locate import noise_floor
 from ._name import bic, loo_ssr
-from ._progress import _log
+from ._setting import Setting
 from ._validate import validate_rmse
 
 # ---- the decision rule (calibrated on the concealed cases, see docs/diagnosis.md)
@@ -80,24 +80,13 @@ def _rho(res, sigma):
     return res.rmse_total / sigma if sigma > 0 else float("inf")
 
 
-def _judge(
-    fits,
-    current,
-    recs,
-    everything,
-    n,
-    sigma,
-    loo0,
-    validating,
-    v_cur,
-    progress,
-    t0,
-    practical_min=PRACTICAL_MIN,
-):
+def _judge(fits, current, setting: Setting, sigma, loo0, v_cur, practical_min=PRACTICAL_MIN):
     """The verdict on each of a round's refits `fits` ((effect, FitResult) pairs) against
-    the `current` model: one :class:`Step` each, accepted when it passes every criterion
-    of the rule (`practical_min`: :data:`PRACTICAL_MIN`, or :data:`PRACTICAL_NEXT` for a
-    second effect)."""
+    the `current` model (its leave-one-out SSR `loo0`, its held-out rmse `v_cur` when
+    validate samples judge), at the noise floor `sigma`: one :class:`Step` each,
+    accepted when it passes every criterion of the rule (`practical_min`:
+    :data:`PRACTICAL_MIN`, or :data:`PRACTICAL_NEXT` for a second effect)."""
+    recs, n, validating = setting.recs, setting.n, setting.validating
     ssr0 = current.cost
     excess0 = max(ssr0 - n * sigma**2, 1e-300)
     tried = []
@@ -111,12 +100,12 @@ def _judge(
         # not the device is not an effect of the device. With validate samples
         # (fit_split, role) the prediction error there must drop; else the
         # leave-one-recording-out error must not grow by LOO_MAX
-        v_new = validate_rmse(res.model, everything) if validating else None
+        v_new = validate_rmse(res.model, setting.everything) if validating else None
         if validating:
             loo_ratio = (v_new / max(v_cur, 1e-300)) ** 2 if v_new is not None else math.inf
             loo_ok = loo_ratio < 1.0
             shown = "unsimulable" if v_new is None else f"{v_new:.3g} m"
-            _log(progress, f"  {name}: held-out rmse {v_cur:.3g} m -> {shown}", t0)
+            setting.log(f"  {name}: held-out rmse {v_cur:.3g} m -> {shown}")
         else:
             loo_ratio = loo_ssr(res, recs) / max(loo0, 1e-300)
             loo_ok = loo_ratio < LOO_MAX
@@ -132,12 +121,10 @@ def _judge(
             if practical < practical_min
             else "does not improve the held-out error"
         )
-        _log(
-            progress,
+        setting.log(
             f"  {name}: rmse {res.rmse_total:.3g} m, dBIC {dbic:.1f}, "
             f"explains {100 * explained:.0f} % of the excess, held-out ratio "
-            f"{loo_ratio:.2f} -> {reason}",
-            t0,
+            f"{loo_ratio:.2f} -> {reason}"
         )
         tried.append(Step(name, res, dbic, loo_ratio, explained, ok, reason))
     return tried

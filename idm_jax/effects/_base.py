@@ -17,6 +17,19 @@ def filter_rate(target, state, tau, dt):
     return (target - state) / jnp.maximum(tau, TAU_MIN) * dt
 
 
+def second_order_rates(x, u, w, tau, k2, dt):
+    r"""Increments ``(du, dw)`` over `dt` of the stage $k_2\tau^2\ddot u + \tau\dot u + u = x$
+    (state $u$, its rate $w = \dot u$): second order while $k_2\tau >$ :data:`TAU_MIN`,
+    else the first-order lag of :func:`filter_rate` with ``dw = 0``."""
+    t = jnp.maximum(tau, TAU_MIN)
+    b = k2 * t * t
+    floor = t * TAU_MIN
+    second = b > floor
+    du = jnp.where(second, w * dt, filter_rate(x, u, tau, dt))
+    dw = jnp.where(second, (x - u - t * w) / jnp.maximum(b, floor) * dt, 0.0)
+    return du, dw
+
+
 def pe_force_internal(y, V, p):
     """The net force [N] the PE exerts on the main body (positive pushes it forward)."""
     x1, v1, x2, v2, h = y[0], y[1], y[2], y[3], y[4]

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._model import AbstractEffect
-from ._base import TAU_MIN, filter_rate, second_order_report
+from ._base import second_order_rates, second_order_report
 
 
 class AmplifierBandwidth(AbstractEffect):
@@ -50,30 +50,17 @@ class AmplifierBandwidth(AbstractEffect):
         self.tau = jnp.asarray(tau, dtype=float)
         self.k2 = jnp.asarray(k2, dtype=float)
 
-    def _second_order(self):
-        """(is the stage second order, its b = k2 tau^2 kept off 0 for the other branch)."""
-        tau = jnp.maximum(self.tau, TAU_MIN)
-        b = self.k2 * tau * tau
-        floor = tau * TAU_MIN
-        return b > floor, jnp.maximum(b, floor)
-
     def pe_voltage(self, t, V, dt, dV, ye, params):
         # The first state's increment is the dV the PE sees (command_rates returns
         # it), so an ideal amplifier (tau = 0) tracks the command exactly.
         on = self.tau > 0
-        second, _ = self._second_order()
-        u, w = ye[0], ye[1]
-        du = jnp.where(second, w * dt, filter_rate(V, u, self.tau, dt))
-        return jnp.where(on, u, V), jnp.where(on, du, dV)
+        du, _ = second_order_rates(V, ye[0], ye[1], self.tau, self.k2, dt)
+        return jnp.where(on, ye[0], V), jnp.where(on, du, dV)
 
     def command_rates(self, t, V, dt, dV, ye, params):
         on = self.tau > 0
-        second, b = self._second_order()
-        u, w = ye[0], ye[1]
-        tau = jnp.maximum(self.tau, TAU_MIN)
-        du = jnp.where(second, w * dt, filter_rate(V, u, self.tau, dt))
-        dw = jnp.where(second, (V - u - tau * w) / b * dt, 0.0)
-        return jnp.stack([jnp.where(on, du, dV), jnp.where(on & second, dw, 0.0)])
+        du, dw = second_order_rates(V, ye[0], ye[1], self.tau, self.k2, dt)
+        return jnp.stack([jnp.where(on, du, dV), jnp.where(on, dw, 0.0)])
 
     def report(self) -> dict[str, float]:
         return second_order_report(float(self.tau), float(self.k2))

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._model import AbstractEffect
-from ._base import TAU_MIN, filter_rate, second_order_report
+from ._base import second_order_rates, second_order_report
 
 
 class SensorLowpass(AbstractEffect):
@@ -50,14 +50,8 @@ class SensorLowpass(AbstractEffect):
         # y[0] is the measured coordinate and y[1] its velocity in both experiments; the
         # ideal sensor's state tracks x exactly.
         on = self.tau > 0
-        tau = jnp.maximum(self.tau, TAU_MIN)
-        b = self.k2 * tau * tau
-        second = b > tau * TAU_MIN
-        b = jnp.maximum(b, tau * TAU_MIN)
-        s, w = ye[0], ye[1]
-        ds = jnp.where(second, w * dt, filter_rate(y[0], s, self.tau, dt))
-        dw = jnp.where(second, (y[0] - s - tau * w) / b * dt, 0.0)
-        return jnp.stack([jnp.where(on, ds, y[1] * dt), jnp.where(on & second, dw, 0.0)])
+        ds, dw = second_order_rates(y[0], ye[0], ye[1], self.tau, self.k2, dt)
+        return jnp.stack([jnp.where(on, ds, y[1] * dt), jnp.where(on, dw, 0.0)])
 
     def measure(self, t, x, y, ye, params):
         # Written as a correction so that it composes with a gain placed before it.

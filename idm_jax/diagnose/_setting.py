@@ -1,0 +1,52 @@
+"""What every refit of one diagnosis shares: :class:`Setting`."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..fit import FitError, fit
+from ._progress import _log
+
+
+@dataclasses.dataclass
+class Setting:
+    """The fixed setting of a diagnosis's rounds: the recordings the fits see (`recs`),
+    those they are judged on too (`everything`: with the validation-only ones), the
+    number of samples seen `n`, whether validate samples judge the refits
+    (`validating`), the Levenberg-Marquardt limits (`rtol`, `atol`, `max_steps`), the
+    progress switch with its clock `t0`, and the `timings` [s] the report gives."""
+
+    recs: list
+    everything: list
+    n: int
+    validating: bool
+    rtol: float
+    atol: float
+    max_steps: int
+    progress: bool
+    t0: float
+    timings: dict
+
+    def log(self, msg: str) -> None:
+        _log(self.progress, msg, self.t0)
+
+    def refit(self, model, free):
+        """A Levenberg-Marquardt refit of `model` with `free` (None when it fails or its
+        cost is not finite)."""
+        try:
+            res = fit(
+                model,
+                self.recs,
+                list(free),
+                max_steps=self.max_steps,
+                rtol=self.rtol,
+                atol=self.atol,
+                progress=self.progress,
+                throw=False,
+            )
+        except FitError as exc:
+            self.log(f"refit failed: {exc}")
+            return None
+        return res if np.isfinite(res.cost) else None
