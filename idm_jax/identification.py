@@ -78,6 +78,8 @@ from .io import Recording
 
 HYSTERESIS = ("d33", "c_p", "alpha", "beta", "gamma")
 FRICTION = ("mu_s", "mu_k", "sigma0", "sigma1", "sigma2", "v_s")
+#: periods of each stepping recording that the friction stage's screen simulates
+SCREEN_CYCLES = 5
 #: Every parameter identified by default (unless the case gives it as known).
 DEFAULT_FREE = HYSTERESIS + FRICTION
 
@@ -134,7 +136,7 @@ def identify(
     known: dict | None = None,
     n_starts: int = 32,
     refine: int = 3,
-    screen_cycles: int = 5,
+    screen_cycles: int = SCREEN_CYCLES,
     drive: str = "auto",
     max_steps: int = 60,
     seed: int = 0,

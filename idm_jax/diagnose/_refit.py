@@ -10,11 +10,16 @@ import time
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 
 from .. import effects as E
+from .._ahead import Ahead, Pending
 from .._model import IDM
+from .._multistart import draw, shorten, voltage_scale
+from .._stage import STAGE_CHI2_TOL, _stage
+from ..identification import FRICTION, SCREEN_CYCLES, default_solver
 from ._name import bic, fit_fields, scan_start
-from ._rule import DBIC_MIN, RHO_DONE, RHO_OK, TIED, _noise, _rho
+from ._rule import DBIC_MIN, EXPLAIN_MIN, RHO_DONE, RHO_OK, TIED, _noise, _rho
 from ._setting import Setting
 
 
@@ -57,8 +62,15 @@ def _refit_candidates(current, cur_free, todo, remaining, setting: Setting, sigm
         name, res = fits[i_best]
         if _rho(res, sigma) > RHO_OK:
             res = _restart(name, res, setting, sigma)
-            fits[i_best] = (name, res)
-            sigma = min(sigma, _noise(res, recs))
+        # still short of the noise, though it explains a share worth naming: the
+        # baseline's friction basin? (the search costs a few refits)
+        explained = (ssr0 - res.cost) / max(ssr0 - n * sigma**2, 1e-300)
+        if _rho(res, sigma) > RHO_OK and explained >= EXPLAIN_MIN:
+            tr = time.perf_counter()
+            res = _friction_restart(name, res, setting)
+            setting.timings[f"friction_restart_{rnd + 1}_{name}"] = time.perf_counter() - tr
+        fits[i_best] = (name, res)
+        sigma = min(sigma, _noise(res, recs))
     return fits, sigma
 
 
@@ -96,6 +108,60 @@ def _restart(name, res, setting: Setting, sigma):
         if _rho(best, sigma) <= RHO_OK:
             break
     return best
+
+
+#: start points of :func:`_friction_restart`'s screen (as many as the identification's)
+FRICTION_STARTS = 32
+
+
+def _friction_restart(name, res, setting: Setting):
+    """The identification's friction stage again, with the effect in: starts of the
+    friction parameters drawn over the search box (the refit's other values held) are
+    screened by simulation on the stepping runs' first cycles, the best refined (rounds
+    of :func:`idm_jax._stage._stage`), continued on the whole runs, and then every
+    parameter of the refit is refitted from there; the better fit is kept.
+
+    The baseline was identified with the effect missing, and its friction parameters
+    took up what they could of it: a refit started there can stay in that basin (the
+    exam's inclined track on the full plan: 1.24x the noise, against 1.00x from the
+    device's own values)."""
+    stepping = [r for r in setting.recs if r.experiment == "stepping"]
+    fric = [f for f in res.names if f in FRICTION]
+    if not stepping or not fric:
+        return res
+    setting.log(f"{name}: the friction parameters searched again with it in")
+    model = res.model
+    starts = draw(
+        fric,
+        FRICTION_STARTS,
+        np.random.default_rng(0),
+        model.params.to_floats(),
+        voltage_scale(setting.recs),
+    )
+    short = [shorten(r, SCREEN_CYCLES) for r in stepping]
+    whole = stepping if any(len(a) < len(b) for a, b in zip(short, stepping)) else None
+    top, _ = _stage(
+        f"friction with {name}",
+        model,
+        short,
+        fric,
+        starts,
+        sources=["auto"],
+        refine=3,
+        max_steps=setting.max_steps,
+        progress=setting.progress,
+        scale_d33=False,
+        solver=default_solver(),
+        ahead=Ahead([]),
+        screened_drive=Pending(),
+        chi2_tol=STAGE_CHI2_TOL,
+        whole=whole,
+    )
+    again = setting.refit(IDM(model.params.replace(**top.values), model.effects), res.names)
+    if again is None:
+        return res
+    setting.log(f"  rmse {again.rmse_total:.3g} m (was {res.rmse_total:.3g} m)")
+    return again if again.cost < res.cost else res
 
 
 def _eliminate(base, current, accepted, setting: Setting):
