@@ -325,6 +325,16 @@ def _run(fn, model, waveform, cycles, ts, config, max_steps):
     return fn(model, waveform, cycles, ts, cfg, max_steps)
 
 
+def _solve_checked(fn, model, waveform, cycles, ts, config, field: str):
+    """:func:`_run` with the config's step budget, its failure turned into the clear
+    error of :func:`_check` on the trajectory's measured coordinate `field`."""
+    traj = _run(
+        fn, model, waveform, int(cycles), ts, config, step_budget(waveform, int(cycles), config)
+    )
+    checked = _check(traj.result, traj.num_steps, cycles, getattr(traj, field))
+    return eqx.tree_at(lambda tr: getattr(tr, field), traj, checked)
+
+
 def _validate_call(waveform, cycles):
     require_x64()
     if not isinstance(waveform, AbstractWaveform):
@@ -363,17 +373,7 @@ def simulate(
     _validate_call(waveform, cycles)
     model = _as_model(params, IDM)
     ts = _save_times(waveform, cycles, ts, dt_save, n_per_cycle)
-    traj = _run(
-        _simulate_jit,
-        model,
-        waveform,
-        int(cycles),
-        ts,
-        config,
-        step_budget(waveform, int(cycles), config),
-    )
-    x1 = _check(traj.result, traj.num_steps, cycles, traj.x1)
-    return eqx.tree_at(lambda tr: tr.x1, traj, x1)
+    return _solve_checked(_simulate_jit, model, waveform, cycles, ts, config, "x1")
 
 
 def simulate_final(
@@ -391,17 +391,7 @@ def simulate_final(
     """
     _validate_call(waveform, cycles)
     model = _as_model(params, IDM)
-    traj = _run(
-        _simulate_final_jit,
-        model,
-        waveform,
-        int(cycles),
-        None,
-        config,
-        step_budget(waveform, int(cycles), config),
-    )
-    x1 = _check(traj.result, traj.num_steps, cycles, traj.x1)
-    return eqx.tree_at(lambda tr: tr.x1, traj, x1)
+    return _solve_checked(_simulate_final_jit, model, waveform, cycles, None, config, "x1")
 
 
 def simulate_fixed_body(
@@ -418,14 +408,4 @@ def simulate_fixed_body(
     _validate_call(waveform, cycles)
     model = _as_model(params, FixedBody)
     ts = _save_times(waveform, cycles, ts, dt_save, n_per_cycle)
-    traj = _run(
-        _simulate_fixed_jit,
-        model,
-        waveform,
-        int(cycles),
-        ts,
-        config,
-        step_budget(waveform, int(cycles), config),
-    )
-    xp = _check(traj.result, traj.num_steps, cycles, traj.xp)
-    return eqx.tree_at(lambda tr: tr.xp, traj, xp)
+    return _solve_checked(_simulate_fixed_jit, model, waveform, cycles, ts, config, "xp")

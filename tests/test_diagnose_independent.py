@@ -59,3 +59,35 @@ def test_a_force_along_the_track_is_named_and_fitted_to_the_noise(exam):
     # within 25 %: the default sensor_offset="drift" takes part of the mean step rate
     # (the force's slope) into each run's drift term (measured: 20 % low)
     assert rep["detected"][0]["params"]["F_ext"] == pytest.approx(force, rel=0.25)
+
+
+@pytest.mark.slow
+def test_the_friction_search_with_the_effect_in_leaves_a_wrong_basin(exam):
+    # The refit of a named effect starts at the baseline's friction, which took up what
+    # it could of the effect; `_friction_restart` searches the friction box again with
+    # the effect in. Here the start is made far off on purpose (friction values of
+    # another device, two Levenberg-Marquardt steps): the search must find the
+    # device's fit, to the noise, with the force right.
+    import time
+
+    import idm_jax as I
+    from idm_jax import effects as E
+    from idm_jax.diagnose._refit import _friction_restart
+    from idm_jax.diagnose._setting import Setting
+    from idm_jax.fit import fit
+
+    truth, d = exam("external_force", 11)
+    recs = d.case.recordings
+    n = sum(len(r) for r in recs)
+    setting = Setting(recs, recs, n, False, 1e-7, 3e-5, 40, False, time.perf_counter(), {})
+    off = d.baseline.model.params.replace(mu_s=0.6, mu_k=0.35, sigma0=3e6, sigma2=5.0, v_s=3e-3)
+    model = I.IDM(off, (E.ExternalForce(-0.01),))
+    free = list(d.baseline.names) + ["external_force.F_ext"]
+    res = fit(model, recs, free, max_steps=2, throw=False, atol=3e-5, rtol=1e-7)
+    assert res.rmse_total > 2.0 * truth["noise"]  # the start is far from the device's fit
+    out = _friction_restart("external_force", res, setting)
+    assert out.rmse_total <= 1.1 * truth["noise"]
+    m1 = {**DEFAULTS, **truth["device"]}["m1"]
+    force = -m1 * 9.81 * math.sin(truth["effects"]["external_force"]["theta"])
+    eff = next(e for e in out.model.effects if e.name == "external_force")
+    assert float(eff.F_ext) == pytest.approx(force, rel=0.25)
