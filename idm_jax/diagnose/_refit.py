@@ -55,8 +55,7 @@ def _refit_candidates(current, cur_free, todo, remaining, setting: Setting, sigm
         setting.timings[f"refit_{rnd + 1}_{s.effect}"] = time.perf_counter() - tr
         if res is not None:
             fits.append((s.effect, res))
-            # a better fit gives a less biased noise estimate
-            sigma = min(sigma, _noise(res, recs))
+            sigma = _lowered(sigma, res, ssr0, recs)
     if fits:  # the best refit stopped short of the noise: a local minimum? restart it
         i_best = min(range(len(fits)), key=lambda i: fits[i][1].cost)
         name, res = fits[i_best]
@@ -70,8 +69,19 @@ def _refit_candidates(current, cur_free, todo, remaining, setting: Setting, sigm
             res = _friction_restart(name, res, setting)
             setting.timings[f"friction_restart_{rnd + 1}_{name}"] = time.perf_counter() - tr
         fits[i_best] = (name, res)
-        sigma = min(sigma, _noise(res, recs))
+        sigma = _lowered(sigma, res, ssr0, recs)
     return fits, sigma
+
+
+def _lowered(sigma, res, ssr0, recs):
+    """The noise floor `sigma` lowered to the estimate from the residual of `res` when
+    that fit is better than the current one (cost `ssr0`): a better fit gives a less
+    biased estimate, and a failed one (a refit that diverged, whose residual can be
+    flat) none."""
+    if not res.cost < ssr0:
+        return sigma
+    new = _noise(res, recs)
+    return min(sigma, new) if new > 0 else sigma
 
 
 #: factors applied to an effect's fitted parameters to restart a refit that stopped in a
