@@ -1,6 +1,7 @@
 """The candidate refits: each candidate from its scanned start, a restart out of a local
-minimum, the backward elimination of an effect redundant once the others are in, and
-the swap of an effect for one its round could not tell from it."""
+minimum (the effect's values scaled, then the friction parameters searched again with
+the effect in), the backward elimination of an effect redundant once the others are
+in, and the swap of an effect for one its round could not tell from it."""
 
 from __future__ import annotations
 
