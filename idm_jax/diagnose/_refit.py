@@ -26,7 +26,8 @@ from ._setting import Setting
 
 def _refit_candidates(current, cur_free, todo, remaining, setting: Setting, sigma, rnd):
     """Refit the `current` model extended by each score-test candidate of `todo` (from
-    its scanned start); restart the best refit if it stopped short of the noise. Returns
+    its scanned start); restart the best refit, and those whose score tests were tied
+    with its own, if they stopped short of the noise. Returns
     the finite refits, (effect, FitResult) pairs, and the noise floor `sigma` lowered by
     the better fits' residuals."""
     fits = []
@@ -57,9 +58,16 @@ def _refit_candidates(current, cur_free, todo, remaining, setting: Setting, sigm
         if res is not None:
             fits.append((s.effect, res))
             sigma = _lowered(sigma, res, ssr0, recs)
-    if fits:  # the best refit stopped short of the noise: a local minimum? restart it
-        i_best = min(range(len(fits)), key=lambda i: fits[i][1].cost)
-        name, res = fits[i_best]
+    if not fits:
+        return fits, sigma
+    # The best refit stopped short of the noise: a local minimum? restart it, and every
+    # refit whose score test was tied with its own (confounded candidates are compared
+    # after the same search, or the restarted one wins by the restarts alone)
+    i_best = min(range(len(fits)), key=lambda i: fits[i][1].cost)
+    lead = lm[fits[i_best][0]]
+    for i, (name, res) in enumerate(fits):
+        if i != i_best and lm[name] < TIED * lead:
+            continue
         if _rho(res, sigma) > RHO_OK:
             res = _restart(name, res, setting, sigma)
         # still short of the noise, though it explains a share worth naming: the
@@ -69,7 +77,7 @@ def _refit_candidates(current, cur_free, todo, remaining, setting: Setting, sigm
             tr = time.perf_counter()
             res = _friction_restart(name, res, setting)
             setting.timings[f"friction_restart_{rnd + 1}_{name}"] = time.perf_counter() - tr
-        fits[i_best] = (name, res)
+        fits[i] = (name, res)
         sigma = _lowered(sigma, res, ssr0, recs)
     return fits, sigma
 
