@@ -78,6 +78,9 @@ from .io import Recording
 
 HYSTERESIS = ("d33", "c_p", "alpha", "beta", "gamma")
 FRICTION = ("mu_s", "mu_k", "sigma0", "sigma1", "sigma2", "v_s")
+#: start points screened per stage, and how many of the best are refined
+N_STARTS = 32
+REFINE = 3
 #: periods of each stepping recording that the friction stage's screen simulates
 SCREEN_CYCLES = 5
 #: Every parameter identified by default (unless the case gives it as known).
@@ -134,8 +137,8 @@ def identify(
     *,
     free: Sequence[str] | None = None,
     known: dict | None = None,
-    n_starts: int = 32,
-    refine: int = 3,
+    n_starts: int = N_STARTS,
+    refine: int = REFINE,
     screen_cycles: int = SCREEN_CYCLES,
     drive: str = "auto",
     max_steps: int = 60,

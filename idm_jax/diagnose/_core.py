@@ -43,6 +43,7 @@ from ._rule import (
     _judge,
     _noise as _noise,
     _rho as _rho,
+    _share,
 )
 from ._setting import Setting
 from ._validate import has_validation, validate_by_recording, validate_rmse
@@ -330,8 +331,7 @@ def diagnose(
     # 5. decide
     unmodelled = _rho(current, sigma) > RHO_OK
     if unmodelled and accepted:
-        excess_b = max(base.cost - n * sigma**2, 1e-300)
-        share = (base.cost - current.cost) / excess_b
+        share = _share(base.cost, current.cost, n, sigma)
         if share < EXPLAIN_TOTAL_MIN:
             _log(
                 progress,

@@ -18,9 +18,9 @@ from .._ahead import Ahead, Pending
 from .._model import IDM
 from .._multistart import draw, shorten, voltage_scale
 from .._stage import STAGE_CHI2_TOL, _stage
-from ..identification import FRICTION, SCREEN_CYCLES, default_solver
+from ..identification import FRICTION, N_STARTS, REFINE, SCREEN_CYCLES, default_solver
 from ._name import bic, fit_fields, scan_start
-from ._rule import DBIC_MIN, EXPLAIN_MIN, RHO_DONE, RHO_OK, TIED, _noise, _rho
+from ._rule import DBIC_MIN, EXPLAIN_MIN, RHO_DONE, RHO_OK, TIED, _noise, _rho, _share
 from ._setting import Setting
 
 
@@ -72,8 +72,7 @@ def _refit_candidates(current, cur_free, todo, remaining, setting: Setting, sigm
             res = _restart(name, res, setting, sigma)
         # still short of the noise, though it explains a share worth naming: the
         # baseline's friction basin? (the search costs a few refits)
-        explained = (ssr0 - res.cost) / max(ssr0 - n * sigma**2, 1e-300)
-        if _rho(res, sigma) > RHO_OK and explained >= EXPLAIN_MIN:
+        if _rho(res, sigma) > RHO_OK and _share(ssr0, res.cost, n, sigma) >= EXPLAIN_MIN:
             tr = time.perf_counter()
             res = _friction_restart(name, res, setting)
             setting.timings[f"friction_restart_{rnd + 1}_{name}"] = time.perf_counter() - tr
@@ -129,10 +128,6 @@ def _restart(name, res, setting: Setting, sigma):
     return best
 
 
-#: start points of :func:`_friction_restart`'s screen (as many as the identification's)
-FRICTION_STARTS = 32
-
-
 def _friction_restart(name, res, setting: Setting):
     """The identification's friction stage again, with the effect in: starts of the
     friction parameters drawn over the search box (the refit's other values held) are
@@ -152,7 +147,7 @@ def _friction_restart(name, res, setting: Setting):
     model = res.model
     starts = draw(
         fric,
-        FRICTION_STARTS,
+        N_STARTS,
         np.random.default_rng(0),
         model.params.to_floats(),
         voltage_scale(setting.recs),
@@ -166,7 +161,7 @@ def _friction_restart(name, res, setting: Setting):
         fric,
         starts,
         sources=["auto"],
-        refine=3,
+        refine=REFINE,
         max_steps=setting.max_steps,
         progress=setting.progress,
         scale_d33=False,

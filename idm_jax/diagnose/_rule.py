@@ -76,6 +76,12 @@ def _noise(res, recs) -> float:
     return noise_floor([res.residuals[r.name][m] for r, m in seen if m.any()])
 
 
+def _share(ssr0, cost, n, sigma):
+    """The share of the excess energy above the noise, ``ssr0 - n sigma^2``, that a fit
+    of sum of squares `cost` removes."""
+    return (ssr0 - cost) / max(ssr0 - n * sigma**2, 1e-300)
+
+
 def _rho(res, sigma):
     return res.rmse_total / sigma if sigma > 0 else float("inf")
 
@@ -88,12 +94,11 @@ def _judge(fits, current, setting: Setting, sigma, loo0, v_cur, practical_min=PR
     :data:`PRACTICAL_MIN`, or :data:`PRACTICAL_NEXT` for a second effect)."""
     recs, n, validating = setting.recs, setting.n, setting.validating
     ssr0 = current.cost
-    excess0 = max(ssr0 - n * sigma**2, 1e-300)
     tried = []
     for name, res in fits:
         k0, k1 = len(current.names), len(res.names)
         dbic = bic(res.cost, n, k1) - bic(ssr0, n, k0)
-        explained = (ssr0 - res.cost) / excess0
+        explained = _share(ssr0, res.cost, n, sigma)
         # practical significance: the removed energy matters against the noise's
         practical = (ssr0 - res.cost) / max(n * sigma**2, 1e-300)
         # the held-out veto, always: a fit that explains the recordings it saw but
