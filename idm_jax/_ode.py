@@ -7,7 +7,10 @@ state (:mod:`idm_jax.compensator`) — solves in the drive's phase time, on the 
 divided by its typical magnitude (so one tolerance pair means the same thing for every
 component), with the :class:`SolverConfig`'s solver and a PID controller that steps onto
 the waveform's corners (:func:`idm_jax._clip.corner_clip`), never raising inside the
-solve (``throw=False``: each caller turns ``result`` into its own error).
+solve (``throw=False``: each caller turns ``result`` into its own error). With the
+default forward-mode adjoint the steps run in :func:`idm_jax._loop.integrate`
+(diffrax's steps, saved between them); an explicit reverse-mode adjoint goes through
+``diffrax.diffeqsolve``.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import equinox as eqx
 
 from ._clip import corner_clip
 from ._fold import fold_args
+from ._loop import integrate
 from ._unrolled import UnrolledDopri8
 from .waveforms import AbstractWaveform
 
@@ -115,9 +119,9 @@ def solve_scaled(
 
     The solver sees ``y / scale``; `config` gives the solver, the PID controller
     stepping onto the corners of `waveform` over `cycles` periods, and the adjoint
-    (``None``: :class:`diffrax.ForwardMode`, see :class:`SolverConfig`). Saves at the
-    phase times `ts`, or at `t0` and `t1` only when `ts` is None (no per-step save
-    loop, memory independent of the length). Does not raise.
+    (``None``: :class:`diffrax.ForwardMode`, see :class:`SolverConfig`; then the loop
+    is :func:`idm_jax._loop.integrate`). Saves at the phase times `ts`, or at `t0` and
+    `t1` only when `ts` is None (memory independent of the length). Does not raise.
 
     **Returns:** ``(ys, num_steps, result)``, `ys` in the units of `y0`.
     """
@@ -125,10 +129,16 @@ def solve_scaled(
     def field(tau, u, a):
         return rates(tau, u * scale, a) / scale
 
+    term = diffrax.ODETerm(field)
+    controller = config.controller(waveform, cycles)
+    if config.adjoint is None or isinstance(config.adjoint, diffrax.ForwardMode):
+        ys, num_steps, result = integrate(
+            term, config.solver, controller, t0, t1, y0 / scale, args, ts=ts, max_steps=max_steps
+        )
+        return ys * scale, num_steps, result
     saveat = diffrax.SaveAt(t0=True, t1=True) if ts is None else diffrax.SaveAt(ts=ts)
-    adjoint = diffrax.ForwardMode() if config.adjoint is None else config.adjoint
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(field),
+        term,
         config.solver,
         t0=t0,
         t1=t1,
@@ -136,9 +146,9 @@ def solve_scaled(
         y0=y0 / scale,
         args=args,
         saveat=saveat,
-        stepsize_controller=config.controller(waveform, cycles),
+        stepsize_controller=controller,
         max_steps=max_steps,
-        adjoint=adjoint,
+        adjoint=config.adjoint,
         throw=False,
     )
     return sol.ys * scale, sol.stats["num_steps"], sol.result

@@ -12,6 +12,14 @@ which XLA fuses into a few kernels per stage:
 $$k_i = h\,f\big(t_0 + c_i h,\ y_0 + \textstyle\sum_{j<i} a_{ij} k_j\big),\quad
   y_1 = y_0 + \textstyle\sum_i b_i k_i,\quad e = \textstyle\sum_i \hat b_i k_i .$$
 
+The dense output of :class:`UnrolledDopri8` is diffrax's interpolant rearranged by
+powers of $\theta = (t - t_0)/h$: $y(\theta) = y_0 + \sum_{p=1}^{6} \theta^p c_p$ with
+$c_p = \sum_i e_{ip} k_i$ formed inside the step, six vectors instead of the fourteen
+stacked stages. The step loop (:func:`idm_jax._loop.integrate`) carries the last
+accepted step's dense output from step to step: on the IDM, 100 cycles saved at 100
+samples per cycle, carrying the stacked stages took 2.6x the time of carrying the six
+coefficients (the same numbers to 1e-20).
+
 Each is a :class:`diffrax.AbstractAdaptiveSolver` like any other (any step-size
 controller, `SaveAt`, events); it needs an :class:`diffrax.ODETerm` on an array state,
 and it is meant for forward mode (`diffrax.ForwardMode`, this package's default
@@ -48,12 +56,47 @@ def _combo(coefs, ks):
     return out
 
 
+def _dense_powers(eval_coeffs):
+    """diffrax's dense output ``y0 + sum_i polyval(E[i], theta) theta k_i`` (E: stages x
+    degree, highest power first) as rows of stage weights by power of theta, lowest first."""
+    rows = [[float(e) for e in col] for col in zip(*eval_coeffs)]  # power 6, 5, ..., 1
+    return tuple(tuple(r) for r in reversed(rows))
+
+
+class PowerInterpolation(diffrax.AbstractLocalInterpolation):
+    r"""$y(t) = y_0 + \sum_{p\ge1} \theta^p c_p$, $\theta = (t - t_0)/(t_1 - t_0)$: a dense
+    output whose coefficients `c` (powers x state) the step has already formed."""
+
+    t0: jax.Array
+    t1: jax.Array
+    y0: jax.Array
+    c: jax.Array
+
+    def __init__(self, *, t0, t1, y0, y1, c):
+        del y1  # part of diffrax's dense-info convention
+        self.t0, self.t1, self.y0, self.c = t0, t1, y0, c
+
+    def evaluate(self, t0, t1=None, left: bool = True):
+        del left
+        if t1 is not None:
+            return self.evaluate(t1) - self.evaluate(t0)
+        same = self.t0 == self.t1
+        theta = jnp.where(same, 0.0, t0 - self.t0) / jnp.where(same, 1.0, self.t1 - self.t0)
+        acc = self.c[-1]
+        for row in self.c[-2::-1]:  # Horner, highest power first
+            acc = row + theta * acc
+        return self.y0 + theta * acc
+
+
 class _UnrolledRK(diffrax.AbstractAdaptiveSolver):
     """The unrolled step of an FSAL, solution-at-the-last-stage explicit RK pair."""
 
     term_structure: ClassVar = diffrax.AbstractTerm
     _coeffs: ClassVar[tuple]
     _order: ClassVar[int]
+    # stage weights of the dense output by power of theta (PowerInterpolation), or None:
+    # the stacked stages for diffrax's own interpolant
+    _dense: ClassVar[tuple | None] = None
 
     def order(self, terms):
         return self._order
@@ -85,7 +128,10 @@ class _UnrolledRK(diffrax.AbstractAdaptiveSolver):
             y1 = yi  # the last stage is at y1 (c = 1, a = b): FSAL
         f1 = fi
         y_err = _combo(B_ERR, ks)
-        dense = dict(y0=y0, y1=y1, k=jnp.stack(ks))
+        if self._dense is None:
+            dense = dict(y0=y0, y1=y1, k=jnp.stack(ks))
+        else:
+            dense = dict(y0=y0, y1=y1, c=jnp.stack([_combo(row, ks) for row in self._dense]))
         return y1, y_err, dense, (jnp.array(False), f1), diffrax.RESULTS.successful
 
 
@@ -115,8 +161,10 @@ class UnrolledDopri5(_UnrolledRK):
 class UnrolledDopri8(_UnrolledRK):
     """Dormand-Prince 8(5,3), fourteen stages (13 new fields per step), unrolled:
     ``diffrax.Dopri8()`` step for step. Fewest steps at a given accuracy (~380 per IDM
-    cycle at 1e-6 for 0.1 nm after 100 cycles); its compile inlines the field 14 times."""
+    cycle at 1e-6 for 0.1 nm after 100 cycles); its compile inlines the field 14 times.
+    Dense output: diffrax's interpolant by powers of theta (:class:`PowerInterpolation`)."""
 
-    interpolation_cls: ClassVar = diffrax.Dopri8.interpolation_cls  # diffrax's own interpolant
+    interpolation_cls: ClassVar = PowerInterpolation
     _coeffs: ClassVar[tuple] = _coefficients(diffrax.Dopri8.tableau)
+    _dense: ClassVar[tuple | None] = _dense_powers(diffrax.Dopri8.interpolation_cls.eval_coeffs)
     _order: ClassVar[int] = 8

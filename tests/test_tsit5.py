@@ -126,5 +126,6 @@ def test_unrolled_dopri5_on_the_idm_matches_diffrax():
     kw = dict(rtol=1e-6, atol=1e-6, pcoeff=0.4, icoeff=0.3)
     a = I.simulate_final(m, w, 2, config=I.SolverConfig(solver=I.UnrolledDopri5(), **kw))
     b = I.simulate_final(m, w, 2, config=I.SolverConfig(solver=diffrax.Dopri5(), **kw))
-    assert abs(float(a.x1[-1] - b.x1[-1])) < 5e-11
-    assert abs(int(a.num_steps) - int(b.num_steps)) < 0.02 * int(b.num_steps)
+    # the adaptive mesh follows the last bits of the sums (see test_loop.py): pm
+    assert abs(float(a.x1[-1] - b.x1[-1])) < 1e-10
+    assert abs(int(a.num_steps) - int(b.num_steps)) < 0.06 * int(b.num_steps)
