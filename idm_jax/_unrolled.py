@@ -14,10 +14,10 @@ $$k_i = h\,f\big(t_0 + c_i h,\ y_0 + \textstyle\sum_{j<i} a_{ij} k_j\big),\quad
 
 The dense output of :class:`UnrolledDopri8` is diffrax's interpolant rearranged by
 powers of $\theta = (t - t_0)/h$: $y(\theta) = y_0 + \sum_{p=1}^{6} \theta^p c_p$ with
-$c_p = \sum_i e_{ip} k_i$ formed inside the step, six vectors instead of the fourteen
-stacked stages. The step loop (:func:`idm_jax._loop.integrate`) carries the last
+$c_p = \sum_i e_{ip} k_i$ formed inside the step: one array of seven vectors ($c_0 = y_0$)
+instead of the fourteen stacked stages. The step loop (:func:`idm_jax._loop.integrate`) carries the last
 accepted step's dense output from step to step: on the IDM, 100 cycles saved at 100
-samples per cycle, carrying the stacked stages took 2.6x the time of carrying the six
+samples per cycle, carrying the stacked stages took 2.6x the time of carrying the
 coefficients (the same numbers to 1e-20).
 
 Each is a :class:`diffrax.AbstractAdaptiveSolver` like any other (any step-size
@@ -64,17 +64,12 @@ def _dense_powers(eval_coeffs):
 
 
 class PowerInterpolation(diffrax.AbstractLocalInterpolation):
-    r"""$y(t) = y_0 + \sum_{p\ge1} \theta^p c_p$, $\theta = (t - t_0)/(t_1 - t_0)$: a dense
-    output whose coefficients `c` (powers x state) the step has already formed."""
+    r"""$y(t) = \sum_{p\ge0} \theta^p c_p$, $\theta = (t - t_0)/(t_1 - t_0)$: a dense output
+    whose coefficients `c` (powers x state; $c_0 = y_0$) the step has already formed."""
 
     t0: jax.Array
     t1: jax.Array
-    y0: jax.Array
     c: jax.Array
-
-    def __init__(self, *, t0, t1, y0, y1, c):
-        del y1  # part of diffrax's dense-info convention
-        self.t0, self.t1, self.y0, self.c = t0, t1, y0, c
 
     def evaluate(self, t0, t1=None, left: bool = True):
         del left
@@ -85,7 +80,7 @@ class PowerInterpolation(diffrax.AbstractLocalInterpolation):
         acc = self.c[-1]
         for row in self.c[-2::-1]:  # Horner, highest power first
             acc = row + theta * acc
-        return self.y0 + theta * acc
+        return acc
 
 
 class _UnrolledRK(diffrax.AbstractAdaptiveSolver):
@@ -131,7 +126,8 @@ class _UnrolledRK(diffrax.AbstractAdaptiveSolver):
         if self._dense is None:
             dense = dict(y0=y0, y1=y1, k=jnp.stack(ks))
         else:
-            dense = dict(y0=y0, y1=y1, c=jnp.stack([_combo(row, ks) for row in self._dense]))
+            # one array (y0 and the six coefficients): one selection per step in the loop
+            dense = dict(c=jnp.stack([y0] + [_combo(row, ks) for row in self._dense]))
         return y1, y_err, dense, (jnp.array(False), f1), diffrax.RESULTS.successful
 
 
