@@ -8,6 +8,7 @@ loop runs until its slowest lane is done, so the table also gives the lanes' spr
 of step counts.
 
     python benchmarks/bench_batch.py [--cycles 2] [--sizes 1 16 256 1024] [--long] [--fast]
+        [--default-config]
 """
 
 from __future__ import annotations
@@ -37,13 +38,20 @@ def main(argv=None):
     ap.add_argument("--fast", action="store_true", help="FAST_SOLVER instead of TSIT5_SOLVER")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument(
+        "--default-config",
+        action="store_true",
+        help="SolverConfig() (the user's default: UnrolledDopri8, 1e-6, PI) instead",
+    )
+    ap.add_argument(
         "--diffrax",
         action="store_true",
         help="diffrax.Tsit5 (TSIT5_SOLVER) instead of idm_jax.UnrolledTsit5",
     )
     a = ap.parse_args(argv)
     cfg = I.FAST_SOLVER if a.fast else I.TSIT5_SOLVER
-    if not a.diffrax:  # the same tolerances, the unrolled Tsit5 (RESULTS.md's table)
+    if a.default_config:
+        cfg = I.SolverConfig()
+    elif not a.diffrax:  # the same tolerances, the unrolled Tsit5 (RESULTS.md's table)
         import equinox as eqx
 
         cfg = eqx.tree_at(lambda c: c.solver, cfg, I.UnrolledTsit5())
@@ -52,11 +60,14 @@ def main(argv=None):
     import jax
 
     print(f"# bench_batch on {machine()}, {jax.device_count()} device(s)")
-    print(
-        f"{a.cycles} cycles per lane, {'FAST' if a.fast else 'DEFAULT'}_SOLVER tolerances, "
-        f"{'diffrax.Tsit5' if a.diffrax else 'UnrolledTsit5'}, min of "
-        f"{a.repeats} runs\n"
-    )
+    if a.default_config:
+        setting = "SolverConfig() (UnrolledDopri8, rtol = atol = 1e-6, PI)"
+    else:
+        setting = (
+            f"{'FAST' if a.fast else 'TSIT5'}_SOLVER tolerances, "
+            f"{'diffrax.Tsit5' if a.diffrax else 'UnrolledTsit5'}"
+        )
+    print(f"{a.cycles} cycles per lane, {setting}, min of {a.repeats} runs\n")
     rows, res, base = [], {}, None
     for n in a.sizes:
         params, waves = batch(n)

@@ -10,9 +10,11 @@ costs as much. :func:`integrate` takes the same steps but writes only once per s
 - a ``lax.scan`` over the save times, whose body runs the step loop (a
   ``lax.while_loop``) until the accepted steps reach the next save time, then
   evaluates the last accepted step's dense output there;
-- the loop carries that step's interval and dense information (for
-  :class:`idm_jax.UnrolledDopri8` the six polynomial coefficients of its interpolant),
-  selected on acceptance like the state.
+- the loop carries the interval and dense information of the step it tried last (for
+  :class:`idm_jax.UnrolledDopri8` the coefficients of its interpolant). No selection is
+  needed: the step loop stops at the step that carried it past the save time, and
+  only an accepted step moves it, so that step is the last accepted one (a loop that
+  stops early, on the step limit or a failure, leaves the sample unsaved).
 
 The steps are diffrax's: the solver's ``init``/``step``, the controller's
 ``init``/``adapt_step_size``, and diffeqsolve's bookkeeping (a NaN error estimate
@@ -47,7 +49,7 @@ class _State(eqx.Module):
     made_jump: jax.Array
     num_steps: jax.Array
     result: diffrax.RESULTS
-    # the last accepted step: [step_t0, step_t1] and its dense information
+    # the step tried last: [step_t0, step_t1] and its dense information
     step_t0: jax.Array
     step_t1: jax.Array
     dense: object
@@ -141,9 +143,9 @@ def integrate(
             made_jump=jnp.where(keep, made_jump, s.made_jump),
             num_steps=s.num_steps + 1,
             result=result,
-            step_t0=jnp.where(keep, s.tprev, s.step_t0),
-            step_t1=jnp.where(keep, s.tnext, s.step_t1),
-            dense=_where(keep, dense, s.dense),
+            step_t0=s.tprev,
+            step_t1=s.tnext,
+            dense=dense,
         )
 
     def run_to(s: _State, t) -> _State:
