@@ -14,9 +14,10 @@ $$k_i = h\,f\big(t_0 + c_i h,\ y_0 + \textstyle\sum_{j<i} a_{ij} k_j\big),\quad
 
 The dense output of :class:`UnrolledDopri8` is diffrax's interpolant rearranged by
 powers of $\theta = (t - t_0)/h$: $y(\theta) = y_0 + \sum_{p=1}^{6} \theta^p c_p$ with
-$c_p = \sum_i e_{ip} k_i$ formed inside the step: one array of seven vectors ($c_0 = y_0$)
-instead of the fourteen stacked stages. The step loop (:func:`idm_jax._loop.integrate`) carries the last
-accepted step's dense output from step to step: on the IDM, 100 cycles saved at 100
+$c_p = \sum_i e_{ip} k_i$ formed inside the step: one array of seven vectors
+($c_0 = y_0$) instead of the fourteen stacked stages. The step loop
+(:func:`idm_jax._loop.integrate`) carries the dense output of the step it tried last
+from step to step: on the IDM, 100 cycles saved at 100
 samples per cycle, carrying the stacked stages took 2.6x the time of carrying the
 coefficients (the same numbers to 1e-20).
 
