@@ -11,6 +11,7 @@ Also the largest relative difference from the forward-mode gradient (which conve
 with the tolerance; see SolverConfig's note on diffrax's reverse-mode adjoints here).
 
     python benchmarks/bench_grad.py [--cycles 2] [--counts 1 5 20] [--no-backsolve]
+        [--default-config]
 """
 
 from __future__ import annotations
@@ -48,9 +49,13 @@ ORDER = [
 ]
 
 
+BASE = I.TSIT5_SOLVER  # --default-config: SolverConfig()
+
+
 def _cfg(adjoint=None):
-    """TSIT5_SOLVER (diffrax's Tsit5, 1e-8, integral control) with `adjoint`."""
-    return dataclasses.replace(I.TSIT5_SOLVER, adjoint=adjoint)
+    """TSIT5_SOLVER (diffrax's Tsit5, 1e-8, integral control), or SolverConfig() with
+    --default-config, with `adjoint`."""
+    return dataclasses.replace(BASE, adjoint=adjoint)
 
 
 def main(argv=None):
@@ -61,7 +66,15 @@ def main(argv=None):
     ap.add_argument("--counts", type=int, nargs="+", default=[1, 5, 20])
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--no-backsolve", action="store_true")
+    ap.add_argument(
+        "--default-config",
+        action="store_true",
+        help="SolverConfig() (UnrolledDopri8, 1e-6, PI) instead of TSIT5_SOLVER",
+    )
     a = ap.parse_args(argv)
+    global BASE
+    if a.default_config:
+        BASE = I.SolverConfig()
     base = I.IDMParams(alpha=0.1)  # small, non-zero hysteresis: every parameter matters
     w = W.ellipse()
     cyc = a.cycles
