@@ -1,4 +1,4 @@
-r"""The step loop of every forward-mode solve: diffrax's steps, saved between them.
+r"""The default solver's step loop: diffrax's steps, saved between them.
 
 ``diffrax.diffeqsolve(..., saveat=SaveAt(ts=...))`` runs, after every step, an inner
 loop that interpolates and writes the save times that step covered. On a CPU that write
@@ -21,9 +21,14 @@ The steps are diffrax's: the solver's ``init``/``step``, the controller's
 rejects the step, the last step is clipped onto ``t1``, the first unsuccessful result
 is kept, ``max_steps`` bounds the number of steps), so the solution is diffrax's to
 rounding (``tests/test_loop.py``). Forward in time, one ODE term, no events; meant for
-forward-mode differentiation (jvp, jacfwd, Levenberg-Marquardt): it is what
-:func:`idm_jax._ode.solve_scaled` runs with ``diffrax.ForwardMode``. Unsaved samples
-(a solve that stopped early) are ``inf``, as in diffrax.
+forward-mode differentiation (jvp, jacfwd, Levenberg-Marquardt). Unsaved samples (a
+solve that stopped early) are ``inf``, as in diffrax.
+
+:func:`idm_jax._ode.solve_scaled` runs it for the solvers that form a compact dense
+output in the step (:class:`idm_jax.UnrolledDopri8`, the default) under forward mode.
+With a solver whose dense output is its stacked stages (diffrax's Tsit5, the fits'
+solver) carrying that stack and its tangents from step to step made an 11-parameter
+``jacfwd`` slower than diffeqsolve's loop (75-86 against 52-73 ms), so those keep it.
 """
 
 from __future__ import annotations

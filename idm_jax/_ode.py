@@ -8,9 +8,9 @@ divided by its typical magnitude (so one tolerance pair means the same thing for
 component), with the :class:`SolverConfig`'s solver and a PID controller that steps onto
 the waveform's corners (:func:`idm_jax._clip.corner_clip`), never raising inside the
 solve (``throw=False``: each caller turns ``result`` into its own error). With the
-default forward-mode adjoint the steps run in :func:`idm_jax._loop.integrate`
-(diffrax's steps, saved between them); an explicit reverse-mode adjoint goes through
-``diffrax.diffeqsolve``.
+default solver and forward-mode adjoint the steps run in :func:`idm_jax._loop.integrate`
+(diffrax's steps, saved between them); diffrax's own solvers (the fits' Tsit5) and an
+explicit reverse-mode adjoint go through ``diffrax.diffeqsolve``.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import equinox as eqx
 from ._clip import corner_clip
 from ._fold import fold_args
 from ._loop import integrate
-from ._unrolled import UnrolledDopri8
+from ._unrolled import UnrolledDopri8, _UnrolledRK
 from .waveforms import AbstractWaveform
 
 
@@ -119,9 +119,10 @@ def solve_scaled(
 
     The solver sees ``y / scale``; `config` gives the solver, the PID controller
     stepping onto the corners of `waveform` over `cycles` periods, and the adjoint
-    (``None``: :class:`diffrax.ForwardMode`, see :class:`SolverConfig`; then the loop
-    is :func:`idm_jax._loop.integrate`). Saves at the phase times `ts`, or at `t0` and
-    `t1` only when `ts` is None (memory independent of the length). Does not raise.
+    (``None``: :class:`diffrax.ForwardMode`, see :class:`SolverConfig`; with a solver
+    that forms a compact dense output, the loop is :func:`idm_jax._loop.integrate`).
+    Saves at the phase times `ts`, or at `t0` and `t1` only when `ts` is None (memory
+    independent of the length). Does not raise.
 
     **Returns:** ``(ys, num_steps, result)``, `ys` in the units of `y0`.
     """
@@ -131,7 +132,12 @@ def solve_scaled(
 
     term = diffrax.ODETerm(field)
     controller = config.controller(waveform, cycles)
-    if config.adjoint is None or isinstance(config.adjoint, diffrax.ForwardMode):
+    forward = config.adjoint is None or isinstance(config.adjoint, diffrax.ForwardMode)
+    # the package's loop for the solvers that form a compact dense output in the step
+    # (UnrolledDopri8: the default); with diffrax's solvers, whose dense output is the
+    # stacked stages, diffeqsolve's own loop is the faster one under jacfwd (the fits'
+    # Tsit5: an 11-parameter Jacobian 52-73 ms against 75-86 ms in the package's loop)
+    if forward and isinstance(config.solver, _UnrolledRK) and config.solver.compact_dense:
         ys, num_steps, result = integrate(
             term, config.solver, controller, t0, t1, y0 / scale, args, ts=ts, max_steps=max_steps
         )
@@ -148,7 +154,7 @@ def solve_scaled(
         saveat=saveat,
         stepsize_controller=controller,
         max_steps=max_steps,
-        adjoint=config.adjoint,
+        adjoint=diffrax.ForwardMode() if config.adjoint is None else config.adjoint,
         throw=False,
     )
     return sol.ys * scale, sol.stats["num_steps"], sol.result

@@ -94,6 +94,12 @@ class _UnrolledRK(diffrax.AbstractAdaptiveSolver):
     # the stacked stages for diffrax's own interpolant
     _dense: ClassVar[tuple | None] = None
 
+    @property
+    def compact_dense(self) -> bool:
+        """Whether the step forms its dense output itself (:class:`PowerInterpolation`):
+        what :func:`idm_jax._loop.integrate` carries from step to step."""
+        return self._dense is not None
+
     def order(self, terms):
         return self._order
 
