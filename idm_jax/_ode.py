@@ -34,7 +34,7 @@ class SolverConfig(eqx.Module):
     # tight reference after 100 cycles on all sixteen checks (ellipse and triangle,
     # forward and backward, with and without hysteresis, at 100 V and 30 V; worst
     # 0.33 nm) and keep jax.grad within the gradient tests' tolerances, the one with the
-    # fewest steps: 367 per cycle against diffrax.Tsit5's 1429 at 1e-8, for ~1 s more
+    # fewest steps: 367 per cycle against diffrax.Tsit5's 1429 at 1e-8, for 1-2 s more
     # on a first 100-cycle call. Fits keep Tsit5 (FIT_SOLVER, IDENTIFY_CONFIG): a first
     # fit with this solver takes longer, its Jacobian programs compiling longer than it
     # saves (benchmarks/fit_solver_cost.py).
