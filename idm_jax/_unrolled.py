@@ -17,9 +17,9 @@ powers of $\theta = (t - t_0)/h$: $y(\theta) = y_0 + \sum_{p=1}^{6} \theta^p c_p
 $c_p = \sum_i e_{ip} k_i$ formed inside the step: one array of seven vectors
 ($c_0 = y_0$) instead of the fourteen stacked stages. The step loop
 (:func:`idm_jax._loop.integrate`) carries the dense output of the step it tried last
-from step to step: on the IDM, 100 cycles saved at 100
-samples per cycle, carrying the stacked stages took 2.6x the time of carrying the
-coefficients (the same numbers to 1e-20).
+from step to step: on the IDM, 100 cycles saved at 100 samples per cycle, carrying the
+stacked stages took 2.6x the time of carrying the coefficients (the same numbers to
+1e-20).
 
 Each is a :class:`diffrax.AbstractAdaptiveSolver` like any other (any step-size
 controller, `SaveAt`, events); it needs an :class:`diffrax.ODETerm` on an array state,
