@@ -49,15 +49,6 @@ ORDER = [
 ]
 
 
-BASE = I.TSIT5_SOLVER  # --default-config: SolverConfig()
-
-
-def _cfg(adjoint=None):
-    """TSIT5_SOLVER (diffrax's Tsit5, 1e-8, integral control), or SolverConfig() with
-    --default-config, with `adjoint`."""
-    return dataclasses.replace(BASE, adjoint=adjoint)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -72,9 +63,12 @@ def main(argv=None):
         help="SolverConfig() (UnrolledDopri8, 1e-6, PI) instead of TSIT5_SOLVER",
     )
     a = ap.parse_args(argv)
-    global BASE
-    if a.default_config:
-        BASE = I.SolverConfig()
+    # TSIT5_SOLVER (diffrax's Tsit5, 1e-8, integral control), or SolverConfig()
+    solver_base = I.SolverConfig() if a.default_config else I.TSIT5_SOLVER
+
+    def _cfg(adjoint=None):
+        return dataclasses.replace(solver_base, adjoint=adjoint)
+
     base = I.IDMParams(alpha=0.1)  # small, non-zero hysteresis: every parameter matters
     w = W.ellipse()
     cyc = a.cycles

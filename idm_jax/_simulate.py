@@ -129,7 +129,7 @@ def _solve(
     fold = config.fold
     t1 = waveform.tau_span(cycles)
     if final_only:
-        # Only the end points: no interpolation (about 20 % less time than 100 samples
+        # Only the end points: no interpolation (about 10 % less time than 100 samples
         # per cycle) and memory independent of the number of cycles.
         taus = jnp.stack([jnp.zeros_like(t1), t1]).astype(float)
         save = None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from ._locate import trend_phrases
+from ._rule import _rho
 
 
 def _clean(v):
@@ -132,8 +133,6 @@ def verdict(d) -> str:
     nm = lambda x: f"{x * 1e9:.3g} nm"  # noqa: E731
     lines = []
     b, f = d.baseline, d.final
-    # RMS errors over the noise floor (a noiseless record's floor is 0: infinitely above)
-    over = lambda x: x / d.noise if d.noise > 0 else float("inf")  # noqa: E731
     if "quasi_static" in d.rig.values():
         lines.append(
             "The fixed-body records are slow against the PE's mode: simulated "
@@ -141,7 +140,7 @@ def verdict(d) -> str:
         )
     lines.append(
         f"The paper's model fits with an RMS error of {nm(b.rmse_total)} "
-        f"(noise floor {nm(d.noise)}, {over(b.rmse_total):.1f}x)."
+        f"(noise floor {nm(d.noise)}, {_rho(b, d.noise):.1f}x)."
     )
     if not d.detected and not d.unmodelled:
         lines.append("It explains the recordings to within the noise: no missing physics detected.")
@@ -178,7 +177,7 @@ def verdict(d) -> str:
         rej = ", ".join(sorted({st.effect for st in d.steps if st.effect not in named}))
         lines.append(
             "A significant residual remains that no effect of the library explains "
-            f"({over(f.rmse_total):.1f}x the noise)"
+            f"({_rho(f, d.noise):.1f}x the noise)"
             + (f"; tried and rejected: {rej}" if rej else "")
             + ". Physics outside the library is missing (see `unmodelled`)."
         )
