@@ -55,7 +55,7 @@ def test_same_steps_and_values_as_diffeqsolve(solver):
     np.testing.assert_allclose(np.asarray(yf), np.asarray(yf_d), rtol=0, atol=1e-13)
 
 
-def test_the_idm_with_its_corner_clip_takes_diffraxs_steps():
+def test_the_idm_with_its_corner_clip_stays_within_picometres_of_diffrax():
     m, w = I.IDM(I.IDMParams(alpha=0.1, beta=0.06, gamma=-0.06)), I.waveforms.ellipse()
     scale = m.state_scale
 
