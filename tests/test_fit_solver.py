@@ -201,3 +201,46 @@ def test_a_lane_whose_linearised_optimum_is_resolved_stops_there():
     assert int(out.code[0]) == 0
     # step 1 accepts the start (decrement ~25), step 2 the Gauss-Newton point
     assert int(out.n_steps[0]) == 2
+
+
+class _Asymptote(AbstractProblem):
+    """A model term A exp(-y) u that can only shrink, against data whose residual has a
+    part b u along it of the other sign: the fit runs off towards y -> inf, each step
+    gaining less, while the linearised gain (the decrement) stays near b^2 |u|^2."""
+
+    e: jax.Array
+    u: jax.Array
+    stretch: jax.Array
+
+    def residuals(self, y):
+        return 5.0 * jnp.exp(-y[0]) * self.u + self.e + 0.5 * self.u
+
+    @property
+    def n_data(self):
+        return self.e.shape[0]
+
+
+def test_a_run_off_along_an_asymptote_stops_once_its_steps_gain_nothing():
+    """Above the decrement gate, a lane that keeps gaining goes on (the curved valley
+    above); one whose last steps together gain less than chi2_tol residual variances
+    stops, converged, although its decrement is still large."""
+    rng = np.random.default_rng(2)
+    e = rng.standard_normal(400)
+    u = np.sign(rng.standard_normal(400))
+    e = e - u * (u @ e) / (u @ u)  # the noise orthogonal to u
+    problems = stack([_Asymptote(e=jnp.asarray(e), u=jnp.asarray(u), stretch=jnp.ones(1))])
+    lm = optx.LevenbergMarquardt(rtol=1e-12, atol=1e-12)
+    out = solve_batch(
+        jnp.asarray([[0.0]]), problems, lm, max_steps=300, chi2_tol=1.0, decrement_tol=10.0
+    )
+    r = np.asarray(out.r[0])
+    var = float(r @ r) / 400
+    decrement = float((u @ r) ** 2 / (u @ u)) / var
+    assert decrement > 10.0  # the gate alone would keep it going
+    assert int(out.code[0]) == 0
+    assert int(out.n_steps[0]) < 60
+    # where it stopped, what is left to gain along the run-off (to y = inf) is below one
+    # residual variance
+    a = 5.0 * float(np.exp(-out.y[0][0]))
+    left = ((a + 0.5) ** 2 - 0.25) * float(u @ u) / var
+    assert left < 1.0

@@ -33,7 +33,7 @@ from scipy import stats
 from .. import effects as E
 from .._model import IDM
 from .._simulate import SimulationError
-from ..fit._problem import offset_columns, predict as predict
+from ..fit._problem import offset_columns, predict as predict, predict_many
 from ..fit._stats import bic as bic, loo_ssr as loo_ssr
 
 
@@ -91,39 +91,50 @@ class ProbeColumns:
     shape: dict = dataclasses.field(default_factory=dict)
 
 
+def _shapes(name: str) -> tuple[dict, ...]:
+    """The shapes at which candidate `name` is probed: its default, then `probe_shapes`."""
+    return ({},) + tuple(E.get_effect(name).probe_shapes)
+
+
 def probe_columns(model: IDM, candidates, recordings, progress=None, config=None) -> dict:
     """d(prediction)/d(effect parameter) at the null value, by a finite difference to
     the effect's probe, for every candidate: at its default shape and at each of its
-    `probe_shapes` (one compiled super-model for all; solved with `config`, default
+    `probe_shapes` (one compiled super-model for all, its probes solved as one vmapped
+    batch, :func:`idm_jax.fit._problem.predict_many`; solved with `config`, default
     :func:`idm_jax.simulate`'s).
 
     **Returns:** candidate -> list of :class:`ProbeColumns`, the default shape first.
     """
     sup = _super_model(model, candidates)
-    base = predict(sup, recordings, config)
-    if base is None:
+    jobs = [  # (candidate, its shape's index, the probed field, the probed model)
+        (c, k, field, _with_effect(sup, model, candidates, c, {**shape, field: val}))
+        for c in candidates
+        for k, shape in enumerate(_shapes(c))
+        for field, val in E.get_effect(c).probe.items()
+    ]
+    # the null model and every probe in one vmapped solve per recording
+    preds = predict_many([sup] + [j[3] for j in jobs], recordings, config)
+    if preds[0] is None:
         raise SimulationError("the current model cannot be simulated for the score tests")
     seen = fitted_mask(recordings)
-    base = np.concatenate(base)[seen]
-    cols = {}
+    base = np.concatenate(preds[0])[seen]
+    cols, pending = {}, {}
+    for (c, k, field, _), p in zip(jobs, preds[1:]):
+        if p is not None:  # a probe whose solve failed leaves its column out
+            val = float(E.get_effect(c).probe[field])
+            fields, J = pending.setdefault((c, k), ([], []))
+            fields.append(field)
+            J.append((np.concatenate(p)[seen] - base) / val)
     for c in candidates:
-        cls = E.get_effect(c)
-        variants = []
-        for shape in ({},) + tuple(cls.probe_shapes):
-            fields, J = [], []
-            for field, val in cls.probe.items():
-                values = {**shape, field: val}
-                p = predict(_with_effect(sup, model, candidates, c, values), recordings, config)
-                if p is None:
-                    continue
-                fields.append(field)
-                J.append((np.concatenate(p)[seen] - base) / float(val))
-            if fields:
-                variants.append(ProbeColumns(tuple(fields), np.stack(J, axis=1), dict(shape)))
+        variants = [
+            ProbeColumns(tuple(pending[c, k][0]), np.stack(pending[c, k][1], axis=1), dict(shape))
+            for k, shape in enumerate(_shapes(c))
+            if (c, k) in pending
+        ]
         if variants:
             cols[c] = variants
-        if progress:
-            progress(f"score test columns: {c}")
+    if progress:
+        progress(f"score test columns: {len(jobs)} probes of {len(candidates)} candidates")
     return cols
 
 

@@ -27,6 +27,7 @@ import numpy as np
 
 from .._fold import with_folds
 from .._model import IDM, FixedBody, QuasiStatic
+from .._ode import DEFAULT_SOLVER
 from .._rig import rig_form
 from .._simulate import (
     TSIT5_SOLVER,
@@ -34,6 +35,7 @@ from .._simulate import (
     SolverConfig,
     _simulate_fixed_jit,
     _simulate_jit,
+    resolve_adjoint,
     simulate,
     simulate_fixed_body,
     step_budget,
@@ -451,3 +453,40 @@ def predict(model: IDM, recordings, config=None) -> list[np.ndarray] | None:
             return None
         out.append(np.asarray(tr.x))
     return out
+
+
+def predict_many(models, recordings, config=None) -> list[list[np.ndarray] | None]:
+    """:func:`predict` of several models of one structure (the score tests' probes: one
+    model with one effect field changed each), as one vmapped solve per recording: the
+    lanes share one program and each keeps its own steps. A lane whose solve fails
+    (diffrax's result, or a state that is not finite) is None."""
+    if not models:
+        return []
+    m0 = models[0]
+    stacked = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *models)
+    config = DEFAULT_SOLVER if config is None else config
+    ok = np.ones(len(models), dtype=bool)
+    out = []
+    for rec in recordings:
+        ts = jnp.asarray(rec.t - rec.t[0], dtype=float)
+        w, cyc = rec.waveform(), int(rec.cycles())
+        form = rig_form(rec, m0.params.replace(**rec.parameters))
+        cfg = resolve_adjoint(with_folds(config, m0, w))
+        ms = step_budget(w, cyc, cfg)
+
+        def one(m, w=w, cyc=cyc, ts=ts, cfg=cfg, ms=ms, form=form, rec=rec):
+            m = IDM(m.params.replace(**rec.parameters), m.effects)
+            if form == "quasi_static":
+                qs = QuasiStatic(m.params, m.effects)
+                tr = _simulate_quasi_static_jit(qs, w, cyc, ts, cfg, ms)
+            elif rec.experiment == "fixed_body":
+                tr = _simulate_fixed_jit(FixedBody(m.params, m.effects), w, cyc, ts, cfg, ms)
+            else:
+                tr = _simulate_jit(m, w, cyc, ts, cfg, ms)
+            return tr.x, getattr(tr.result, "_value", tr.result)  # the rig's scan: a 0
+
+        x, code = eqx.filter_vmap(one)(stacked)
+        x, code = np.asarray(x), np.asarray(code)
+        ok &= (code == 0) & np.all(np.isfinite(x), axis=1)
+        out.append(x)
+    return [[x[i] for x in out] if ok[i] else None for i in range(len(models))]

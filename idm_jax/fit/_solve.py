@@ -211,7 +211,12 @@ def solve_batch(
     `chi2_tol` or :data:`DECREMENT_RESOLVED` (0.1), whichever is larger: a full
     Gauss-Newton step from there would gain less than that (near an optimum the ODE
     solver's error rejects such steps, and waiting for `stall` rejections costs as many
-    solves).
+    solves). And it stops, converged, once its last :data:`TINY_RUN` accepted steps
+    together gained less than `chi2_tol` residual variances, whatever its decrement: the
+    linearised gain is then not there to be had along any path the steps can follow
+    (measured: a parameter the data do not bound, mu_s growing against a shrinking v_s,
+    crawled 45 accepted steps at an unchanged RMS residual). A crawl that still gains,
+    along a curved valley to its optimum, goes on.
     """
     Y0 = jnp.asarray(Y0, dtype=float) / problems.stretch  # the solver's variable
     B = int(Y0.shape[0])
@@ -242,6 +247,8 @@ def solve_batch(
     acc_prev = np.zeros(n, dtype=int)
     cost_acc = np.full(n, np.inf)  # cost at the last accepted step
     since = np.zeros(n, dtype=int)  # steps since the last accepted one
+    # the costs of each lane's last TINY_RUN + 1 accepted points (newest last)
+    history = np.full((n, TINY_RUN + 1), np.inf)
     n_data = lane0.n_fitted
     gate = (
         decrement_tol is not None
@@ -272,6 +279,8 @@ def solve_batch(
             new = live & (acc > acc_prev) & np.isfinite(cost)
             gain = np.where(new, cost_acc - cost, np.inf)
             tiny = new & (gain < chi2_tol * cost / n_data)
+            history[new] = np.concatenate([history[new, 1:], cost[new, None]], axis=1)
+            flat = new & (history[:, 0] - history[:, -1] < chi2_tol * cost / n_data)
             since = np.where(new, 0, since + 1)
             stuck = live & (since >= stall) & np.isfinite(cost_acc)
             small = tiny | stuck
@@ -285,7 +294,7 @@ def solve_batch(
                 far = small & ~(dec_acc < decrement_tol)
                 if not trust_region:
                     stalled |= stuck & far
-                small = (small & ~far) | (stuck & far)
+                small = (small & ~far) | (stuck & far) | flat
         done = done | (live & (term | (rcode != 0))) | hit | small
         if progress is not None:  # the best lane's accepted steps and residual
             i = int(np.argmin(last[:B]))
@@ -317,6 +326,9 @@ def solve_batch(
 #: lost in the ODE solver's error (measured: Armijo steps rejected at decrements of
 #: 0.02-0.4 near the optimum of a full-size identification).
 DECREMENT_RESOLVED = 0.1
+#: A decrement-gated lane stops, converged, once this many accepted steps together
+#: gained less than `chi2_tol` residual variances (:func:`solve_batch`).
+TINY_RUN = 5
 #: Directions whose singular value (unit-norm columns) is below this fraction of the
 #: largest are left out of the decrement: they are 1e6 times less determined than the
 #: best one (a parameter the data do not see), and no Gauss-Newton step acts on them.
