@@ -30,7 +30,7 @@ def test_a_batch_of_probes_is_the_probes_one_by_one():
     models = [sup] + [
         _with_effect(sup, model, CANDIDATES, c, dict(E.get_effect(c).probe)) for c in CANDIDATES
     ]
-    # a model whose solve cannot succeed (a NaN stiffness) among them
+    # a model whose solve cannot succeed (a NaN force on the main body) among them
     broken = _with_effect(sup, model, CANDIDATES, "external_force", {"F_ext": float("nan")})
     batch = predict_many(models + [broken], recs)
     assert batch[-1] is None
