@@ -58,6 +58,30 @@ LOG_BOUND = 40.0
 FIT_SOLVER = dataclasses.replace(TSIT5_SOLVER, adjoint=diffrax.ForwardMode())
 
 
+#: How a recording is simulated (:func:`recording_kind`): the model's rig form, the
+#: public solve (checked arguments, :class:`SimulationError`) and its compiled core.
+_FORMS = {
+    "quasi_static": (QuasiStatic, simulate_quasi_static, _simulate_quasi_static_jit),
+    "fixed_body": (FixedBody, simulate_fixed_body, _simulate_fixed_jit),
+    "stepping": (IDM, simulate, _simulate_jit),
+}
+
+
+def recording_kind(recording: Recording, params) -> str:
+    """``"quasi_static"``, ``"fixed_body"`` (the dynamic rig) or ``"stepping"``: how
+    `recording` is simulated with `params` (its own constants applied)."""
+    if rig_form(recording, params.replace(**recording.parameters)) == "quasi_static":
+        return "quasi_static"
+    return recording.experiment
+
+
+def solve_kind(kind: str, model: IDM, waveform, cycles: int, ts, config, max_steps):
+    """The compiled solve of `model` (its parameters and effects) in the form `kind`
+    of :func:`recording_kind`, sampled at `ts` [s]: traceable (vmap, jacfwd)."""
+    rig, _, solve = _FORMS[kind]
+    return solve(rig(model.params, model.effects), waveform, cycles, ts, config, max_steps)
+
+
 class AbstractProblem(eqx.Module):
     """A least-squares problem as the solver loop sees it (:mod:`._solve`).
 
@@ -174,21 +198,9 @@ class Problem(AbstractProblem):
             self.kinds, self.waveforms, self.cycles, self.ts, self.max_steps, constants
         ):
             m = IDM(m0.params.replace(**dict(const)), m0.effects) if const else m0
-            if kind == "quasi_static":
-                qs = QuasiStatic(m.params, m.effects)
 
-                def one(w_, ts_, qs=qs, cyc=cyc, ms=ms):
-                    return _simulate_quasi_static_jit(qs, w_, cyc, ts_, self.config, ms).x
-            elif kind == "fixed_body":
-                # effects of the PE, the amplifier and the sensor act in the rig too
-                rig = FixedBody(m.params, m.effects)
-
-                def one(w_, ts_, rig=rig, cyc=cyc, ms=ms):
-                    return _simulate_fixed_jit(rig, w_, cyc, ts_, self.config, ms).x
-            else:
-
-                def one(w_, ts_, m=m, cyc=cyc, ms=ms):
-                    return _simulate_jit(m, w_, cyc, ts_, self.config, ms).x
+            def one(w_, ts_, m=m, kind=kind, cyc=cyc, ms=ms):
+                return solve_kind(kind, m, w_, cyc, ts_, self.config, ms).x
 
             out.append(jax.vmap(one)(w, ts))
         return tuple(out)
@@ -337,7 +349,7 @@ def build_problem(model, recordings, free, config=None, *, drive="auto", weights
         if wt.shape != (len(r),):
             raise FitError(f"weights of {r.name}: expected {len(r)} values, got {wt.shape}")
         arrays, static = eqx.partition(w, eqx.is_array)
-        kind = "quasi_static" if rig_form(r, idm.params) == "quasi_static" else r.experiment
+        kind = recording_kind(r, idm.params)
         key = (
             kind,
             r.sensor_offset,
@@ -441,14 +453,9 @@ def predict(model: IDM, recordings, config=None) -> list[np.ndarray] | None:
         ts = rec.t - rec.t[0]
         w, cyc = rec.waveform(), rec.cycles()
         m = IDM(model.params.replace(**rec.parameters), model.effects)
+        rig, solve, _ = _FORMS[recording_kind(rec, model.params)]
         try:
-            if rig_form(rec, m.params) == "quasi_static":
-                tr = simulate_quasi_static(QuasiStatic(m.params, m.effects), w, cyc, ts=ts, **kw)
-            elif rec.experiment == "fixed_body":
-                rig = FixedBody(m.params, m.effects)
-                tr = simulate_fixed_body(rig, w, cyc, ts=ts, **kw)
-            else:
-                tr = simulate(m, w, cyc, ts=ts, **kw)
+            tr = solve(rig(m.params, m.effects), w, cyc, ts=ts, **kw)
         except SimulationError:
             return None
         out.append(np.asarray(tr.x))
@@ -470,19 +477,13 @@ def predict_many(models, recordings, config=None) -> list[list[np.ndarray] | Non
     for rec in recordings:
         ts = jnp.asarray(rec.t - rec.t[0], dtype=float)
         w, cyc = rec.waveform(), int(rec.cycles())
-        form = rig_form(rec, m0.params.replace(**rec.parameters))
+        kind = recording_kind(rec, m0.params)
         cfg = resolve_adjoint(with_folds(config, m0, w))
         ms = step_budget(w, cyc, cfg)
 
-        def one(m, w=w, cyc=cyc, ts=ts, cfg=cfg, ms=ms, form=form, rec=rec):
+        def one(m, w=w, cyc=cyc, ts=ts, cfg=cfg, ms=ms, kind=kind, rec=rec):
             m = IDM(m.params.replace(**rec.parameters), m.effects)
-            if form == "quasi_static":
-                qs = QuasiStatic(m.params, m.effects)
-                tr = _simulate_quasi_static_jit(qs, w, cyc, ts, cfg, ms)
-            elif rec.experiment == "fixed_body":
-                tr = _simulate_fixed_jit(FixedBody(m.params, m.effects), w, cyc, ts, cfg, ms)
-            else:
-                tr = _simulate_jit(m, w, cyc, ts, cfg, ms)
+            tr = solve_kind(kind, m, w, cyc, ts, cfg, ms)
             return tr.x, getattr(tr.result, "_value", tr.result)  # the rig's scan: a 0
 
         x, code = eqx.filter_vmap(one)(stacked)
