@@ -20,6 +20,7 @@ from .._multistart import draw, shorten, voltage_scale
 from .._stage import STAGE_CHI2_TOL, _stage
 from ..identification import FRICTION, N_STARTS, REFINE, SCREEN_CYCLES, default_solver
 from ._name import bic, fit_fields, scan_start
+from ._progress import time_left
 from ._rule import DBIC_MIN, EXPLAIN_MIN, RHO_DONE, RHO_OK, TIED, _noise, _rho, _share
 from ._setting import Setting
 
@@ -34,7 +35,7 @@ def _refit_candidates(current, cur_free, todo, remaining, setting: Setting, sigm
     recs, n, log = setting.recs, setting.n, setting.log
     ssr0 = current.cost
     lm = {}
-    for s in todo:
+    for k, s in enumerate(todo):
         if (
             fits
             and _rho(fits[-1][1], sigma) <= RHO_DONE
@@ -44,6 +45,11 @@ def _refit_candidates(current, cur_free, todo, remaining, setting: Setting, sigm
             log(f"{fits[-1][0]} explains the case to the noise: no other candidate is refitted")
             break
         lm[s.effect] = s.lm
+        base_s = setting.timings.get("baseline_fit", 0.0)
+        log(
+            f"refit {k + 1} of {len(todo)}: "
+            + time_left(len(todo) - k, setting.refit_times, base_s)
+        )
         tr = time.perf_counter()
         eff = scan_start(current.model, remaining, s.effect, s.step, recs, s.shape)
         model = IDM(current.model.params, tuple(current.model.effects) + (eff,))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 
@@ -16,7 +17,9 @@ class Setting:
     those they are judged on too (`everything`: with the validation-only ones), the
     number of samples seen `n`, whether validate samples judge the refits
     (`validating`), the Levenberg-Marquardt limits (`rtol`, `atol`, `max_steps`), the
-    progress switch with its clock `t0`, and the `timings` [s] the report gives."""
+    progress switch with its clock `t0`, the `timings` [s] the report gives, and the
+    duration [s] of every refit so far (`refit_times`: the progress line's estimate of
+    the time left)."""
 
     recs: list
     everything: list
@@ -28,6 +31,7 @@ class Setting:
     progress: bool
     t0: float
     timings: dict
+    refit_times: list = dataclasses.field(default_factory=list)
 
     def log(self, msg: str) -> None:
         _log(self.progress, msg, self.t0)
@@ -35,6 +39,7 @@ class Setting:
     def refit(self, model, free):
         """A Levenberg-Marquardt refit of `model` with `free` (None when it fails or its
         cost is not finite)."""
+        start = time.perf_counter()
         try:
             res = fit(
                 model,
@@ -49,4 +54,6 @@ class Setting:
         except FitError as exc:
             self.log(f"refit failed: {exc}")
             return None
+        finally:
+            self.refit_times.append(time.perf_counter() - start)
         return res if np.isfinite(res.cost) else None
