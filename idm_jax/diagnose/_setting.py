@@ -7,6 +7,8 @@ import time
 
 import numpy as np
 
+from .._multistart import IDENTIFY_CONFIG
+from .._stage import CHI2_TOL, DECREMENT_TOL
 from ..fit import FitError, fit
 from ._progress import _log
 
@@ -38,7 +40,13 @@ class Setting:
 
     def refit(self, model, free):
         """A Levenberg-Marquardt refit of `model` with `free` (None when it fails or its
-        cost is not finite)."""
+        cost is not finite), solved and stopped as the baseline's identification is
+        (:data:`~idm_jax._multistart.IDENTIFY_CONFIG`; converged once an accepted step
+        gains less than :data:`~idm_jax._stage.CHI2_TOL` residual variances with the
+        Gauss-Newton decrement below :data:`~idm_jax._stage.DECREMENT_TOL`, or once its
+        steps stall there): the same model is compared on the same ODE solves, and a
+        refit does not spend its last steps shrinking the trust region at an optimum it
+        has found (measured: 25 of a refit's 40 steps, half its time)."""
         start = time.perf_counter()
         try:
             res = fit(
@@ -50,6 +58,9 @@ class Setting:
                 atol=self.atol,
                 progress=self.progress,
                 throw=False,
+                config=IDENTIFY_CONFIG,
+                chi2_tol=CHI2_TOL,
+                decrement_tol=DECREMENT_TOL,
             )
         except FitError as exc:
             self.log(f"refit failed: {exc}")

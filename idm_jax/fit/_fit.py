@@ -196,6 +196,8 @@ def fit(
     drive: str = "auto",
     weights=None,
     floor=None,
+    chi2_tol: float | None = None,
+    decrement_tol: float | None = None,
 ) -> FitResult:
     """Fit the free parameters of `model` to `recordings` by least squares.
 
@@ -219,6 +221,9 @@ def fit(
       fitted: a validation window).
     - `floor`: optional RMS residual [m] at which the fit stops as converged (the
       measurement noise: steps below it only shrink the trust region).
+    - `chi2_tol`, `decrement_tol`: optional statistical stop, as in :func:`fit_batch`
+      (an accepted step gains less than `chi2_tol` residual variances, gated on the
+      Gauss-Newton decrement being below `decrement_tol` of them).
     - `progress`: print the steps on stderr (a bar on a terminal, lines in a log).
     - `throw`: raise :class:`FitError` when the fit fails outright (the ODE solver fails
       at the optimum); a fit that only hits `max_steps` says so in `status`.
@@ -241,6 +246,8 @@ def fit(
         weights=None if weights is None else [weights],
         floor=None if floor is None else [floor],
         label="fit",
+        chi2_tol=chi2_tol,
+        decrement_tol=decrement_tol,
     )[0]
     if throw and (out.status == ODE_FAILED or not np.isfinite(out.rmse_total)):
         raise FitError("the fit failed: " + "; ".join(out.warnings))
