@@ -25,7 +25,7 @@ def test_a_concealed_creep_is_named_from_a_split_slow_record(tmp_path, capsys):
     err = capsys.readouterr().err
     # before each refit: the time left for the round's refits, guessed before the first
     left = re.findall(r"refit (\d+) of (\d+): about (\d+) s left for (\d+) refit", err)
-    assert left and left[0][:2] == ("1", left[0][1])
+    assert left and left[0][0] == "1"
     assert all(int(n) == int(of) - int(k) + 1 for k, of, _, n in left)
     assert "guessed from the baseline's time" in err
     rep = json.loads(out.read_text())

@@ -9,7 +9,7 @@ import numpy as np
 
 #: A refit's time as a share of the baseline identification's, the guess before any
 #: refit of the diagnosis has been timed (measured on a 2-core CPU: 0.14-0.2 on the
-#: 150 V actuator record, 0.2-0.6 on 5-recording stepping cases)
+#: 150 V actuator record, 0.4 on a 3-recording stepping case, 0.26 on a 5-recording one)
 PRIOR_REFIT_SHARE = 0.3
 
 

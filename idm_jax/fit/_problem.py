@@ -452,10 +452,11 @@ def predict(model: IDM, recordings, config=None) -> list[np.ndarray] | None:
     for rec in recordings:
         ts = rec.t - rec.t[0]
         w, cyc = rec.waveform(), rec.cycles()
-        m = IDM(model.params.replace(**rec.parameters), model.effects)
         rig, solve, _ = _FORMS[recording_kind(rec, model.params)]
         try:
-            tr = solve(rig(m.params, m.effects), w, cyc, ts=ts, **kw)
+            tr = solve(
+                rig(model.params.replace(**rec.parameters), model.effects), w, cyc, ts=ts, **kw
+            )
         except SimulationError:
             return None
         out.append(np.asarray(tr.x))
